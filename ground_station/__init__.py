@@ -1,0 +1,1 @@
+"""SkyRelay ground station: vehicle links, live mission executor, tlogs, MQTT."""

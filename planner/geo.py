@@ -1,0 +1,86 @@
+"""Geodetic <-> mission-frame conversions: the one place where frames meet.
+
+The mission frame is a local east-north plane anchored at a geodetic origin, in metres
+(x east, y north), with heights kept as absolute altitudes: ``z`` is metres above mean
+sea level minus ``origin.alt_m`` (normally 0, so ``z`` *is* AMSL). Keeping z absolute
+rather than "up from the tangent plane" means terrain heights from the DEM and vehicle
+altitudes compare directly; over the few kilometres of a mission the Earth's curvature
+(about 0.08 m at 1 km) is far below GPS noise.
+
+MAVLink's LOCAL_NED is north-east-down from each vehicle's own origin; the helpers at the
+bottom convert between the mission frame's ENU offsets and NED.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pymap3d
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class GeoOrigin:
+    """The geodetic point where the mission frame's x = y = 0 and z = 0 lie."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.lat_deg) and -90.0 <= self.lat_deg <= 90.0):
+            raise ValueError(f"lat_deg must be within [-90, 90], got {self.lat_deg}")
+        if not (math.isfinite(self.lon_deg) and -180.0 <= self.lon_deg <= 180.0):
+            raise ValueError(f"lon_deg must be within [-180, 180], got {self.lon_deg}")
+        if not math.isfinite(self.alt_m):
+            raise ValueError(f"alt_m must be finite, got {self.alt_m}")
+
+
+def mission_to_geodetic(
+    x_m: npt.ArrayLike, y_m: npt.ArrayLike, z_m: npt.ArrayLike, origin: GeoOrigin
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mission-frame (x east, y north, z) -> (lat_deg, lon_deg, alt_amsl_m)."""
+    x = np.asarray(x_m, dtype=np.float64)
+    y = np.asarray(y_m, dtype=np.float64)
+    z = np.asarray(z_m, dtype=np.float64)
+    lat, lon, _ = pymap3d.enu2geodetic(x, y, np.zeros_like(x), origin.lat_deg, origin.lon_deg, 0.0)
+    return np.asarray(lat, np.float64), np.asarray(lon, np.float64), z + origin.alt_m
+
+
+def geodetic_to_mission(
+    lat_deg: npt.ArrayLike, lon_deg: npt.ArrayLike, alt_amsl_m: npt.ArrayLike, origin: GeoOrigin
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(lat_deg, lon_deg, alt_amsl_m) -> mission-frame (x east, y north, z)."""
+    lat = np.asarray(lat_deg, dtype=np.float64)
+    lon = np.asarray(lon_deg, dtype=np.float64)
+    alt = np.asarray(alt_amsl_m, dtype=np.float64)
+    e, n, _ = pymap3d.geodetic2enu(
+        lat, lon, np.zeros_like(lat), origin.lat_deg, origin.lon_deg, 0.0
+    )
+    return np.asarray(e, np.float64), np.asarray(n, np.float64), alt - origin.alt_m
+
+
+def enu_to_ned(east: float, north: float, up: float) -> tuple[float, float, float]:
+    """ENU offsets -> NED offsets (MAVLink LOCAL_NED)."""
+    return north, east, -up
+
+
+def ned_to_enu(north: float, east: float, down: float) -> tuple[float, float, float]:
+    """NED offsets (MAVLink LOCAL_NED) -> ENU offsets."""
+    return east, north, -down
+
+
+def aeqd_proj(origin: GeoOrigin) -> str:
+    """PROJ string of the azimuthal-equidistant plane centred on ``origin``.
+
+    Within a few kilometres of its centre this plane equals the local ENU tangent plane
+    to millimetres, so a DEM reprojected onto it is a regular grid in the mission frame.
+    """
+    return (
+        f"+proj=aeqd +lat_0={origin.lat_deg!r} +lon_0={origin.lon_deg!r} "
+        "+x_0=0 +y_0=0 +ellps=WGS84 +units=m +no_defs"
+    )

@@ -1,0 +1,1 @@
+"""Simulated multirotors that speak MAVLink over UDP."""
