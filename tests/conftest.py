@@ -1,0 +1,121 @@
+"""Fixtures shared by every test package: paths, free loopback ports, a real broker.
+
+Package-specific fixtures live in each test folder's own conftest.py.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+import shutil
+import socket
+import subprocess
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
+MISSIONS = REPO_ROOT / "missions"
+
+# Below the kernel's ephemeral range (32768+), so a port we pick is not handed to an
+# outgoing connection meanwhile; random so that concurrent test runs rarely collide.
+_PORT_RANGE = (20000, 32000)
+
+
+def _port_is_free(port: int, kind: int) -> bool:
+    with socket.socket(socket.AF_INET, kind) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_port(kind: int = socket.SOCK_DGRAM, *, block: int = 1) -> int:
+    """A port such that ``port .. port + block - 1`` are all free (UDP by default)."""
+    rnd = random.Random()
+    for _ in range(1000):
+        port = rnd.randrange(_PORT_RANGE[0], _PORT_RANGE[1] - block)
+        if all(_port_is_free(p, kind) for p in range(port, port + block)):
+            return port
+    raise RuntimeError("no free port block found")
+
+
+@pytest.fixture
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture
+def shared_data() -> Path:
+    """``../shared/data`` next to the repository: real DEMs and tlogs (never copied in)."""
+    assert SHARED_DATA.is_dir(), f"test data missing: {SHARED_DATA} (see DESIGN.md 'Data')"
+    return SHARED_DATA
+
+
+@pytest.fixture
+def udp_port() -> int:
+    return free_port(socket.SOCK_DGRAM)
+
+
+@dataclass
+class Broker:
+    """A Mosquitto process of our own on a free port; tests may stop and restart it."""
+
+    workdir: Path
+    port: int = field(default_factory=lambda: free_port(socket.SOCK_STREAM))
+    host: str = "127.0.0.1"
+    extra_config: str = ""
+    process: subprocess.Popen[bytes] | None = None
+
+    @property
+    def url(self) -> str:
+        return f"mqtt://{self.host}:{self.port}"
+
+    def start(self) -> None:
+        exe = shutil.which("mosquitto") or "/usr/sbin/mosquitto"
+        conf = self.workdir / "mosquitto.conf"
+        conf.write_text(
+            f"listener {self.port} {self.host}\nallow_anonymous true\npersistence false\n"
+            + self.extra_config
+        )
+        log = (self.workdir / "mosquitto.log").open("ab")
+        self.process = subprocess.Popen([exe, "-c", str(conf)], stdout=log, stderr=log)
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(
+                    f"mosquitto exited: {(self.workdir / 'mosquitto.log').read_text()}"
+                )
+            with (
+                contextlib.suppress(OSError),
+                socket.create_connection((self.host, self.port), 0.2),
+            ):
+                return
+            time.sleep(0.05)
+        raise RuntimeError("mosquitto did not start listening within 10 s")
+
+    def stop(self) -> None:
+        if self.process and self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(5)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait(5)
+        self.process = None
+
+
+@pytest.fixture
+def mosquitto(tmp_path: Path) -> Iterator[Broker]:
+    """A fresh broker for this test only; stopped at the end whatever happens."""
+    broker = Broker(tmp_path)
+    broker.start()
+    try:
+        yield broker
+    finally:
+        broker.stop()
