@@ -58,9 +58,14 @@ def geodetic_to_mission(
     lat = np.asarray(lat_deg, dtype=np.float64)
     lon = np.asarray(lon_deg, dtype=np.float64)
     alt = np.asarray(alt_amsl_m, dtype=np.float64)
-    e, n, _ = pymap3d.geodetic2enu(
-        lat, lon, np.zeros_like(lat), origin.lat_deg, origin.lon_deg, 0.0
-    )
+    # The forward map projects from the tangent plane (up = 0); a point on the ellipsoid
+    # lies below that plane, so find the height whose ENU "up" is 0 (two fixed-point
+    # steps reach micrometres over tens of kilometres) and the round trip is exact.
+    h = np.zeros_like(lat)
+    for _ in range(2):
+        e, n, u = pymap3d.geodetic2enu(lat, lon, h, origin.lat_deg, origin.lon_deg, 0.0)
+        h = h - u
+    e, n, _ = pymap3d.geodetic2enu(lat, lon, h, origin.lat_deg, origin.lon_deg, 0.0)
     return np.asarray(e, np.float64), np.asarray(n, np.float64), alt - origin.alt_m
 
 

@@ -116,8 +116,9 @@ def _first_error(path: str, exc: ValidationError) -> MissionError:
     if sep and field.isidentifier():
         key, reason = f"{key}.{field}", rest
     given = err.get("input")
-    if kind.endswith("_type") or kind in {"literal_error", "string_pattern_mismatch"}:
-        reason = f"{reason} (got {given!r})"
+    if not isinstance(given, dict) and not sep:
+        shown = repr(given)
+        reason = f"{reason} (got {shown if len(shown) <= 40 else shown[:37] + '...'})"
     return MissionError(path, key, reason)
 
 
