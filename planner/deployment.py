@@ -1,0 +1,528 @@
+"""Sequential relay deployment as a pure step function (the paper's Sec. V, Algorithm 2).
+
+``step(state, observations, dt) -> (state, commands, events)`` advances the mission by
+``dt`` seconds: the observations say where the vehicles are *now* (``state.time_s + dt``),
+the commands say what each should do until the next step, the events record what
+happened. No clock, socket, file or hidden random state: each PSO search draws from
+``np.random.default_rng([seed, uav_id, k])`` for the UAV's k-th search, so a mission is a
+function of its seed and its observations.
+
+The strategy (SUMMARY.md, "Method" and "Reference-code details"):
+
+* every UAV starts **Unassigned**, hovering at the base station; the first is dispatched
+  at once, each next one when the previous becomes Occupied away from the destination;
+* **Assigned**: it flies along the chain to the last node (passing nodes within
+  ``node_tolerance``);
+* **Explore**: from the last node, PSO picks the next point within R_S (reached within
+  ``waypoint_tolerance``), again and again while the point is closer than ``R_C -
+  explore_margin`` to the previous node; when the destination is within R_S (and within
+  R_C of the previous node, so that the link holds) it is the next point instead;
+* **Occupied**: it hovers at its node; the route is complete when that is the destination.
+
+The fleet is ``uav.count``: when it runs out first, the mission fails. A search with no
+feasible point, a UAV that explores too long, a vehicle that makes no progress
+(watchdog) or one the live link marks unavailable are events with a bounded recovery.
+
+Controllers (``behavior.controller``): ``"paper"`` is the paper's behaviour sum, flying
+straight at each node and point. ``"safe"`` follows planned clear paths by pursuit --
+the chain's legs between nodes for the transit, passing 10 m (S) above hovering
+relays -- and passes the behaviour sum through :mod:`planner.safety`'s clearance filter,
+so that no step enters any obstacle's R + D (SUMMARY.md item 7). The flight logic lives
+in :mod:`planner.flight`; this module is the state machine.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+
+from planner.clearpath import Route, plan_clear_path
+from planner.deployment_types import (
+    Command,
+    DeploymentConfig,
+    DeploymentState,
+    Event,
+    EventKind,
+    FloatArray,
+    Leg,
+    Observation,
+    Phase,
+    SearchFn,
+    Status,
+    Task,
+    UavState,
+    Watchdog,
+    frozen_point,
+)
+from planner.errors import InfeasiblePlanError
+from planner.flight import commands_for, remaining_m, update_progress
+from planner.safety import ClearanceFilter
+
+# The "safe" controller's distances, as fractions of the safe distance S (10 m in the
+# paper): the filter keeps 0.2 S beyond R + D, planned paths keep 0.6 S, hovering relays
+# are passed S above and kept 2 D + 0.5 S away.
+MIN_GAP_FRACTION = 0.2
+PLAN_GAP_FRACTION = 0.6
+SEPARATION_FRACTION = 0.5
+PASS_ABOVE_FRACTION = 1.0
+FILTER_TIME_CONSTANT_S = 0.5  # tau of the clearance filter; must be >= the step dt
+# A UAV whose distance still to go has not shrunk by 5 m in 10 s is trapped; three trips
+# on one leg and the leg is given up (a new search, or the mission fails).
+WATCHDOG_WINDOW_S = 10.0
+WATCHDOG_PROGRESS_M = 5.0
+MAX_TRIPS_PER_LEG = 3
+# A UAV explores at most this many times ceil(R_C / R_S) points before it settles.
+SEARCH_BUDGET_FACTOR = 3
+
+
+def config_from_mission(mission: object, *, search: SearchFn | None = None) -> DeploymentConfig:
+    """The step function's static configuration from a loaded :class:`planner.Mission`."""
+    from planner.mission import Mission  # noqa: PLC0415  (typing only at run time)
+
+    if not isinstance(mission, Mission):
+        raise TypeError(f"mission must be a planner.Mission, got {type(mission).__name__}")
+    if search is None:
+        from planner.pso import search as pso_search  # noqa: PLC0415  (numba loads lazily)
+
+        search = pso_search
+    uav = mission.uav
+    S, D = uav.safe_distance, uav.size
+    clearance = ClearanceFilter(
+        min_gap_m=MIN_GAP_FRACTION * S,
+        time_constant_s=max(FILTER_TIME_CONSTANT_S, mission.simulation.dt),
+        max_speed_mps=uav.max_speed,
+        separation_m=2.0 * D + SEPARATION_FRACTION * S,
+    )
+    walls = mission.obstacles.radii_m + D
+    return DeploymentConfig(
+        base_m=frozen_point(mission.base_m, "base"),
+        target_m=frozen_point(mission.target_m, "target"),
+        obstacles=mission.obstacles,
+        terrain=mission.terrain,
+        uav=uav,
+        pso=mission.pso,
+        behavior=mission.behavior,
+        deployment=mission.deployment,
+        seed=mission.seed,
+        uav_ids=tuple(range(1, uav.count + 1)),
+        search=search,
+        clearance=clearance,
+        walls_m=walls,
+        plan_radii_m=walls + PLAN_GAP_FRACTION * S,
+    )
+
+
+def initial_state(config: DeploymentConfig) -> DeploymentState:
+    """Every UAV Unassigned, hovering at the base station, at time 0."""
+    uavs = tuple(
+        UavState(uav_id=i, phase=Phase.UNASSIGNED, position_m=config.base_m, goal_m=config.base_m)
+        for i in config.uav_ids
+    )
+    return DeploymentState(config=config, time_s=0.0, uavs=uavs)
+
+
+class _Step:
+    """The mutable scratchpad of one step; what leaves ``step`` is immutable."""
+
+    def __init__(self, state: DeploymentState, time_s: float) -> None:
+        self.cfg = state.config
+        self.t = time_s
+        self.uavs = {u.uav_id: u for u in state.uavs}
+        self.nodes = list(state.nodes_m)
+        self.owner = list(state.node_owner)
+        self.legs = list(state.legs)
+        self.status = state.status
+        self.reason = state.reason
+        self.complete_s = state.complete_s
+        self.events: list[Event] = []
+
+    def emit(self, kind: EventKind, uav_id: int | None, **data: object) -> None:
+        self.events.append(Event.make(self.t, kind, uav_id, **data))
+
+    def node(self, index: int) -> FloatArray:
+        return self.cfg.base_m if index == 0 else self.nodes[index - 1]
+
+    def set_phase(self, u: UavState, phase: Phase, **changes: object) -> UavState:
+        if phase is not u.phase:
+            self.emit(EventKind.PHASE, u.uav_id, **{"from": u.phase.value, "to": phase.value})
+        new = replace(u, phase=phase, **changes)  # type: ignore[arg-type]
+        self.uavs[u.uav_id] = new
+        return new
+
+    def fail(self, reason: str, uav_id: int | None = None) -> None:
+        if self.status is not Status.FAILED:
+            self.status, self.reason = Status.FAILED, reason
+            self.emit(EventKind.MISSION_FAILED, uav_id, reason=reason)
+
+    def freeze(self, state: DeploymentState) -> DeploymentState:
+        return replace(
+            state,
+            time_s=self.t,
+            uavs=tuple(self.uavs[i] for i in self.cfg.uav_ids),
+            nodes_m=tuple(self.nodes),
+            node_owner=tuple(self.owner),
+            legs=tuple(self.legs),
+            status=self.status,
+            reason=self.reason,
+            complete_s=self.complete_s,
+        )
+
+
+def step(
+    state: DeploymentState, observations: Sequence[Observation], dt: float
+) -> tuple[DeploymentState, tuple[Command, ...], tuple[Event, ...]]:
+    """Advance the deployment by ``dt`` s to the time of ``observations``.
+
+    A UAV without an observation keeps its last known position (telemetry is irregular);
+    ``available=False`` marks it lost for good.
+    """
+    if not (dt >= 0.0 and math.isfinite(dt)):
+        raise ValueError(f"dt must be a finite number >= 0, got {dt}")
+    ctx = _Step(state, state.time_s + dt)
+    _observe(ctx, observations)
+    if ctx.status is not Status.FAILED:
+        for uav_id in ctx.cfg.uav_ids:
+            if ctx.uavs[uav_id].flying:
+                _advance(ctx, ctx.uavs[uav_id])
+        flying = {i for i in ctx.cfg.uav_ids if ctx.uavs[i].flying}
+        _dispatch(ctx)
+        for uav_id in ctx.cfg.uav_ids:  # a UAV sent now may already be where it must go
+            if ctx.uavs[uav_id].flying and uav_id not in flying and ctx.status is Status.RUNNING:
+                _advance(ctx, ctx.uavs[uav_id])
+    new_state = ctx.freeze(state)
+    return new_state, commands_for(new_state), tuple(ctx.events)
+
+
+def _observe(ctx: _Step, observations: Sequence[Observation]) -> None:
+    for obs in observations:
+        u = ctx.uavs.get(obs.uav_id)
+        if u is None or u.phase is Phase.LOST:
+            continue
+        if not obs.available:
+            _lose(ctx, u)
+            continue
+        heading = u.heading_rad
+        vx, vy = float(obs.velocity_mps[0]), float(obs.velocity_mps[1])
+        if vx * vx + vy * vy > 1e-12:
+            heading = math.atan2(vy, vx)
+        ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m, heading_rad=heading)
+
+
+def _lose(ctx: _Step, u: UavState) -> None:
+    ctx.emit(EventKind.UAV_LOST, u.uav_id, phase=u.phase.value, chain_index=u.chain_index)
+    was = u.phase
+    ctx.set_phase(u, Phase.LOST, leg=Leg.HOLD, route=None)
+    if was is Phase.OCCUPIED:
+        index = u.chain_index
+        ctx.owner[index - 1] = None
+        if ctx.status is Status.COMPLETE:
+            ctx.status = Status.RUNNING  # the route is broken until the node is manned again
+        _dispatch_one(ctx, Task.REPLACE, index)
+
+
+def _dispatch(ctx: _Step) -> None:
+    """Send the next UAV when no one is building the chain and it is not finished."""
+    if ctx.status is not Status.RUNNING:
+        return
+    building = any(u.flying and u.task is Task.EXTEND for u in ctx.uavs.values())
+    done = bool(ctx.nodes) and np.array_equal(ctx.nodes[-1], ctx.cfg.target_m)
+    if not building and not done:
+        _dispatch_one(ctx, Task.EXTEND, len(ctx.nodes) + 1)
+
+
+def _dispatch_one(ctx: _Step, task: Task, index: int) -> None:
+    spare = next(
+        (ctx.uavs[i] for i in ctx.cfg.uav_ids if ctx.uavs[i].phase is Phase.UNASSIGNED), None
+    )
+    if spare is None:
+        used = sum(u.phase is not Phase.UNASSIGNED for u in ctx.uavs.values())
+        what = "the destination is not reached" if task is Task.EXTEND else f"node {index} is lost"
+        ctx.fail(f"fleet exhausted: all {used} UAVs of [uav] count are in use and {what}")
+        return
+    ctx.emit(EventKind.DISPATCHED, spare.uav_id, task=task.value, chain_index=index)
+    u = ctx.set_phase(
+        spare,
+        Phase.ASSIGNED,
+        task=task,
+        chain_index=index,
+        dispatched_s=ctx.t,
+        watchdog=Watchdog(since_s=ctx.t),
+    )
+    _start_transit(ctx, u)
+
+
+def _transit_target(ctx: _Step, u: UavState) -> int:
+    """The node a dispatched UAV flies to: the last one (extend) or the lost one (replace)."""
+    return u.chain_index - 1 if u.task is Task.EXTEND else u.chain_index
+
+
+def _start_transit(ctx: _Step, u: UavState) -> None:
+    cfg = ctx.cfg
+    last = _transit_target(ctx, u)
+    vias = tuple(ctx.node(j) for j in range(1, last + 1)) or (cfg.base_m,)
+    route = None
+    if cfg.safe:
+        lift = np.array([0.0, 0.0, PASS_ABOVE_FRACTION * cfg.uav.safe_distance])
+        points = [u.position_m]
+        for j in range(1, last + 1):
+            leg = ctx.legs[j - 1]
+            # hovering relays are passed above; a lost node's place is flown to exactly
+            end_lift = lift if (j < last or u.task is Task.EXTEND) else 0.0 * lift
+            points.extend(leg[1:-1])
+            points.append(leg[-1] + end_lift)
+        route = Route.through(points)
+    goal = route.end_m if route is not None else vias[-1]
+    ctx.uavs[u.uav_id] = replace(
+        u, leg=Leg.TRANSIT, goal_m=goal, route=route, route_s=0.0, vias=vias, via_index=0
+    )
+
+
+def _advance(ctx: _Step, u: UavState) -> None:
+    """One flying UAV: progress, watchdog, arrivals and the decisions they trigger."""
+    cfg = ctx.cfg
+    u = update_progress(cfg, u)
+    ctx.uavs[u.uav_id] = u
+    assert u.goal_m is not None
+    gap = float(np.linalg.norm(u.position_m - u.goal_m))
+    if u.leg is Leg.TRANSIT:
+        tol = (
+            cfg.deployment.waypoint_tolerance
+            if u.task is Task.REPLACE
+            else cfg.deployment.node_tolerance
+        )
+        if gap < tol:
+            _arrive_transit(ctx, u)
+            return
+    elif gap < cfg.deployment.waypoint_tolerance:
+        ctx.emit(EventKind.WAYPOINT, u.uav_id, point_m=_tup(u.goal_m), leg=u.leg.value)
+        if u.leg is Leg.DESTINATION:
+            _occupy(ctx, u, cfg.target_m, reached_destination=True)
+        else:
+            _decide_next(ctx, u, u.goal_m)
+        return
+    _watch(ctx, ctx.uavs[u.uav_id])
+
+
+def _arrive_transit(ctx: _Step, u: UavState) -> None:
+    if u.task is Task.REPLACE:
+        _occupy(ctx, u, ctx.node(u.chain_index))
+        return
+    u = ctx.set_phase(u, Phase.EXPLORE, explore_s=ctx.t)
+    _decide_next(ctx, u, ctx.node(u.chain_index - 1))
+
+
+def _decide_next(ctx: _Step, u: UavState, origin: FloatArray) -> None:
+    """At a reached point: go to the destination, settle here, or search the next point."""
+    cfg = ctx.cfg
+    R_C, R_S = cfg.uav.comm_range, cfg.uav.sense_range
+    previous = ctx.node(u.chain_index - 1)
+    u = replace(u, search_origin_m=origin)
+    ctx.uavs[u.uav_id] = u
+    to_target = float(np.linalg.norm(cfg.target_m - origin))
+    link_to_target = float(np.linalg.norm(cfg.target_m - previous))
+    if to_target <= R_S and link_to_target <= R_C:
+        _fly_to(ctx, u, cfg.target_m, Leg.DESTINATION)
+        ctx.uavs[u.uav_id] = replace(
+            ctx.uavs[u.uav_id], temporary_goals=(*u.temporary_goals, cfg.target_m)
+        )
+        return
+    link = float(np.linalg.norm(origin - previous))
+    if link >= R_C - cfg.deployment.explore_margin:
+        _occupy(ctx, u, origin)
+        return
+    budget = SEARCH_BUDGET_FACTOR * math.ceil(R_C / R_S)
+    if u.searches >= budget:
+        ctx.emit(EventKind.SEARCH_LIMIT, u.uav_id, searches=u.searches, link_m=link)
+        _settle_or_fail(ctx, u, origin, link, f"UAV {u.uav_id} explored {budget} points")
+        return
+    best = _search(ctx, u, origin, previous)
+    if best is None:
+        _settle_or_fail(ctx, u, origin, link, f"no feasible point from {_fmt(origin)}")
+        return
+    u = ctx.uavs[u.uav_id]
+    ctx.uavs[u.uav_id] = replace(u, temporary_goals=(*u.temporary_goals, best))
+    _fly_to(ctx, ctx.uavs[u.uav_id], best, Leg.EXPLORE)
+
+
+def _settle_or_fail(ctx: _Step, u: UavState, origin: FloatArray, link: float, why: str) -> None:
+    """A UAV that cannot go on holds where it is if that extends the chain at all."""
+    if link > ctx.cfg.deployment.waypoint_tolerance:
+        _occupy(ctx, u, origin)
+    else:
+        ctx.fail(f"{why}; the chain cannot be extended beyond node {u.chain_index - 1}", u.uav_id)
+
+
+def _search(ctx: _Step, u: UavState, origin: FloatArray, previous: FloatArray) -> FloatArray | None:
+    from planner.fitness import SearchProblem  # noqa: PLC0415  (numba loads lazily)
+
+    cfg = ctx.cfg
+    k = u.searches + 1
+    ctx.uavs[u.uav_id] = replace(u, searches=k)
+    # "safe" widens what the search sees: a candidate lies up to R_S away, so an obstacle
+    # whose margin (and F1 offset) reaches any candidate must be seen (SUMMARY.md item 7)
+    reach = cfg.uav.sense_range
+    if cfg.safe:
+        reach += cfg.uav.size + cfg.uav.safe_distance + cfg.pso.obstacle_offset
+    seen = cfg.obstacles.visible_from(origin[:2], reach)
+    problem = SearchProblem(origin, previous, cfg.target_m, seen, cfg.terrain, cfg.uav, cfg.pso)
+    rng = np.random.default_rng([cfg.seed, u.uav_id, k])
+    try:
+        result = cfg.search(problem, rng)
+    except InfeasiblePlanError as exc:
+        ctx.emit(
+            EventKind.SEARCH_INFEASIBLE, u.uav_id, search=k, origin_m=_tup(origin), why=str(exc)
+        )
+        return None
+    best = np.asarray(result.best_m, dtype=np.float64)
+    if not (np.all(np.isfinite(best)) and math.isfinite(float(result.best_cost))):
+        ctx.emit(
+            EventKind.SEARCH_INFEASIBLE,
+            u.uav_id,
+            search=k,
+            origin_m=_tup(origin),
+            why="no finite cost",
+        )
+        return None
+    ctx.emit(
+        EventKind.SEARCH,
+        u.uav_id,
+        search=k,
+        origin_m=_tup(origin),
+        best_m=_tup(best),
+        best_cost=float(result.best_cost),
+        reinitialisations=int(result.reinitialisations),
+        convergence=tuple(float(c) for c in result.convergence),
+    )
+    return frozen_point(best, "best_m")
+
+
+def _fly_to(ctx: _Step, u: UavState, goal: FloatArray, leg: Leg) -> None:
+    cfg = ctx.cfg
+    route = None
+    if cfg.safe:
+        path = plan_clear_path(u.position_m, goal, cfg.obstacles.centers_m, cfg.plan_radii_m)
+        route = Route.through(path if path is not None else np.stack([u.position_m, goal]))
+    ctx.uavs[u.uav_id] = replace(
+        u,
+        leg=leg,
+        goal_m=goal,
+        route=route,
+        route_s=0.0,
+        vias=(goal,),
+        via_index=0,
+        watchdog=Watchdog(since_s=ctx.t),
+    )
+
+
+def _occupy(
+    ctx: _Step, u: UavState, node: FloatArray, *, reached_destination: bool = False
+) -> None:
+    cfg = ctx.cfg
+    node = frozen_point(node, "node")
+    index = u.chain_index
+    if u.task is Task.EXTEND:
+        previous = ctx.node(index - 1)
+        path = None
+        if cfg.safe:
+            path = plan_clear_path(previous, node, cfg.obstacles.centers_m, cfg.plan_radii_m)
+        leg = path if path is not None else np.stack([previous, node])
+        leg.setflags(write=False)
+        ctx.nodes.append(node)
+        ctx.owner.append(u.uav_id)
+        ctx.legs.append(leg)
+    else:
+        ctx.owner[index - 1] = u.uav_id
+    ctx.set_phase(
+        u,
+        Phase.OCCUPIED,
+        leg=Leg.HOLD,
+        goal_m=node,
+        node_m=node,
+        route=None,
+        occupied_s=ctx.t,
+        reached_destination=reached_destination or u.reached_destination,
+    )
+    previous_m = ctx.node(index - 1)
+    ctx.emit(
+        EventKind.NODE_OCCUPIED,
+        u.uav_id,
+        chain_index=index,
+        node_m=_tup(node),
+        link_m=float(np.linalg.norm(node - previous_m)),
+        destination=bool(reached_destination),
+    )
+    chain_done = bool(ctx.nodes) and np.array_equal(ctx.nodes[-1], cfg.target_m)
+    if chain_done and all(o is not None for o in ctx.owner) and ctx.status is Status.RUNNING:
+        ctx.status = Status.COMPLETE
+        if ctx.complete_s is None:
+            ctx.complete_s = ctx.t
+        ctx.emit(EventKind.MISSION_COMPLETE, u.uav_id, nodes=len(ctx.nodes))
+
+
+def _watch(ctx: _Step, u: UavState) -> None:
+    """No-progress watchdog: a trap becomes an event and a recovery, never an endless orbit."""
+    left = remaining_m(u)
+    w = u.watchdog
+    if left < w.best_m - WATCHDOG_PROGRESS_M:
+        ctx.uavs[u.uav_id] = replace(u, watchdog=Watchdog(left, ctx.t, w.trips))
+        return
+    if ctx.t - w.since_s <= WATCHDOG_WINDOW_S:
+        return
+    trips = w.trips + 1
+    ctx.emit(
+        EventKind.WATCHDOG,
+        u.uav_id,
+        leg=u.leg.value,
+        trips=trips,
+        position_m=_tup(u.position_m),
+        remaining_m=left,
+    )
+    u = replace(u, watchdog=Watchdog(left, ctx.t, trips), watchdog_trips=u.watchdog_trips + 1)
+    ctx.uavs[u.uav_id] = u
+    if trips <= MAX_TRIPS_PER_LEG:
+        _recover(ctx, u)
+        return
+    here = frozen_point(u.position_m)
+    if u.leg is Leg.EXPLORE and u.abandoned == 0:
+        # give the point up once: search again from where the UAV is (a clear position)
+        u = replace(u, abandoned=1, watchdog=Watchdog(since_s=ctx.t))
+        ctx.uavs[u.uav_id] = u
+        _decide_next(ctx, u, here)
+        return
+    why = f"UAV {u.uav_id} is trapped on its {u.leg.value} leg near {_fmt(here)}"
+    if u.leg is Leg.TRANSIT:
+        ctx.fail(why, u.uav_id)
+        return
+    link = float(np.linalg.norm(here - ctx.node(u.chain_index - 1)))
+    if link <= ctx.cfg.uav.comm_range:
+        _settle_or_fail(ctx, u, here, link, why)
+    else:
+        ctx.fail(why, u.uav_id)
+
+
+def _recover(ctx: _Step, u: UavState) -> None:
+    """Re-plan the rest of the leg from where the UAV is, with a wider berth each time."""
+    cfg = ctx.cfg
+    assert u.goal_m is not None
+    extra = (u.watchdog.trips - 1) * cfg.uav.safe_distance * PLAN_GAP_FRACTION
+    path = plan_clear_path(
+        u.position_m, u.goal_m, cfg.obstacles.centers_m, cfg.plan_radii_m + extra
+    )
+    if path is None:
+        path = plan_clear_path(u.position_m, u.goal_m, cfg.obstacles.centers_m, cfg.plan_radii_m)
+    if path is None:
+        path = np.stack([u.position_m, u.goal_m])
+    ctx.uavs[u.uav_id] = replace(
+        u, route=Route.through(path), route_s=0.0, vias=(u.goal_m,), via_index=0
+    )
+
+
+def _tup(point: FloatArray) -> tuple[float, float, float]:
+    return (float(point[0]), float(point[1]), float(point[2]))
+
+
+def _fmt(point: FloatArray) -> str:
+    return f"({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f})"

@@ -1,0 +1,118 @@
+"""How a UAV flies the leg the state machine gave it: progress along it and the command.
+
+Paper controller: the goal is the next node (passed within ``node_tolerance``) or the
+point being explored, and the command is the behaviour sum of :mod:`planner.behaviours`.
+Safe controller (and any UAV recovering from a watchdog trip): the goal is a pursuit point
+``b_m2g`` ahead on the leg's planned route -- so move-to-goal stays at full strength until
+the end of the route, where it slows down as the paper's f_m2g does -- and the behaviour
+sum goes through the clearance filter of :mod:`planner.safety`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner.behaviours import clamp_speed, move_to_goal, paper_velocity
+from planner.deployment_types import (
+    Command,
+    DeploymentConfig,
+    DeploymentState,
+    FloatArray,
+    Phase,
+    UavState,
+)
+
+_ZERO = np.zeros(3)
+_ZERO.setflags(write=False)
+_EMPTY_OTHERS = np.zeros((0, 3))
+
+
+def lookahead_m(cfg: DeploymentConfig) -> float:
+    return cfg.behavior.b_m2g
+
+
+def update_progress(cfg: DeploymentConfig, u: UavState) -> UavState:
+    """Move the UAV's progress marker along its route, or on to the next node to pass."""
+    if u.route is not None:
+        window = 2.0 * lookahead_m(cfg)
+        s = u.route.advance(u.position_m, u.route_s, window)
+        if s != u.route_s:
+            return _with(u, route_s=s)
+        return u
+    k = u.via_index
+    if k < len(u.vias) - 1:
+        d = u.vias[k] - u.position_m
+        if math.sqrt(float(d @ d)) < cfg.deployment.node_tolerance:
+            return _with(u, via_index=k + 1)
+    return u
+
+
+def _with(u: UavState, **changes: object) -> UavState:
+    from dataclasses import replace  # noqa: PLC0415
+
+    return replace(u, **changes)  # type: ignore[arg-type]
+
+
+def steering_point(cfg: DeploymentConfig, u: UavState) -> FloatArray:
+    """The point the UAV steers to now."""
+    if u.route is not None:
+        return u.route.point_at(u.route_s + lookahead_m(cfg))
+    if u.vias:
+        return u.vias[u.via_index]
+    assert u.goal_m is not None
+    return u.goal_m
+
+
+def remaining_m(u: UavState) -> float:
+    """Distance still to fly on the leg (the watchdog's progress measure)."""
+    if u.route is not None:
+        return u.route.remaining_m(u.position_m, u.route_s)
+    if not u.vias:
+        return 0.0
+    k = u.via_index
+    d = u.vias[k] - u.position_m
+    left = math.sqrt(float(d @ d))
+    for a, b in zip(u.vias[k:-1], u.vias[k + 1 :], strict=False):
+        left += float(np.linalg.norm(b - a))
+    return left
+
+
+def commands_for(state: DeploymentState) -> tuple[Command, ...]:
+    """One command per vehicle that is not lost."""
+    cfg = state.config
+    airborne = [u for u in state.uavs if u.phase in (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)]
+    positions = np.array([u.position_m for u in airborne]) if airborne else _EMPTY_OTHERS
+    commands: list[Command] = []
+    for u in state.uavs:
+        if u.phase is Phase.LOST:
+            continue
+        if not u.flying:
+            station = u.goal_m if u.goal_m is not None else u.position_m
+            v = clamp_speed(move_to_goal(u.position_m, station, cfg.behavior), cfg.uav.max_speed)
+            commands.append(Command(u.uav_id, v, station, True))
+            continue
+        others = positions[[o.uav_id != u.uav_id for o in airborne]] if airborne else positions
+        commands.append(Command(u.uav_id, fly(cfg, u, others), steering_point(cfg, u), False))
+    return tuple(commands)
+
+
+def fly(cfg: DeploymentConfig, u: UavState, others_m: FloatArray) -> FloatArray:
+    """The velocity command of a flying UAV (clamped; filtered with the safe controller)."""
+    goal = steering_point(cfg, u)
+    obstacles = cfg.obstacles
+    v = paper_velocity(
+        u.position_m,
+        u.heading_rad,
+        goal,
+        centers_m=obstacles.centers_m,
+        radii_m=obstacles.radii_m,
+        others_m=others_m,
+        size_m=cfg.uav.size,
+        max_speed_mps=cfg.uav.max_speed,
+        params=cfg.behavior,
+    )
+    if cfg.safe:
+        v = cfg.clearance.apply(v, u.position_m, obstacles.centers_m, cfg.walls_m, others_m)
+    return clamp_speed(v, cfg.uav.max_speed)
