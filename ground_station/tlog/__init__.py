@@ -3,6 +3,7 @@
 from ground_station.tlog.dialect import Dialect, load_dialect
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.reader import TlogChunk, TlogReader, TlogRecord, TlogStats, read_tlog
+from ground_station.tlog.writer import TlogWriter, wall_clock_us
 
 __all__ = [
     "Dialect",
@@ -11,6 +12,8 @@ __all__ = [
     "TlogReader",
     "TlogRecord",
     "TlogStats",
+    "TlogWriter",
     "load_dialect",
     "read_tlog",
+    "wall_clock_us",
 ]

@@ -143,7 +143,8 @@ def _frame(
 
 @njit(cache=True, nogil=True)
 def _plausible(ts: int, last_ts: int) -> bool:  # pragma: no cover
-    return last_ts < 0 or abs(ts - last_ts) <= _TS_WINDOW_US
+    d = ts - last_ts  # may wrap on garbage; a range test stays correct where abs() would not
+    return last_ts < 0 or -_TS_WINDOW_US <= d <= _TS_WINDOW_US
 
 
 @njit(cache=True, nogil=True)

@@ -94,8 +94,9 @@ def tlog_path(request: pytest.FixtureRequest) -> Path:
     return path
 
 
+@pytest.fixture
 def skyrelay_env() -> dict[str, str]:
-    """Environment for running ``python -m ground_station.cli`` from the repository."""
+    """Environment for child processes that import the repository's packages."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO_ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return env
