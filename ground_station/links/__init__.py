@@ -1,0 +1,72 @@
+"""Vehicle links: the VehicleLink protocol and its pymavlink implementation over asyncio UDP.
+
+Typical use (one endpoint, any number of vehicles)::
+
+    async with MavlinkConnection("udpin://0.0.0.0:14540") as conn:
+        for sysid in await conn.wait_vehicles(count=3, timeout_s=10):
+            ...
+        async with conn.link(1) as link:
+            await link.start_offboard_control(takeoff_alt_m=30)
+            await link.goto_global(lat, lon, 30, frame=AltitudeFrame.RELATIVE_HOME)
+"""
+
+from ground_station.links.config import LinkConfig
+from ground_station.links.connect import open_link
+from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
+from ground_station.links.errors import (
+    CommandRejectedError,
+    EndpointError,
+    LinkError,
+    LinkTimeoutError,
+    MissionRejectedError,
+    ParamRejectedError,
+)
+from ground_station.links.flavours import Flavour
+from ground_station.links.protocol import LinkConnection, VehicleLink
+from ground_station.links.pymavlink_link import PymavlinkLink
+from ground_station.links.transport import MavlinkConnection, PacketDirection, PacketSink
+from ground_station.links.types import (
+    AltitudeFrame,
+    Battery,
+    GlobalPosition,
+    GpsInfo,
+    HomePosition,
+    LandedState,
+    LinkStats,
+    MissionItem,
+    MissionType,
+    SensorHealth,
+    Telemetry,
+)
+
+__all__ = [
+    "AltitudeFrame",
+    "Battery",
+    "CommandRejectedError",
+    "Endpoint",
+    "EndpointError",
+    "EndpointMode",
+    "Flavour",
+    "GlobalPosition",
+    "GpsInfo",
+    "HomePosition",
+    "LandedState",
+    "LinkConfig",
+    "LinkConnection",
+    "LinkError",
+    "LinkStats",
+    "LinkTimeoutError",
+    "MavlinkConnection",
+    "MissionItem",
+    "MissionRejectedError",
+    "MissionType",
+    "PacketDirection",
+    "PacketSink",
+    "ParamRejectedError",
+    "PymavlinkLink",
+    "SensorHealth",
+    "Telemetry",
+    "VehicleLink",
+    "open_link",
+    "parse_endpoint",
+]

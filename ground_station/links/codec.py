@@ -1,0 +1,194 @@
+"""pymavlink's generated dialect classes used directly as a MAVLink 2 codec (no mavutil).
+
+``MavlinkCodec`` turns whole UDP datagrams into messages and messages into bytes. It
+keeps no socket and no clock, so it is pure enough to test byte for byte. Every datagram
+is parsed on its own: a truncated packet at the end of one datagram never glues onto the
+start of the next (UDP keeps packet boundaries, a stream parser would not).
+
+``SequenceTracker`` reads the 8-bit sequence numbers of one sender (system, component):
+gaps count as lost packets, an exact repeat is a duplicate, a number from behind is a late
+(reordered) packet. Duplicates and late packets are dropped by the caller so that a
+radio that repeats or reorders frames never moves state backwards.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+from typing import Any, TypeAlias
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # type: ignore[import-untyped]
+
+__all__ = [
+    "MAVLinkMessage",
+    "MavlinkCodec",
+    "SeqVerdict",
+    "SequenceTracker",
+    "enum_name",
+    "mavlink",
+    "message_id",
+    "patch_payload",
+    "raw_payload",
+]
+
+# pymavlink ships no py.typed, so its classes are Any to a type checker; the alias names intent.
+MAVLinkMessage: TypeAlias = Any
+
+_V2_HEADER_LEN = 10
+_V1_HEADER_LEN = 6
+
+
+def enum_name(enum: str, value: int) -> str:
+    """MAVLink enum value -> its name without the enum prefix (``MAV_RESULT`` 2 -> ``DENIED``)."""
+    entry = mavlink.enums.get(enum, {}).get(value)
+    if entry is None:
+        return f"{enum}({value})"
+    name: str = entry.name
+    for prefix in (f"{enum}_", "MAV_MISSION_", "MAV_"):
+        if name.startswith(prefix):
+            return name[len(prefix) :]
+    return name
+
+
+def message_id(message: str | int) -> int:
+    """A message name (``"HOME_POSITION"``) or id -> its id; ``ValueError`` if unknown."""
+    if isinstance(message, int):
+        if message not in mavlink.mavlink_map:
+            raise ValueError(f"unknown MAVLink message id {message}")
+        return message
+    msg_id = getattr(mavlink, f"MAVLINK_MSG_ID_{message.upper()}", None)
+    if not isinstance(msg_id, int):
+        raise ValueError(f"unknown MAVLink message name {message!r}")
+    return msg_id
+
+
+class MavlinkCodec:
+    """Datagram <-> messages for one endpoint; we send as ``src_system``/``src_component``."""
+
+    def __init__(self, src_system: int, src_component: int) -> None:
+        self._encoder = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self._decoder = mavlink.MAVLink(None)
+        self._decoder.robust_parsing = True
+        # MAVLink sequence numbers are per link; every destination address is a link of its own.
+        self._seq_by_dest: dict[object, int] = {}
+        self.bad_packets = 0
+
+    @property
+    def src_system(self) -> int:
+        return int(self._encoder.srcSystem)
+
+    @property
+    def src_component(self) -> int:
+        return int(self._encoder.srcComponent)
+
+    def encode(self, message: MAVLinkMessage, dest: object = None) -> bytes:
+        """Pack as MAVLink 2 with the next sequence number towards ``dest``."""
+        seq = self._seq_by_dest.get(dest, 0)
+        self._encoder.seq = seq
+        data = bytes(message.pack(self._encoder))
+        self._seq_by_dest[dest] = (seq + 1) % 256
+        return data
+
+    def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
+        """Every valid MAVLink 1/2 packet in one datagram; bad bytes are counted and skipped."""
+        parser = self._decoder
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink.HEADER_LEN_V1 + 2
+        parser.have_prefix_error = False
+        out: list[MAVLinkMessage] = []
+        try:
+            got = parser.parse_buffer(datagram)
+        except (mavlink.MAVError, struct.error, IndexError, ValueError, TypeError):
+            # robust_parsing turns most faults into bad_data; anything left is one bad packet.
+            self.bad_packets += 1
+            return out
+        for msg in got or ():
+            if isinstance(msg, mavlink.MAVLink_bad_data):
+                self.bad_packets += 1
+            else:
+                out.append(msg)
+        return out
+
+
+def raw_payload(message: MAVLinkMessage) -> bytes:
+    """The payload bytes as received, zero-padded back to the message's full length.
+
+    Needed where pymavlink's float conversion would alter bits (PX4 packs integer
+    parameters bytewise into PARAM_VALUE's float, and a signalling-NaN pattern would be
+    quieted on the way through a Python float).
+    """
+    buf = bytes(message.get_msgbuf())
+    header = _V2_HEADER_LEN if buf[0] == mavlink.PROTOCOL_MARKER_V2 else _V1_HEADER_LEN
+    length = buf[1]
+    payload = buf[header : header + length]
+    size = type(message).unpacker.size
+    return payload + bytes(max(0, size - len(payload)))
+
+
+def patch_payload(packet: bytes, offset: int, data: bytes) -> bytes:
+    """Overwrite payload bytes of a packed MAVLink 2 packet and fix its CRC.
+
+    For fields whose exact bits matter (bytewise-encoded integer parameters); the patched
+    bytes must lie within the packet's (possibly truncated) payload.
+    """
+    if packet[0] != mavlink.PROTOCOL_MARKER_V2:
+        raise ValueError("patch_payload works on MAVLink 2 packets only")
+    length = packet[1]
+    if offset + len(data) > length:
+        raise ValueError("patch lies outside the packet's payload")
+    msg_id = packet[7] | (packet[8] << 8) | (packet[9] << 16)
+    start = _V2_HEADER_LEN + offset
+    body = bytearray(packet[: _V2_HEADER_LEN + length])
+    body[start : start + len(data)] = data
+    crc = mavlink.x25crc(bytes(body[1:]))
+    crc.accumulate(bytes([mavlink.mavlink_map[msg_id].crc_extra]))
+    return bytes(body) + struct.pack("<H", crc.crc)
+
+
+@dataclass(frozen=True, slots=True)
+class SeqVerdict:
+    accept: bool
+    lost: int = 0
+    duplicate: bool = False
+    late: bool = False
+
+
+class SequenceTracker:
+    """Loss, duplicates and reordering of one sender's packets, from 8-bit sequence numbers.
+
+    A jump forward of 1..127 is accepted (the gap counts as lost); 0 with the same bytes is
+    a duplicate; 128..255 is read as "from behind" and dropped, unless it keeps happening
+    (a rebooted sender restarts at 0, a long outage wraps past half the space): after
+    ``resync_after`` such packets in a row the tracker follows the new numbering.
+    """
+
+    __slots__ = ("_last_crc", "_last_seq", "_late_streak", "resync_after")
+
+    def __init__(self, resync_after: int = 4) -> None:
+        self._last_seq: int | None = None
+        self._last_crc = -1
+        self._late_streak = 0
+        self.resync_after = resync_after
+
+    def check(self, seq: int, crc: int) -> SeqVerdict:
+        last = self._last_seq
+        if last is None:
+            return self._accept(seq, crc, 0)
+        delta = (seq - last) & 0xFF
+        if delta == 0:
+            if crc == self._last_crc:
+                return SeqVerdict(accept=False, duplicate=True)
+            return self._accept(seq, crc, 0)  # a sender that does not count: not a repeat
+        if delta < 128:
+            return self._accept(seq, crc, delta - 1)
+        self._late_streak += 1
+        if self._late_streak >= self.resync_after:
+            return self._accept(seq, crc, 0)
+        return SeqVerdict(accept=False, late=True)
+
+    def _accept(self, seq: int, crc: int, lost: int) -> SeqVerdict:
+        self._last_seq = seq
+        self._last_crc = crc
+        self._late_streak = 0
+        return SeqVerdict(accept=True, lost=lost)

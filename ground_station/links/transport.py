@@ -1,0 +1,360 @@
+"""One asyncio UDP socket carrying MAVLink for any number of system ids.
+
+``MavlinkConnection`` parses every datagram (``MavlinkCodec``), drops repeats and late
+packets per sender (``SequenceTracker``), and routes each message by source system id to
+a ``SystemChannel``: the channel's ``TelemetryTracker`` and whatever ``Subscription``s the
+links have armed. For ``udpin`` endpoints, packets to a system go to the address it was
+last heard from (a MAVProxy or radio multiplexer may carry many); for ``udpout`` they go
+to the configured host. Our GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every
+address we know (for udpout at once, so that the far end learns ours).
+
+Every packet in and out is handed to ``packet_sink(direction, unix_time_s, raw)`` if one
+is given (a tlog writer). It runs on the event loop, so it must not block; an exception
+in it is logged once and never breaks the link.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import socket
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from enum import StrEnum
+from typing import Any
+
+from ground_station.links import messages
+from ground_station.links.codec import MavlinkCodec, SequenceTracker, patch_payload
+from ground_station.links.config import LinkConfig
+from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
+from ground_station.links.errors import EndpointError, LinkTimeoutError
+from ground_station.links.tracker import TelemetryTracker
+from ground_station.links.types import LinkStats, Telemetry
+
+Message = Any  # pymavlink MAVLink_message
+Address = tuple[str, int]
+
+
+class PacketDirection(StrEnum):
+    IN = "in"
+    OUT = "out"
+
+
+PacketSink = Callable[[PacketDirection, float, bytes], None]
+
+
+def _header(raw: bytes | bytearray) -> tuple[int, int, int]:
+    """(seq, sysid, compid) straight from the packet bytes (works for unknown ids too)."""
+    if raw[0] == 0xFD:
+        return raw[4], raw[5], raw[6]
+    return raw[2], raw[3], raw[4]
+
+
+class Subscription:
+    """Messages of some types from one system that pass ``predicate``, queued for a waiter.
+
+    Armed (registered) before the request is sent, so that an answer arriving at once is
+    never missed (STYLE seam 5, "expect before send").
+    """
+
+    def __init__(
+        self, types: frozenset[str], predicate: Callable[[Message], bool], maxsize: int = 256
+    ) -> None:
+        self.types = types
+        self.predicate = predicate
+        self._queue: deque[Message] = deque(maxlen=maxsize)
+        self._wakeup = asyncio.Event()
+
+    def offer(self, msg: Message) -> None:
+        if msg.get_type() in self.types and self.predicate(msg):
+            self._queue.append(msg)
+            self._wakeup.set()
+
+    async def get(self, deadline: float) -> Message | None:
+        """The next matching message, or None once the loop time passes ``deadline``."""
+        loop = asyncio.get_running_loop()
+        while not self._queue:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                return None
+            self._wakeup.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._wakeup.wait(), remaining)
+        return self._queue.popleft()
+
+
+class SystemChannel:
+    """Everything the endpoint knows about one system id."""
+
+    def __init__(self, sysid: int, clock: Callable[[], float]) -> None:
+        self.sysid = sysid
+        self.address: Address | None = None
+        self.tracker = TelemetryTracker(sysid, clock)
+        self._seq: dict[int, SequenceTracker] = {}
+        self.received = self.lost = self.duplicates = self.late = 0
+        self._subscriptions: list[Subscription] = []
+        self._changed = asyncio.Event()
+        self.heartbeat_seen = asyncio.Event()
+        self.became_vehicle = False
+
+    @property
+    def stats(self) -> LinkStats:
+        return LinkStats(self.received, self.lost, self.duplicates, self.late)
+
+    def snapshot(self) -> Telemetry:
+        return self.tracker.snapshot(self.stats)
+
+    def accept(self, compid: int, seq: int, crc: int) -> bool:
+        tracker = self._seq.get(compid)
+        if tracker is None:
+            tracker = self._seq[compid] = SequenceTracker()
+        verdict = tracker.check(seq, crc)
+        if verdict.accept:
+            self.received += 1
+            self.lost += verdict.lost
+        elif verdict.duplicate:
+            self.duplicates += 1
+        else:
+            self.late += 1
+        return verdict.accept
+
+    def dispatch(self, msg: Message) -> None:
+        for sub in tuple(self._subscriptions):
+            sub.offer(msg)
+        was_vehicle = self.tracker.is_vehicle
+        if self.tracker.update(msg):
+            if msg.get_type() == "HEARTBEAT" and self.tracker.is_vehicle:
+                self.heartbeat_seen.set()
+                self.heartbeat_seen = asyncio.Event()
+            # Wake every telemetry() waiter; each takes the latest snapshot (conflation).
+            self._changed.set()
+            self._changed = asyncio.Event()
+        self.became_vehicle = not was_vehicle and self.tracker.is_vehicle
+
+    async def changed(self) -> None:
+        await self._changed.wait()
+
+    @contextlib.contextmanager
+    def subscribe(
+        self, types: set[str] | frozenset[str], predicate: Callable[[Message], bool]
+    ) -> Iterator[Subscription]:
+        sub = Subscription(frozenset(types), predicate)
+        self._subscriptions.append(sub)
+        try:
+            yield sub
+        finally:
+            self._subscriptions.remove(sub)
+
+
+class _Protocol(asyncio.DatagramProtocol):
+    def __init__(self, owner: MavlinkConnection) -> None:
+        self._owner = owner
+
+    def datagram_received(self, data: bytes, addr: Address) -> None:
+        self._owner._on_datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:
+        # ICMP "port unreachable" while the far end is not up yet: normal, keep going.
+        self._owner.logger.debug("%s: socket error %s", self._owner.endpoint, exc)
+
+
+class MavlinkConnection:
+    """An open MAVLink UDP endpoint: ``async with MavlinkConnection("udpin://0.0.0.0:14540")``."""
+
+    def __init__(
+        self,
+        endpoint: Endpoint | str,
+        *,
+        config: LinkConfig | None = None,
+        packet_sink: PacketSink | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        wall_clock: Callable[[], float] = time.time,
+        logger: logging.Logger | None = None,
+    ) -> None:
+        self.endpoint = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
+        self.config = config or LinkConfig()
+        self.logger = logger or logging.getLogger(__name__)
+        self._sink = packet_sink
+        self._sink_failed = False
+        self._clock = clock
+        self._wall_clock = wall_clock
+        self.codec = MavlinkCodec(self.config.gcs_sysid, self.config.gcs_compid)
+        self._channels: dict[int, SystemChannel] = {}
+        self._transport: asyncio.DatagramTransport | None = None
+        self._remote: Address | None = None
+        self._tasks: list[asyncio.Task[None]] = []
+        self._vehicle_found = asyncio.Event()
+        self._links: dict[int, Any] = {}
+        self._start_s = clock()
+        self.datagrams_in = self.packets_out = self.own_echoes = 0
+
+    # --- lifetime ---------------------------------------------------------------------------
+    async def __aenter__(self) -> MavlinkConnection:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.close()
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        ep = self.endpoint
+        try:
+            if ep.mode is EndpointMode.UDPIN:
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _Protocol(self), local_addr=(ep.host, ep.port), family=socket.AF_INET
+                )
+            else:
+                infos = await loop.getaddrinfo(ep.host, ep.port, type=socket.SOCK_DGRAM)
+                ipv4 = [i for i in infos if i[0] == socket.AF_INET]
+                if not ipv4:
+                    raise OSError(f"no IPv4 address for {ep.host}")
+                self._remote = (str(ipv4[0][4][0]), int(ipv4[0][4][1]))
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: _Protocol(self), local_addr=("0.0.0.0", 0), family=socket.AF_INET
+                )
+        except OSError as exc:
+            raise EndpointError(
+                f"cannot open MAVLink endpoint {ep}: {exc.strerror or exc}",
+                command="open",
+                result="OPEN_FAILED",
+            ) from exc
+        self._transport = transport
+        self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name=f"gcs-hb {ep}"))
+
+    async def close(self) -> None:
+        for link in list(self._links.values()):
+            await link.close()
+        for task in self._tasks:
+            task.cancel()
+        for task in self._tasks:
+            with contextlib.suppress(asyncio.CancelledError):
+                await task
+        self._tasks.clear()
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+    @property
+    def local_port(self) -> int:
+        if self._transport is None:
+            raise RuntimeError("connection is not open")
+        return int(self._transport.get_extra_info("sockname")[1])
+
+    # --- vehicles ---------------------------------------------------------------------------
+    def vehicles(self) -> list[int]:
+        """System ids from which an autopilot HEARTBEAT has been heard, ascending."""
+        return sorted(s for s, ch in self._channels.items() if ch.tracker.is_vehicle)
+
+    async def wait_vehicles(self, count: int = 1, timeout_s: float = 10.0) -> list[int]:
+        """Wait until ``count`` vehicles have sent a HEARTBEAT; LinkTimeoutError otherwise."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        while len(self.vehicles()) < count:
+            remaining = deadline - loop.time()
+            if remaining <= 0:
+                raise LinkTimeoutError(
+                    f"{self.endpoint}: heard {len(self.vehicles())} of {count} vehicles "
+                    f"({self.vehicles()}) within {timeout_s:g} s",
+                    command="wait_vehicles",
+                )
+            self._vehicle_found.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._vehicle_found.wait(), remaining)
+        return self.vehicles()
+
+    def channel(self, sysid: int) -> SystemChannel:
+        ch = self._channels.get(sysid)
+        if ch is None:
+            ch = self._channels[sysid] = SystemChannel(sysid, self._clock)
+        return ch
+
+    def link(self, sysid: int) -> Any:
+        """The ``PymavlinkLink`` of one system id on this endpoint (one object per sysid)."""
+        from ground_station.links.pymavlink_link import PymavlinkLink  # noqa: PLC0415 (cycle)
+
+        if not 1 <= sysid <= 255:
+            raise ValueError(f"sysid must be within 1..255, got {sysid}")
+        link = self._links.get(sysid)
+        if link is None:
+            link = self._links[sysid] = PymavlinkLink(self, sysid)
+        return link
+
+    def _forget_link(self, sysid: int) -> None:
+        self._links.pop(sysid, None)
+
+    # --- wire -------------------------------------------------------------------------------
+    def boot_ms(self) -> int:
+        return int((self._clock() - self._start_s) * 1000)
+
+    def send(
+        self, sysid: int | None, msg: Message, *, patch: tuple[int, bytes] | None = None
+    ) -> None:
+        """Send to one system (its address) or, with ``sysid=None``, to every known address."""
+        if self._transport is None:
+            raise RuntimeError(f"{self.endpoint} is not open")
+        for addr in self._destinations(sysid):
+            data = self.codec.encode(msg, addr)
+            if patch is not None:
+                data = patch_payload(data, *patch)
+            self._emit(PacketDirection.OUT, data)
+            self._transport.sendto(data, addr)
+            self.packets_out += 1
+
+    def _destinations(self, sysid: int | None) -> list[Address]:
+        if self._remote is not None:
+            return [self._remote]
+        if sysid is not None:
+            addr = self._channels[sysid].address if sysid in self._channels else None
+            return [addr] if addr is not None else []
+        return list({ch.address for ch in self._channels.values() if ch.address is not None})
+
+    def _emit(self, direction: PacketDirection, raw: bytes) -> None:
+        if self._sink is None:
+            return
+        try:
+            self._sink(direction, self._wall_clock(), raw)
+        except Exception:
+            if not self._sink_failed:
+                self.logger.exception("%s: packet sink failed (reported once)", self.endpoint)
+                self._sink_failed = True
+
+    def _on_datagram(self, data: bytes, addr: Address) -> None:
+        self.datagrams_in += 1
+        own = (self.config.gcs_sysid, self.config.gcs_compid)
+        for msg in self.codec.decode(data):
+            raw = msg.get_msgbuf()
+            self._emit(PacketDirection.IN, bytes(raw))
+            seq, sysid, compid = _header(raw)
+            if (sysid, compid) == own:
+                self.own_echoes += 1  # a multiplexer reflecting our packets back
+                continue
+            if sysid == 0:
+                continue
+            ch = self.channel(sysid)
+            crc = msg.get_crc()
+            if not ch.accept(compid, seq, crc if crc is not None else hash(bytes(raw))):
+                continue
+            ch.address = addr
+            ch.dispatch(msg)
+            if ch.became_vehicle:
+                self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
+                self._vehicle_found.set()
+
+    async def _heartbeat_loop(self) -> None:
+        period = self.config.heartbeat_period_s
+        msg = messages.gcs_heartbeat()
+        while True:
+            try:
+                self.send(None, msg)
+            except (OSError, RuntimeError) as exc:
+                self.logger.warning("%s: heartbeat not sent: %s", self.endpoint, exc)
+            await asyncio.sleep(period)
+
+    def telemetry_of(self, sysid: int) -> Telemetry:
+        return self.channel(sysid).snapshot()
+
+    def clock(self) -> float:
+        return self._clock()

@@ -1,0 +1,241 @@
+"""Codec, sequence tracking and message builders: bytes checked directly, no sockets."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from ground_station.links import AltitudeFrame, MissionItem, MissionType
+from ground_station.links import messages as m
+from ground_station.links.codec import (
+    MavlinkCodec,
+    SequenceTracker,
+    enum_name,
+    message_id,
+    patch_payload,
+    raw_payload,
+)
+
+
+def _peer(sysid: int = 1) -> mavlink.MAVLink:
+    return mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
+
+
+def test_encode_is_mavlink2_from_our_ids_with_sequence_per_destination() -> None:
+    codec = MavlinkCodec(255, 190)
+    a1 = codec.encode(m.gcs_heartbeat(), ("a", 1))
+    a2 = codec.encode(m.gcs_heartbeat(), ("a", 1))
+    b1 = codec.encode(m.gcs_heartbeat(), ("b", 1))
+    assert a1[0] == 0xFD  # MAVLink 2 magic
+    assert (a1[4], a2[4], b1[4]) == (0, 1, 0)  # seq counts per link
+    assert (a1[5], a1[6]) == (255, 190)
+    msg = MavlinkCodec(1, 1).decode(a1)[0]
+    assert msg.get_type() == "HEARTBEAT"
+    assert (msg.type, msg.autopilot) == (6, 8)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+
+
+def test_decode_finds_every_packet_in_a_datagram_and_skips_garbage() -> None:
+    peer = _peer(7)
+    hb = peer.heartbeat_encode(2, 12, 0, 0, 3).pack(peer)
+    gp = peer.global_position_int_encode(1, 1, 2, 3, 4, 5, 6, 7, 8).pack(peer)
+    corrupt = bytearray(peer.sys_status_encode(*[0] * 13).pack(peer))
+    corrupt[-1] ^= 0xFF  # bad CRC
+    codec = MavlinkCodec(255, 190)
+    out = codec.decode(b"\x00junk" + hb + bytes(corrupt) + gp)
+    assert [x.get_type() for x in out] == ["HEARTBEAT", "GLOBAL_POSITION_INT"]
+    assert codec.bad_packets >= 2
+    assert out[1].get_srcSystem() == 7
+
+
+def test_a_truncated_packet_does_not_glue_onto_the_next_datagram() -> None:
+    peer = _peer()
+    hb = peer.heartbeat_encode(2, 12, 0, 0, 3).pack(peer)
+    codec = MavlinkCodec(255, 190)
+    assert codec.decode(hb[:10]) == []
+    # If the half packet were kept, this whole one would be swallowed into it.
+    assert [x.get_type() for x in codec.decode(hb)] == ["HEARTBEAT"]
+
+
+def test_decode_survives_random_bytes() -> None:
+    codec = MavlinkCodec(255, 190)
+
+    @given(st.binary(max_size=600))
+    def check(data: bytes) -> None:
+        for msg in codec.decode(data):
+            assert msg.get_msgbuf()
+
+    check()
+
+
+def test_mavlink1_packets_are_read_too() -> None:
+    peer = _peer(3)
+    hb = peer.heartbeat_encode(2, 3, 0, 0, 3).pack(peer, force_mavlink1=True)
+    assert hb[0] == 0xFE
+    assert MavlinkCodec(255, 190).decode(hb)[0].get_srcSystem() == 3
+
+
+@given(value=st.integers(-(2**31), 2**31 - 1))
+def test_patch_payload_writes_exact_bits_and_a_valid_crc(value: int) -> None:
+    raw = struct.pack("<i", value)
+    msg = m.param_set(1, 1, "MAV_SYS_ID", raw, 6)
+    packet = patch_payload(MavlinkCodec(255, 190).encode(msg), m.PARAM_SET_VALUE_OFFSET, raw)
+    decoded = MavlinkCodec(1, 1).decode(packet)
+    assert len(decoded) == 1  # the CRC is right, or the decoder would have dropped it
+    assert raw_payload(decoded[0])[:4] == raw
+
+
+def test_signalling_nan_bit_patterns_survive_the_wire() -> None:
+    # 0x7F800001 is a float32 signalling NaN; through a Python float it would become 0x7FC00001.
+    raw = struct.pack("<I", 0x7F800001)
+    msg = m.param_set(1, 1, "X", raw, 6)
+    plain = MavlinkCodec(255, 190).encode(msg)
+    assert plain[10:14] != raw  # what pymavlink alone would send
+    patched = patch_payload(plain, 0, raw)
+    assert raw_payload(MavlinkCodec(1, 1).decode(patched)[0])[:4] == raw
+
+
+def test_enum_and_message_names() -> None:
+    assert enum_name("MAV_RESULT", 2) == "DENIED"
+    assert enum_name("MAV_RESULT", 1) == "TEMPORARILY_REJECTED"
+    assert enum_name("MAV_MISSION_RESULT", 4) == "NO_SPACE"
+    assert enum_name("MAV_RESULT", 250) == "MAV_RESULT(250)"
+    assert message_id("HOME_POSITION") == 242
+    assert message_id("home_position") == 242
+    assert message_id(33) == 33
+    with pytest.raises(ValueError, match="unknown MAVLink message name 'NOPE'"):
+        message_id("NOPE")
+    with pytest.raises(ValueError, match="unknown MAVLink message id"):
+        message_id(65000)
+
+
+# --- sequence tracking -----------------------------------------------------------------------
+
+
+def test_sequence_gaps_count_as_lost() -> None:
+    t = SequenceTracker()
+    assert t.check(10, 1).accept
+    v = t.check(13, 2)
+    assert (v.accept, v.lost) == (True, 2)
+    v = t.check(2, 3)  # (2 - 13) & 0xFF = 245: from behind, not 245 lost
+    assert not v.accept
+    assert v.late
+
+
+def test_wraparound_is_a_small_step() -> None:
+    t = SequenceTracker()
+    t.check(254, 1)
+    v = t.check(1, 2)
+    assert (v.accept, v.lost) == (True, 2)
+
+
+def test_exact_repeat_is_a_duplicate_but_a_non_counting_sender_is_not() -> None:
+    t = SequenceTracker()
+    t.check(5, 111)
+    assert t.check(5, 111).duplicate
+    assert t.check(5, 222).accept  # same number, other bytes: a sender that never counts
+
+
+def test_late_packets_are_dropped_until_the_sender_clearly_restarted() -> None:
+    t = SequenceTracker(resync_after=4)
+    for s in range(100, 110):
+        assert t.check(s, s).accept
+    assert not t.check(105, 0).accept  # reordered: from behind
+    assert t.check(110, 110).accept  # in order again
+    # A rebooted sender starts again at 0: after 4 in a row we follow it.
+    verdicts = [t.check(s, 1000 + s).accept for s in range(4)]
+    assert verdicts == [False, False, False, True]
+    assert t.check(4, 2000).accept
+
+
+@given(st.lists(st.integers(1, 5), min_size=1, max_size=300))
+def test_lost_count_equals_skipped_numbers(steps: list[int]) -> None:
+    t = SequenceTracker()
+    seq, lost, crc = 0, 0, 0
+    assert t.check(seq, crc).accept
+    for step in steps:
+        seq = (seq + step) & 0xFF
+        crc += 1
+        v = t.check(seq, crc)
+        assert v.accept
+        lost += v.lost
+    assert lost == sum(steps) - len(steps)
+
+
+# --- builders --------------------------------------------------------------------------------
+
+
+def test_position_target_type_mask_ignores_exactly_what_is_not_given() -> None:
+    pos_only = m.position_target_global(1, 1, 47.0, 8.0, 30.0, frame=AltitudeFrame.RELATIVE_HOME)
+    assert pos_only.type_mask == 0b1101_1111_1000  # 0xDF8: vel, accel, yaw, yaw rate ignored
+    assert pos_only.coordinate_frame == 6  # MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    assert (pos_only.lat_int, pos_only.lon_int, pos_only.alt) == (470000000, 80000000, 30.0)
+    with_vel_yaw = m.position_target_global(
+        1, 1, 47.0, 8.0, 500.0, frame=AltitudeFrame.AMSL, velocity_ned_mps=(1, 2, 0), yaw_deg=90
+    )
+    assert with_vel_yaw.coordinate_frame == 5  # MAV_FRAME_GLOBAL_INT (AMSL)
+    assert with_vel_yaw.type_mask == m.IGNORE_ACCEL | m.IGNORE_YAW_RATE
+    assert (with_vel_yaw.vx, with_vel_yaw.vy) == (1.0, 2.0)
+    assert with_vel_yaw.yaw == pytest.approx(math.pi / 2)
+
+
+def test_velocity_target_type_mask() -> None:
+    vel = m.velocity_target_ned(1, 1, (1.0, -2.0, 0.5))
+    assert vel.type_mask == m.IGNORE_POSITION | m.IGNORE_ACCEL | m.IGNORE_YAW | m.IGNORE_YAW_RATE
+    assert vel.type_mask == 3527
+    assert vel.coordinate_frame == 1  # MAV_FRAME_LOCAL_NED
+    spin = m.velocity_target_ned(1, 1, (0, 0, 0), yaw_rate_dps=10)
+    assert not spin.type_mask & m.IGNORE_YAW_RATE
+    assert spin.type_mask & m.IGNORE_YAW
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"lat_deg": 91.0}, "lat_deg"),
+        ({"lon_deg": math.nan}, "lon_deg"),
+        ({"alt_m": math.inf}, "alt_m"),
+        ({"velocity_ned_mps": (1.0, math.nan, 0.0)}, "velocity_ned_mps"),
+        ({"yaw_deg": math.nan}, "yaw_deg"),
+    ],
+)
+def test_bad_setpoints_are_refused_before_sending(kwargs: dict[str, object], match: str) -> None:
+    args: dict[str, object] = {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 10.0}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        m.position_target_global(1, 1, frame=AltitudeFrame.AMSL, **args)  # type: ignore[arg-type]
+
+
+def test_command_long_carries_confirmation_and_pads_params() -> None:
+    c = m.command_long(3, 1, 400, (1.0,), confirmation=2)
+    assert (c.target_system, c.command, c.confirmation, c.param1, c.param7) == (3, 400, 2, 1, 0)
+    with pytest.raises(ValueError, match="at most 7"):
+        m.command_long(3, 1, 400, (0.0,) * 8)
+
+
+def test_mission_items_use_plain_global_frames() -> None:
+    wp = MissionItem.waypoint(47.1, 8.2, 40.0, frame=AltitudeFrame.RELATIVE_HOME)
+    item = m.mission_item_int(2, 1, 3, wp, MissionType.MISSION)
+    assert (item.seq, item.frame, item.command, item.x, item.y, item.z) == (
+        3, 3, 16, 471000000, 82000000, 40.0,
+    )  # fmt: skip
+    fence = MissionItem.fence_circle(47.1, 8.2, 150.0)
+    item = m.mission_item_int(2, 1, 0, fence, MissionType.FENCE)
+    assert (item.command, item.param1, item.mission_type) == (5003, 150.0, 1)
+    poly = MissionItem.fence_polygon([(47.0, 8.0), (47.1, 8.0), (47.1, 8.1)])
+    assert [p.param1 for p in poly] == [3.0, 3.0, 3.0]
+    with pytest.raises(ValueError, match="at least 3 vertices"):
+        MissionItem.fence_polygon([(47.0, 8.0)])
+    with pytest.raises(ValueError, match="radius_m"):
+        MissionItem.fence_circle(47.0, 8.0, 0)
+
+
+def test_param_names_are_checked() -> None:
+    assert m.param_id("SYSID_THISMAV") == b"SYSID_THISMAV"
+    for bad in ("", "X" * 17, "ÄNDERUNG"):
+        with pytest.raises(ValueError, match=r"1\.\.16 ASCII"):
+            m.param_id(bad)
