@@ -60,6 +60,7 @@ from planner.deployment_types import (
 from planner.errors import InfeasiblePlanError
 from planner.flight import commands_for, remaining_m, update_progress
 from planner.safety import ClearanceFilter
+from planner.terrain import Terrain
 
 # The "safe" controller's distances, as fractions of the safe distance S (10 m in the
 # paper): the filter keeps 0.2 S beyond R + D, planned paths keep 0.6 S, hovering relays
@@ -76,6 +77,8 @@ WATCHDOG_PROGRESS_M = 5.0
 MAX_TRIPS_PER_LEG = 3
 # A UAV explores at most this many times ceil(R_C / R_S) points before it settles.
 SEARCH_BUDGET_FACTOR = 3
+# On a DEM larger than this many R_C on a side, each search sees a window of it.
+SEARCH_WINDOW_FACTOR = 2.0
 
 
 def config_from_mission(mission: object, *, search: SearchFn | None = None) -> DeploymentConfig:
@@ -367,7 +370,8 @@ def _search(ctx: _Step, u: UavState, origin: FloatArray, previous: FloatArray) -
     if cfg.safe:
         reach += cfg.uav.size + cfg.uav.safe_distance + cfg.pso.obstacle_offset
     seen = cfg.obstacles.visible_from(origin[:2], reach)
-    problem = SearchProblem(origin, previous, cfg.target_m, seen, cfg.terrain, cfg.uav, cfg.pso)
+    terrain = search_window(cfg.terrain, origin, SEARCH_WINDOW_FACTOR * cfg.uav.comm_range)
+    problem = SearchProblem(origin, previous, cfg.target_m, seen, terrain, cfg.uav, cfg.pso)
     rng = np.random.default_rng([cfg.seed, u.uav_id, k])
     try:
         result = cfg.search(problem, rng)
@@ -397,6 +401,34 @@ def _search(ctx: _Step, u: UavState, origin: FloatArray, previous: FloatArray) -
         convergence=tuple(float(c) for c in result.convergence),
     )
     return frozen_point(best, "best_m")
+
+
+def search_window(terrain: Terrain, origin: FloatArray, half_width_m: float) -> Terrain:
+    """The DEM around ``origin`` (+- ``half_width_m``), or all of it if that is smaller.
+
+    The PSO's box spans its terrain's x, y (the reference code's rule, for a 1 km map);
+    on a DEM of tens of kilometres a uniform swarm would have no particle within R_S of
+    the UAV, so the search gets a window of the map instead (never on the paper's maps,
+    which are smaller than the window).
+    """
+    x_min, x_max, y_min, y_max = terrain.bounds
+    if x_max - x_min <= 2 * half_width_m and y_max - y_min <= 2 * half_width_m:
+        return terrain
+    rows, cols = terrain.shape
+    j0 = max(int((origin[0] - half_width_m - terrain.x0_m) // terrain.dx_m), 0)
+    j1 = min(int((origin[0] + half_width_m - terrain.x0_m) // terrain.dx_m) + 2, cols)
+    i0 = max(int((origin[1] - half_width_m - terrain.y0_m) // terrain.dy_m), 0)
+    i1 = min(int((origin[1] + half_width_m - terrain.y0_m) // terrain.dy_m) + 2, rows)
+    j0, i0 = min(j0, cols - 2), min(i0, rows - 2)
+    return Terrain(
+        terrain.heights_m[i0:i1, j0:j1],
+        dx_m=terrain.dx_m,
+        dy_m=terrain.dy_m,
+        x0_m=terrain.x0_m + j0 * terrain.dx_m,
+        y0_m=terrain.y0_m + i0 * terrain.dy_m,
+        name=terrain.name,
+        origin=terrain.origin,
+    )
 
 
 def _fly_to(ctx: _Step, u: UavState, goal: FloatArray, leg: Leg) -> None:

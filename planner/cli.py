@@ -1,0 +1,136 @@
+"""``skyrelay plan MISSION [--out DIR] [--seed N]``: the offline mission, end to end.
+
+Loads the mission, flies it with the kinematic simulator (PSO placement, behaviour
+controller, the deployment state machine), writes report.json, report.md, top_view.png
+and convergence.png into ``--out`` (default ``out/<mission name>``) and prints where they
+are with a short summary. A progress bar shows on a terminal and stays quiet otherwise.
+
+Exit codes (DESIGN.md): 0 the chain reaches the destination, 1 it cannot (the reason is
+printed: fleet too small, no feasible point, a trapped UAV, out of time), 2 bad input
+(one line on stderr: the mission file's ``FILE: KEY: REASON``, or the option at fault),
+3 a runtime fault (the output cannot be written, ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from planner.deployment_types import DeploymentState, Phase
+from planner.errors import MissionError, PlannerError
+from planner.mission import Mission, load_mission
+from planner.offline import simulate
+from planner.plots import write_plots
+from planner.report import write_report
+
+PROG = "skyrelay plan"
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value <= 2**63 - 1:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 2**63 - 1, got {value}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Plan and fly a relay chain offline (PSO + behaviour control, "
+        "kinematic UAVs); write report.json, report.md, top_view.png, convergence.png.",
+    )
+    parser.add_argument("mission", help="mission file (TOML), e.g. missions/demo.toml")
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: out/<mission name>)"
+    )
+    parser.add_argument(
+        "--seed", type=_seed, default=None, help="overrides the mission's [mission] seed"
+    )
+    return parser
+
+
+class _Progress:
+    """How far the chain has got along the straight line to the destination, in metres."""
+
+    def __init__(self, mission: Mission) -> None:
+        base, target = mission.base_m, mission.target_m
+        self.base = base
+        self.length = float(np.linalg.norm(target - base))
+        self.unit = (target - base) / self.length
+        self.bar = tqdm(
+            total=round(self.length), unit="m", desc=mission.name, disable=None, leave=False
+        )
+        self.done = 0
+
+    def __call__(self, state: DeploymentState) -> None:
+        points = [*state.nodes_m] + [u.position_m for u in state.uavs if u.flying]
+        reach = max((float((p - self.base) @ self.unit) for p in points), default=0.0)
+        now = min(max(round(reach), self.done), self.bar.total)
+        if now > self.done:
+            self.bar.update(now - self.done)
+            self.done = now
+        flying = next((u for u in state.uavs if u.flying), None)
+        phase = f"UAV {flying.uav_id} {flying.phase.value}" if flying else ""
+        self.bar.set_postfix_str(f"t={state.time_s:.0f}s {phase}", refresh=False)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = _parser()
+    try:
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    except SystemExit as exc:  # argparse has printed its one-line usage error (or --help)
+        return int(exc.code or 0)
+    try:
+        mission = load_mission(args.mission, seed=args.seed)
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    out: Path = args.out if args.out is not None else Path("out") / mission.name
+    if out.exists() and not out.is_dir():
+        print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
+        return 2
+    progress = _Progress(mission)
+    try:
+        result = simulate(mission, progress=progress)
+    except PlannerError as exc:
+        progress.close()
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 3
+    progress.close()
+    try:
+        report = write_report(result, out)
+        pictures = write_plots(result, report, out)
+    except OSError as exc:
+        print(f"{PROG}: cannot write the results to {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    _summary(report, out, pictures)
+    return 0 if report["reached_target"] else 1
+
+
+def _summary(report: dict, out: Path, pictures: list[Path]) -> None:
+    t, c = report["totals"], report["constraints"]
+    mean = t["mean_link_length_m"]
+    clear = c["min_obstacle_clearance_m"]
+    print(f"report:   {out / 'report.json'}  ({out / 'report.md'})")
+    print(f"pictures: {'  '.join(str(p) for p in pictures)}")
+    nodes = sum(1 for u in report["uavs"] if u["state"] == Phase.OCCUPIED.value)
+    print(
+        f"{report['mission']} (seed {report['seed']}, controller {report['controller']}): "
+        f"{report['uav_count']} UAVs dispatched, {nodes} relays in the chain, mean link "
+        f"{'-' if mean is None else f'{mean:.1f}'} m (last excluded), "
+        f"min obstacle clearance {'-' if clear is None else f'{clear:.1f}'} m"
+    )
+    if report["reached_target"]:
+        print(f"destination reached in {t['deployment_time_s']:.1f} s of simulated time")
+    else:
+        print(f"destination NOT reached: {report['reason']}")
