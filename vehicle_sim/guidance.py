@@ -1,0 +1,495 @@
+"""Flight-mode guidance: what each mode asks of the airframe (a mixin of Autopilot).
+
+Speeds come from the flavour's own parameters: PX4 MPC_XY_CRUISE (AUTO modes),
+MPC_XY_VEL_MAX (OFFBOARD), MPC_Z_VEL_MAX_UP/DN, MPC_TKO_SPEED, MPC_LAND_SPEED below
+MPC_LAND_ALT2; ArduCopter WPNAV_SPEED / _UP / _DN (cm/s), LAND_SPEED below LAND_ALT_LOW.
+RTL climbs to RTL_RETURN_ALT (PX4) or RTL_ALT (ArduCopter, cm) above home unless higher
+already, flies home, then lands (PX4 via RTL_DESCEND_ALT, ArduCopter after RTL_LOIT_TIME).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from vehicle_sim.dynamics import Demand
+from vehicle_sim.flavours import Mode
+from vehicle_sim.intents import (
+    ACCEPTED,
+    FAILED,
+    SEV_CRITICAL,
+    SEV_INFO,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    Command,
+    MissionItem,
+    Setpoint,
+)
+
+if TYPE_CHECKING:
+    from vehicle_sim.autopilot import Autopilot
+
+_NAN = math.nan
+_HOLD_MODES = frozenset(
+    {Mode.HOLD, Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZE, Mode.MANUAL, Mode.BRAKE}
+)
+_GLOBAL_AMSL = (0, 5)
+_GLOBAL_RELATIVE = (3, 6)
+_GLOBAL_TERRAIN = (10, 11)
+NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME = 16, 17, 19
+NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 20, 21, 22, 178
+
+
+class Guidance:
+    """Mode state and the demand of each mode; mixed into Autopilot."""
+
+    def __init__(self: Autopilot) -> None:
+        st = self.state
+        self.hold = (st.x_m, st.y_m, st.z_m)
+        self.hold_yaw = _NAN
+        self.takeoff_z = _NAN
+        self.guided_takeoff = False
+        self.guided = Setpoint(st.x_m, st.y_m, st.z_m)
+        self.land_xy = (st.x_m, st.y_m)
+        self.rtl_phase = "climb"
+        self.rtl_z = st.z_m
+        self.phase_since_s = 0.0
+        self.cruise_override_mps = _NAN
+        self.mission: tuple[MissionItem, ...] = ()
+        self.mission_seq = 0
+        self.item_started = False
+        self.item_arrived_s = _NAN
+        self._speeds_version = -1
+        self._speeds = (5.0, 12.0, 3.0, 1.5, 1.5, 0.7, 1.5, 5.0)
+
+    # -- speeds from parameters ---------------------------------------------------------
+
+    def speeds(self: Autopilot) -> tuple[float, float, float, float, float, float, float, float]:
+        """(cruise, max_h, up, down, takeoff_up, land_slow, land_fast, slow_below_m)."""
+        p = self.params
+        if p.version != self._speeds_version:
+            self._speeds_version = p.version
+            if self.px4:
+                self._speeds = (
+                    p["MPC_XY_CRUISE"],
+                    p["MPC_XY_VEL_MAX"],
+                    p["MPC_Z_VEL_MAX_UP"],
+                    p["MPC_Z_VEL_MAX_DN"],
+                    p["MPC_TKO_SPEED"],
+                    p["MPC_LAND_SPEED"],
+                    p["MPC_Z_VEL_MAX_DN"],
+                    p["MPC_LAND_ALT2"],
+                )
+            else:
+                down = p["WPNAV_SPEED_DN"] / 100
+                fast = p["LAND_SPEED_HIGH"] / 100 or down
+                self._speeds = (
+                    p["WPNAV_SPEED"] / 100,
+                    p["WPNAV_SPEED"] / 100,
+                    p["WPNAV_SPEED_UP"] / 100,
+                    down,
+                    p["WPNAV_SPEED_UP"] / 100,
+                    p["LAND_SPEED"] / 100,
+                    fast,
+                    p["LAND_ALT_LOW"] / 100,
+                )
+        cruise = self.cruise_override_mps
+        if math.isnan(cruise):
+            return self._speeds
+        return (cruise, *self._speeds[1:])
+
+    # -- mode entry ---------------------------------------------------------------------
+
+    def enter_mode(self: Autopilot, mode: Mode, now_s: float) -> None:
+        self.mode = mode
+        self.changed = True
+        self.phase_since_s = now_s
+        st = self.state
+        here = (st.x_m, st.y_m, st.z_m)
+        if mode in _HOLD_MODES:
+            self.hold = here
+            self.hold_yaw = _NAN
+        elif mode is Mode.TAKEOFF:
+            if math.isnan(self.takeoff_z):
+                self.takeoff_z = self.home_z() + self.params["MIS_TAKEOFF_ALT"]
+            self.hold = here
+        elif mode is Mode.LAND:
+            self.land_xy = (st.x_m, st.y_m)
+        elif mode is Mode.RTL:
+            rtl_alt = self.params["RTL_RETURN_ALT"] if self.px4 else self.params["RTL_ALT"] / 100
+            self.rtl_z = max(st.z_m, self.home_z() + rtl_alt)
+            self.rtl_phase = "climb"
+            self.hold = here
+        elif mode is Mode.GUIDED:
+            self.guided = Setpoint(*here)
+            self.guided_takeoff = False
+        elif mode is Mode.MISSION:
+            self.item_started = False
+
+    def home_z(self: Autopilot) -> float:
+        return (self.home or self.origin)[2]
+
+    def on_armed(self: Autopilot, now_s: float) -> None:
+        self.guided_takeoff = False
+        st = self.state
+        self.hold = (st.x_m, st.y_m, st.z_m)
+        if self.mode is Mode.TAKEOFF and math.isnan(self.takeoff_z):
+            self.takeoff_z = self.home_z() + self.params["MIS_TAKEOFF_ALT"]
+
+    def on_touchdown(self: Autopilot, now_s: float) -> None:
+        st = self.state
+        self.hold = (st.x_m, st.y_m, st.z_m)
+        if self.mode is Mode.GUIDED:
+            self.guided = Setpoint(st.x_m, st.y_m, st.z_m)
+        if self.mode is Mode.MISSION and self.mission_seq < len(self.mission):
+            item = self.mission[self.mission_seq]
+            if item.command == NAV_LAND:
+                self.events.append(("reached", self.mission_seq))
+
+    def busy_taking_off(self: Autopilot) -> bool:
+        return (self.mode is Mode.TAKEOFF) or (self.mode is Mode.GUIDED and self.guided_takeoff)
+
+    # -- commands with guidance -----------------------------------------------------------
+
+    def takeoff_command(self: Autopilot, cmd: Command, now_s: float) -> int:
+        st = self.state
+        ground = self.ground.height_m(st.x_m, st.y_m)
+        if self.px4:
+            if not self.gps_ok:
+                self.say(SEV_CRITICAL, "Takeoff denied: no global position")
+                return FAILED
+            if math.isnan(cmd.p7):
+                z = self.home_z() + self.params["MIS_TAKEOFF_ALT"]
+            else:
+                z = cmd.p7 - self.frame.origin.alt_m  # AMSL
+            self.takeoff_z = max(z, ground + 1.0)
+            self.enter_mode(Mode.TAKEOFF, now_s)
+            if not (math.isnan(cmd.p5) or math.isnan(cmd.p6)):
+                x, y, _ = self.frame.to_mission(cmd.p5, cmd.p6, 0.0)
+                self.hold = (x, y, st.z_m)
+            return ACCEPTED
+        refusal = None
+        if self.mode is not Mode.GUIDED:
+            refusal = "Takeoff: switch to GUIDED first"
+        elif not self.armed:
+            refusal = "Takeoff: arm motors first"
+        elif not st.on_ground:
+            refusal = "Takeoff: already flying"
+        elif math.isnan(cmd.p7) or cmd.p7 <= 0:
+            refusal = "Takeoff: altitude must be above home"
+        if refusal:
+            self.say(SEV_CRITICAL, refusal)
+            return FAILED
+        self.takeoff_z = self.home_z() + cmd.p7  # ArduCopter: metres above home
+        self.guided_takeoff = True
+        self.guided = Setpoint(st.x_m, st.y_m, self.takeoff_z)
+        return ACCEPTED
+
+    def reposition_command(self: Autopilot, cmd: Command, now_s: float) -> int:
+        refuse = TEMPORARILY_REJECTED if self.px4 else FAILED
+        st = self.state
+        if not self.armed or st.on_ground:
+            self.say(SEV_CRITICAL, "Reposition denied: not flying")
+            return refuse
+        frame = cmd.frame if cmd.frame >= 0 else (0 if self.px4 else 3)
+        target = self.global_to_world(cmd.p5, cmd.p6, cmd.p7, frame)
+        if target is None:
+            return UNSUPPORTED
+        if self.px4:
+            self.enter_mode(Mode.HOLD, now_s)
+            self.hold = target
+            self.fs_memory = self.fs_memory.without_pending()
+        else:
+            if self.mode is not Mode.GUIDED:
+                if not (not math.isnan(cmd.p2) and int(cmd.p2) & 1):
+                    self.say(SEV_CRITICAL, "Reposition: switch to GUIDED first")
+                    return refuse
+                self.enter_mode(Mode.GUIDED, now_s)
+            self.guided = Setpoint(*target)
+        if cmd.p1 > 0:
+            self.cruise_override_mps = cmd.p1
+        if not math.isnan(cmd.p4):
+            self.hold_yaw = math.radians(cmd.p4)
+        return ACCEPTED
+
+    def condition_yaw_command(self: Autopilot, cmd: Command, now_s: float) -> int:
+        if self.px4:
+            return UNSUPPORTED
+        if math.isnan(cmd.p1):
+            return FAILED
+        yaw = math.radians(cmd.p1)
+        if cmd.p4 == 1.0:  # relative, direction p3 (-1 ccw, 1 cw)
+            yaw = self.state.yaw_rad + (-yaw if cmd.p3 == -1.0 else yaw)
+        self.hold_yaw = yaw % (2 * math.pi)
+        g = self.guided
+        self.guided = Setpoint(g.x_m, g.y_m, g.z_m, g.vx_mps, g.vy_mps, g.vz_mps, self.hold_yaw)
+        return ACCEPTED
+
+    def guided_target_from_setpoint(self: Autopilot, sp: Setpoint) -> None:
+        if self.guided_takeoff and self.state.on_ground:
+            return  # ArduCopter finishes leaving the ground first
+        self.guided_takeoff = False
+        self.guided = sp
+
+    def global_to_world(
+        self: Autopilot, lat_deg: float, lon_deg: float, alt_m: float, frame: int
+    ) -> tuple[float, float, float] | None:
+        """A global position (NaN = keep current) in a MAV_FRAME -> world; None if unknown."""
+        st = self.state
+        if math.isnan(lat_deg) or math.isnan(lon_deg):
+            x, y = st.x_m, st.y_m
+        else:
+            x, y, _ = self.frame.to_mission(lat_deg, lon_deg, 0.0)
+        if math.isnan(alt_m):
+            return x, y, st.z_m
+        if frame in _GLOBAL_AMSL:
+            return x, y, alt_m - self.frame.origin.alt_m
+        if frame in _GLOBAL_RELATIVE:
+            return x, y, self.home_z() + alt_m
+        if frame in _GLOBAL_TERRAIN:
+            return x, y, self.ground.height_m(x, y) + alt_m
+        return None
+
+    # -- demands ------------------------------------------------------------------------
+
+    def guidance_demand(self: Autopilot, now_s: float) -> Demand:
+        mode = self.mode
+        cruise, max_h, up, down, tko, land_slow, land_fast, slow_below = self.speeds()
+        if mode in _HOLD_MODES:
+            x, y, z = self.hold
+            return Demand(
+                True,
+                x,
+                y,
+                z,
+                yaw_rad=self.hold_yaw,
+                max_speed_h_mps=cruise,
+                max_climb_mps=up,
+                max_descent_mps=down,
+            )
+        if mode is Mode.OFFBOARD:
+            sp = self.setpoint or Setpoint(*self.hold)
+            return Demand(
+                True,
+                sp.x_m,
+                sp.y_m,
+                sp.z_m,
+                sp.vx_mps,
+                sp.vy_mps,
+                sp.vz_mps,
+                sp.yaw_rad,
+                sp.yaw_rate_rps,
+                max_h,
+                up,
+                down,
+            )
+        if mode is Mode.GUIDED:
+            return self._guided_demand(now_s, cruise, up, down)
+        if mode is Mode.TAKEOFF:
+            x, y, _ = self.hold
+            if self.state.z_m >= self.takeoff_z - 0.5:
+                self.enter_mode(Mode.HOLD, now_s)  # PX4 holds once at altitude
+                self.hold = (x, y, self.takeoff_z)
+                self.takeoff_z = _NAN
+                self.say(SEV_INFO, "Takeoff detected")
+                return self.guidance_demand(now_s)
+            return Demand(True, x, y, self.takeoff_z, max_climb_mps=tko)
+        if mode is Mode.LAND:
+            return self._land_demand(*self.land_xy, land_slow, land_fast, slow_below)
+        if mode is Mode.RTL:
+            return self._rtl_demand(now_s)
+        return self.mission_demand(now_s)
+
+    def _guided_demand(
+        self: Autopilot, now_s: float, cruise: float, up: float, dn: float
+    ) -> Demand:
+        st = self.state
+        if self.guided_takeoff:
+            if st.z_m >= self.takeoff_z - 0.3:
+                self.guided_takeoff = False
+            return Demand(
+                True,
+                st.x_m if st.on_ground else self.guided.x_m,
+                st.y_m if st.on_ground else self.guided.y_m,
+                self.takeoff_z,
+                max_climb_mps=up,
+            )
+        if st.on_ground:
+            return Demand(True)  # GUIDED does not leave the ground without NAV_TAKEOFF
+        g = self.guided
+        if (
+            not g.has_position
+            and g.has_velocity
+            and now_s - self.setpoint_s > self.params["GUID_TIMEOUT"]
+        ):
+            # GUID_TIMEOUT: velocity targets expire, the vehicle stops and holds
+            brake = 0.5 * math.hypot(st.vx_mps, st.vy_mps) / self.dyn.max_accel_h_mps2
+            g = self.guided = Setpoint(
+                st.x_m + st.vx_mps * brake,
+                st.y_m + st.vy_mps * brake,
+                st.z_m,
+                yaw_rad=self.hold_yaw,
+            )  # stop at the braking point and hold there
+        return Demand(
+            True,
+            g.x_m,
+            g.y_m,
+            g.z_m,
+            g.vx_mps,
+            g.vy_mps,
+            g.vz_mps,
+            g.yaw_rad,
+            g.yaw_rate_rps,
+            cruise,
+            up,
+            dn,
+        )
+
+    def _land_demand(
+        self: Autopilot, x: float, y: float, slow: float, fast: float, slow_below_m: float
+    ) -> Demand:
+        st = self.state
+        agl = st.z_m - self.ground.height_m(st.x_m, st.y_m)
+        speed = slow if agl <= slow_below_m else fast
+        return Demand(True, x, y, vz_mps=-speed, max_descent_mps=speed)
+
+    def _rtl_demand(self: Autopilot, now_s: float) -> Demand:
+        cruise, _, up, down, _, slow, fast, slow_below_m = self.speeds()
+        st = self.state
+        hx, hy, hz = self.home or self.origin
+        phase = self.rtl_phase
+        if phase == "climb":
+            if st.z_m >= self.rtl_z - 0.5:
+                self.rtl_phase, self.phase_since_s = "return", now_s
+            return Demand(True, self.hold[0], self.hold[1], self.rtl_z, max_climb_mps=up)
+        if phase == "return":
+            if math.hypot(st.x_m - hx, st.y_m - hy) < 1.0:
+                self.rtl_phase, self.phase_since_s = "loiter", now_s
+            return Demand(True, hx, hy, self.rtl_z, max_speed_h_mps=cruise, max_climb_mps=up)
+        if phase == "loiter":
+            if self.px4:
+                target_z = min(self.rtl_z, hz + self.params["RTL_DESCEND_ALT"])
+                wait_s = self.params["RTL_LAND_DELAY"]
+                arrived = st.z_m <= target_z + 0.5
+            else:
+                target_z = self.rtl_z
+                wait_s = self.params["RTL_LOIT_TIME"] / 1000
+                arrived = True
+            if not arrived:
+                self.phase_since_s = now_s
+            elif now_s - self.phase_since_s >= wait_s >= 0:
+                final_m = 0.0 if self.px4 else self.params["RTL_ALT_FINAL"] / 100
+                self.rtl_phase = "land" if final_m <= 0 else "final"
+            return Demand(True, hx, hy, target_z, max_descent_mps=down)
+        if phase == "final":
+            return Demand(True, hx, hy, hz + self.params["RTL_ALT_FINAL"] / 100)
+        return self._land_demand(hx, hy, slow, fast, slow_below_m)
+
+    # -- missions -----------------------------------------------------------------------
+
+    def mission_ready(self: Autopilot, now_s: float) -> bool:
+        first = 0 if self.px4 else 1
+        if len(self.mission) <= first:
+            if self.px4:
+                self.say(SEV_CRITICAL, "Mission rejected: no valid mission")
+                return False
+            return True
+        if (
+            not self.px4
+            and self.armed
+            and self.state.on_ground
+            and self.mission[max(first, self.mission_seq)].command != NAV_TAKEOFF
+        ):
+            self.say(SEV_CRITICAL, "Auto: Missing Takeoff Cmd")
+            return False
+        return True
+
+    def jump_to(self: Autopilot, seq: int, now_s: float) -> None:
+        self.mission_seq = seq
+        self.item_started = False
+        self.events.append(("mission_current", seq))
+
+    def _advance(self: Autopilot, now_s: float, *, reached: bool = True) -> None:
+        if reached:
+            self.events.append(("reached", self.mission_seq))
+        self.jump_to(self.mission_seq + 1, now_s)
+
+    def mission_demand(self: Autopilot, now_s: float) -> Demand:
+        cruise, _, up, down, _, slow, fast, slow_below_m = self.speeds()
+        st = self.state
+        if not self.px4 and self.mission_seq == 0:
+            self.jump_to(1, now_s)  # ArduPilot: item 0 is home
+        for _ in range(8):  # a few non-navigation items may complete in one step
+            if self.mission_seq >= len(self.mission):
+                if self.px4:
+                    self.enter_mode(Mode.HOLD, now_s)  # PX4 holds when the mission ends
+                x, y, z = self.hold
+                return Demand(True, x, y, z, max_speed_h_mps=cruise)
+            item = self.mission[self.mission_seq]
+            if not self.item_started:
+                self.item_started = True
+                self.item_arrived_s = _NAN
+                self.hold = (st.x_m, st.y_m, st.z_m)
+            if item.command == DO_CHANGE_SPEED:
+                if item.param2 > 0:
+                    self.cruise_override_mps = item.param2
+                self._advance(now_s)
+                continue
+            if item.command == NAV_RTL:
+                self._advance(now_s)
+                self.enter_mode(Mode.RTL, now_s)
+                return self.guidance_demand(now_s)
+            if item.command not in (
+                NAV_WAYPOINT,
+                NAV_LOITER_UNLIM,
+                NAV_LOITER_TIME,
+                NAV_LAND,
+                NAV_TAKEOFF,
+            ):
+                self._advance(now_s, reached=False)
+                continue
+            break
+        else:
+            x, y, z = self.hold
+            return Demand(True, x, y, z)
+        target = self._item_target(item)
+        if item.command == NAV_TAKEOFF:
+            if st.z_m >= target[2] - 1.0:
+                self._advance(now_s)
+            return Demand(True, self.hold[0], self.hold[1], target[2], max_climb_mps=up)
+        if item.command == NAV_LAND:
+            if math.hypot(st.x_m - target[0], st.y_m - target[1]) > 1.0 and not st.on_ground:
+                return Demand(True, target[0], target[1], st.z_m, max_speed_h_mps=cruise)
+            return self._land_demand(target[0], target[1], slow, fast, slow_below_m)
+        radius = (
+            item.param2
+            if item.command == NAV_WAYPOINT and item.param2 > 0
+            else (self.params["NAV_ACC_RAD"] if self.px4 else self.params["WPNAV_RADIUS"] / 100)
+        )
+        dist_h = math.hypot(st.x_m - target[0], st.y_m - target[1])
+        if math.isnan(self.item_arrived_s) and dist_h <= radius and abs(st.z_m - target[2]) < 1.0:
+            self.item_arrived_s = now_s
+            if item.command == NAV_LOITER_UNLIM:
+                self.events.append(("reached", self.mission_seq))
+        if not math.isnan(self.item_arrived_s) and item.command != NAV_LOITER_UNLIM:
+            wait_s = max(0.0, item.param1) if item.command in (NAV_WAYPOINT, NAV_LOITER_TIME) else 0
+            if now_s - self.item_arrived_s >= wait_s:
+                self._advance(now_s)
+        return Demand(
+            True,
+            target[0],
+            target[1],
+            target[2],
+            max_speed_h_mps=cruise,
+            max_climb_mps=up,
+            max_descent_mps=down,
+        )
+
+    def _item_target(self: Autopilot, item: MissionItem) -> tuple[float, float, float]:
+        st = self.state
+        if item.x == 0 and item.y == 0:
+            lat = lon = _NAN  # ArduPilot/PX4: 0,0 means "here"
+        else:
+            lat, lon = item.x * 1e-7, item.y * 1e-7
+        target = self.global_to_world(lat, lon, item.z, item.frame)
+        return target or (st.x_m, st.y_m, st.z_m)
