@@ -6,9 +6,10 @@ is parsed on its own: a truncated packet at the end of one datagram never glues 
 start of the next (UDP keeps packet boundaries, a stream parser would not).
 
 ``SequenceTracker`` reads the 8-bit sequence numbers of one sender (system, component):
-gaps count as lost packets, an exact repeat is a duplicate, a number from behind is a late
-(reordered) packet. Duplicates and late packets are dropped by the caller so that a
-radio that repeats or reorders frames never moves state backwards.
+gaps count as lost packets, a repeat is a duplicate, a missing number arriving from
+behind is a late (reordered) packet. The endpoint drops duplicates, and gives late
+packets to request matchers only, never to the state tracker, so that a radio that
+repeats or reorders frames never moves state backwards.
 """
 
 from __future__ import annotations
@@ -148,6 +149,9 @@ def patch_payload(packet: bytes, offset: int, data: bytes) -> bytes:
 
 @dataclass(frozen=True, slots=True)
 class SeqVerdict:
+    """``accept``: new and in order. ``late``: new but overtaken (it was counted lost and
+    is now found again: ``lost`` is -1). ``duplicate``: seen before."""
+
     accept: bool
     lost: int = 0
     duplicate: bool = False
@@ -157,18 +161,21 @@ class SeqVerdict:
 class SequenceTracker:
     """Loss, duplicates and reordering of one sender's packets, from 8-bit sequence numbers.
 
-    A jump forward of 1..127 is accepted (the gap counts as lost); 0 with the same bytes is
-    a duplicate; 128..255 is read as "from behind" and dropped, unless it keeps happening
-    (a rebooted sender restarts at 0, a long outage wraps past half the space): after
-    ``resync_after`` such packets in a row the tracker follows the new numbering.
+    A jump forward of 1..127 is in order (the numbers skipped are remembered as missing);
+    a number from behind that is missing is a late packet (found, so no longer lost); a
+    number from behind that is not missing, or an exact repeat, is a duplicate. A sender
+    that restarts at 0 (reboot) or wraps past half the space in an outage looks like
+    "from behind" for every packet: after ``resync_after`` such packets in a row the
+    tracker follows the new numbering.
     """
 
-    __slots__ = ("_last_crc", "_last_seq", "_late_streak", "resync_after")
+    __slots__ = ("_last_crc", "_last_seq", "_late_streak", "_missing", "resync_after")
 
-    def __init__(self, resync_after: int = 4) -> None:
+    def __init__(self, resync_after: int = 8) -> None:
         self._last_seq: int | None = None
         self._last_crc = -1
         self._late_streak = 0
+        self._missing: set[int] = set()
         self.resync_after = resync_after
 
     def check(self, seq: int, crc: int) -> SeqVerdict:
@@ -181,11 +188,23 @@ class SequenceTracker:
                 return SeqVerdict(accept=False, duplicate=True)
             return self._accept(seq, crc, 0)  # a sender that does not count: not a repeat
         if delta < 128:
+            self._forget_old(seq)
+            self._missing.update((last + k) & 0xFF for k in range(1, delta))
             return self._accept(seq, crc, delta - 1)
+        if seq in self._missing:
+            self._missing.discard(seq)
+            self._late_streak = 0
+            return SeqVerdict(accept=False, lost=-1, late=True)
         self._late_streak += 1
         if self._late_streak >= self.resync_after:
+            self._missing.clear()
             return self._accept(seq, crc, 0)
-        return SeqVerdict(accept=False, late=True)
+        return SeqVerdict(accept=False, duplicate=True)
+
+    def _forget_old(self, new_last: int) -> None:
+        # Keep only numbers less than 128 behind the new last one; older ones stay lost.
+        if self._missing:
+            self._missing = {s for s in self._missing if (new_last - s) & 0xFF < 128}
 
     def _accept(self, seq: int, crc: int, lost: int) -> SeqVerdict:
         self._last_seq = seq

@@ -1,12 +1,13 @@
 """One asyncio UDP socket carrying MAVLink for any number of system ids.
 
-``MavlinkConnection`` parses every datagram (``MavlinkCodec``), drops repeats and late
-packets per sender (``SequenceTracker``), and routes each message by source system id to
-a ``SystemChannel``: the channel's ``TelemetryTracker`` and whatever ``Subscription``s the
-links have armed. For ``udpin`` endpoints, packets to a system go to the address it was
-last heard from (a MAVProxy or radio multiplexer may carry many); for ``udpout`` they go
-to the configured host. Our GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every
-address we know (for udpout at once, so that the far end learns ours).
+``MavlinkConnection`` parses every datagram (``MavlinkCodec``), drops repeated packets per
+sender (``SequenceTracker``), and routes each message by source system id to a
+``SystemChannel``: the channel's ``TelemetryTracker`` and whatever ``Subscription``s the
+links have armed (late, overtaken packets go to the subscriptions only). For ``udpin``
+endpoints, packets to a system go to the address it was last heard from (a MAVProxy or
+radio multiplexer may carry many); for ``udpout`` they go to the configured host. Our
+GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every address we know, and at
+once to a new one (for udpout at once, so that the far end learns ours).
 
 Every packet in and out is handed to ``packet_sink(direction, unix_time_s, raw)`` if one
 is given (a tlog writer). It runs on the event loop, so it must not block; an exception
@@ -26,7 +27,7 @@ from enum import StrEnum
 from typing import Any
 
 from ground_station.links import messages
-from ground_station.links.codec import MavlinkCodec, SequenceTracker, patch_payload
+from ground_station.links.codec import MavlinkCodec, SequenceTracker, SeqVerdict, patch_payload
 from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
 from ground_station.links.errors import EndpointError, LinkTimeoutError
@@ -106,23 +107,28 @@ class SystemChannel:
     def snapshot(self) -> Telemetry:
         return self.tracker.snapshot(self.stats)
 
-    def accept(self, compid: int, seq: int, crc: int) -> bool:
+    def check(self, compid: int, seq: int, crc: int) -> SeqVerdict:
         tracker = self._seq.get(compid)
         if tracker is None:
             tracker = self._seq[compid] = SequenceTracker()
         verdict = tracker.check(seq, crc)
+        self.lost += verdict.lost
         if verdict.accept:
             self.received += 1
-            self.lost += verdict.lost
-        elif verdict.duplicate:
-            self.duplicates += 1
-        else:
+        elif verdict.late:
+            self.received += 1
             self.late += 1
-        return verdict.accept
+        else:
+            self.duplicates += 1
+        return verdict
 
-    def dispatch(self, msg: Message) -> None:
+    def offer(self, msg: Message) -> None:
+        """To the request matchers only (a late packet: news to them, old to the state)."""
         for sub in tuple(self._subscriptions):
             sub.offer(msg)
+
+    def dispatch(self, msg: Message) -> None:
+        self.offer(msg)
         was_vehicle = self.tracker.is_vehicle
         if self.tracker.update(msg):
             if msg.get_type() == "HEARTBEAT" and self.tracker.is_vehicle:
@@ -335,13 +341,27 @@ class MavlinkConnection:
                 continue
             ch = self.channel(sysid)
             crc = msg.get_crc()
-            if not ch.accept(compid, seq, crc if crc is not None else hash(bytes(raw))):
+            verdict = ch.check(compid, seq, crc if crc is not None else hash(bytes(raw)))
+            if not verdict.accept:
+                if verdict.late:
+                    ch.offer(msg)
                 continue
-            ch.address = addr
+            if ch.address != addr:
+                ch.address = addr
+                self._greet(addr)
             ch.dispatch(msg)
             if ch.became_vehicle:
                 self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
                 self._vehicle_found.set()
+
+    def _greet(self, addr: Address) -> None:
+        """Our HEARTBEAT at once to a new address, so a vehicle knows its GCS without delay."""
+        if self._transport is None or self._remote is not None:
+            return
+        data = self.codec.encode(messages.gcs_heartbeat(), addr)
+        self._emit(PacketDirection.OUT, data)
+        self._transport.sendto(data, addr)
+        self.packets_out += 1
 
     async def _heartbeat_loop(self) -> None:
         period = self.config.heartbeat_period_s

@@ -107,7 +107,8 @@ class SensorHealth:
 
 @dataclass(frozen=True, slots=True)
 class LinkStats:
-    """Packets from this system: received, lost (sequence gaps), repeats and late arrivals."""
+    """Packets from this system: received (late ones included), lost (sequence gaps never
+    filled), duplicates (dropped) and late arrivals (overtaken, kept from the state)."""
 
     received: int = 0
     lost: int = 0

@@ -157,6 +157,7 @@ class ScriptedPeer:
         if v.silent or self.target is None or self.transport is None:
             return
         data = bytes(msg.pack(v.mav))
+        v.mav.seq = (v.mav.seq + 1) % 256  # pack() alone does not count
         if raw_patch is not None:
             data = patch_payload(data, *raw_patch)
         imp = self.outbound

@@ -121,9 +121,9 @@ def test_sequence_gaps_count_as_lost() -> None:
     assert t.check(10, 1).accept
     v = t.check(13, 2)
     assert (v.accept, v.lost) == (True, 2)
-    v = t.check(2, 3)  # (2 - 13) & 0xFF = 245: from behind, not 245 lost
+    v = t.check(2, 3)  # (2 - 13) & 0xFF = 245: from behind and never missing, not 244 lost
     assert not v.accept
-    assert v.late
+    assert v.duplicate
 
 
 def test_wraparound_is_a_small_step() -> None:
@@ -133,6 +133,16 @@ def test_wraparound_is_a_small_step() -> None:
     assert (v.accept, v.lost) == (True, 2)
 
 
+def test_a_reordered_packet_is_late_and_no_longer_lost() -> None:
+    t = SequenceTracker()
+    t.check(10, 1)
+    assert t.check(12, 2).lost == 1
+    v = t.check(11, 3)
+    assert (v.accept, v.late, v.lost) == (False, True, -1)
+    v = t.check(11, 3)  # the same again: now a duplicate
+    assert (v.duplicate, v.lost) == (True, 0)
+
+
 def test_exact_repeat_is_a_duplicate_but_a_non_counting_sender_is_not() -> None:
     t = SequenceTracker()
     t.check(5, 111)
@@ -140,11 +150,11 @@ def test_exact_repeat_is_a_duplicate_but_a_non_counting_sender_is_not() -> None:
     assert t.check(5, 222).accept  # same number, other bytes: a sender that never counts
 
 
-def test_late_packets_are_dropped_until_the_sender_clearly_restarted() -> None:
+def test_a_restarted_sender_is_followed_after_a_few_packets() -> None:
     t = SequenceTracker(resync_after=4)
     for s in range(100, 110):
         assert t.check(s, s).accept
-    assert not t.check(105, 0).accept  # reordered: from behind
+    assert not t.check(105, 0).accept  # an old repeat
     assert t.check(110, 110).accept  # in order again
     # A rebooted sender starts again at 0: after 4 in a row we follow it.
     verdicts = [t.check(s, 1000 + s).accept for s in range(4)]
@@ -154,6 +164,7 @@ def test_late_packets_are_dropped_until_the_sender_clearly_restarted() -> None:
 
 @given(st.lists(st.integers(1, 5), min_size=1, max_size=300))
 def test_lost_count_equals_skipped_numbers(steps: list[int]) -> None:
+    """In-order arrival: lost is exactly the numbers skipped."""
     t = SequenceTracker()
     seq, lost, crc = 0, 0, 0
     assert t.check(seq, crc).accept
@@ -164,6 +175,31 @@ def test_lost_count_equals_skipped_numbers(steps: list[int]) -> None:
         assert v.accept
         lost += v.lost
     assert lost == sum(steps) - len(steps)
+
+
+@given(
+    st.permutations(list(range(40))).flatmap(
+        lambda order: st.tuples(st.just(order), st.sets(st.integers(0, 39), max_size=10))
+    )
+)
+def test_any_reordering_within_the_window_loses_exactly_what_never_came(
+    case: tuple[list[int], set[int]],
+) -> None:
+    order, dropped = case
+    t = SequenceTracker()
+    t.check(255, -1)  # start just before 0
+    lost = delivered = 0
+    for seq in order:
+        if seq in dropped:
+            continue
+        v = t.check(seq, seq)
+        assert not v.duplicate
+        lost += v.lost
+        delivered += 1
+    # Gaps at the end of the window are unknowable: count what lies below the highest seen.
+    highest = max((s for s in order if s not in dropped), default=-1)
+    assert lost == len([d for d in dropped if d < highest])
+    assert delivered == 40 - len(dropped)
 
 
 # --- builders --------------------------------------------------------------------------------
