@@ -58,10 +58,6 @@ def test_the_default_output_folder_is_out_mission_name(tmp_path: Path) -> None:
 def test_a_fleet_too_small_exits_1_and_says_why(tmp_path: Path) -> None:
     mission = tmp_path / "small.toml"
     text = SCENARIO.read_text().replace("count = 6", "count = 2")
-    text = text.replace(
-        'dem = "ChrismasTerrain.tif"',
-        f'dem = "{SCENARIO.parent}/../../shared/data/dem/ChrismasTerrain.tif"',
-    )
     mission.write_text(text)
     proc = plan(str(mission), "--out", str(tmp_path / "o"))
     assert proc.returncode == 1, proc.stderr

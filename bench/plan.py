@@ -1,0 +1,86 @@
+"""Wall time of ``skyrelay plan`` on the paper's two scenarios.
+
+For each scenario it runs the real command (a fresh process through the ``skyrelay``
+dispatcher, so interpreter start-up, imports, DEM loading, the PSO kernel's cache, the
+simulation, the report and both pictures are all in) for a few seeds and prints the
+median, then splits one run in process into simulation and writing, and prints how much
+faster than real time the simulated deployment is, and the paper controller's
+simulation time beside the safe one's (the peer measured in the same run).
+
+    .venv/bin/python bench/plan.py [--seeds 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from planner.mission import load_mission  # noqa: E402
+from planner.offline import simulate  # noqa: E402
+from planner.plots import write_plots  # noqa: E402
+from planner.report import write_report  # noqa: E402
+
+SCENARIOS = ("paper_scenario1", "paper_scenario2")
+
+
+def cli_wall_s(mission: Path, seed: int, out: Path) -> float:
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    start = time.perf_counter()
+    proc = subprocess.run(
+        [sys.executable, "-m", "ground_station.cli", "plan", str(mission), "--out", str(out),
+         "--seed", str(seed)],
+        capture_output=True, text=True, env=env, check=False, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    wall = time.perf_counter() - start
+    if proc.returncode != 0:
+        raise SystemExit(f"skyrelay plan failed ({proc.returncode}): {proc.stdout}{proc.stderr}")
+    return wall
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3, help="seeds per scenario (1..N)")
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in SCENARIOS:
+            path = REPO / "missions" / f"{name}.toml"
+            walls = [
+                cli_wall_s(path, s, Path(tmp) / f"{name}-{s}") for s in range(1, args.seeds + 1)
+            ]
+            mission = load_mission(path, seed=1)
+            t0 = time.perf_counter()
+            result = simulate(mission)
+            t1 = time.perf_counter()
+            report = write_report(result, Path(tmp) / "inproc")
+            write_plots(result, report, Path(tmp) / "inproc")
+            t2 = time.perf_counter()
+            paper = replace(
+                mission, behavior=mission.behavior.model_copy(update={"controller": "paper"})
+            )
+            t3 = time.perf_counter()
+            simulate(paper)
+            t4 = time.perf_counter()
+            sim_s, write_s, paper_s = t1 - t0, t2 - t1, t4 - t3
+            print(
+                f"{name}: skyrelay plan median {statistics.median(walls):.2f} s wall "
+                f"(seeds 1..{args.seeds}: {', '.join(f'{w:.2f}' for w in walls)}); in process: "
+                f"simulation {sim_s:.2f} s + report/pictures {write_s:.2f} s; "
+                f"{result.state.time_s:.0f} s of deployment simulated "
+                f"{result.state.time_s / sim_s:.0f}x faster than real time; "
+                f"{result.steps} steps, {1e6 * sim_s / result.steps:.0f} us/step; "
+                f"paper controller simulation {paper_s:.2f} s (safe/paper {sim_s / paper_s:.2f})"
+            )
+
+
+if __name__ == "__main__":
+    main()
