@@ -174,7 +174,40 @@ def _search_compiled(
     # numba is imported (and the kernel loaded from its cache) only when first needed
     from planner import pso_kernel  # noqa: PLC0415
 
-    return pso_kernel.search(problem, rng, keep_history)
+    pso = problem.pso
+    inputs = pso_kernel.pack(problem)
+
+    def cost_fn(x: FloatArray) -> FloatArray:
+        costs = np.empty(len(x))
+        pso_kernel.evaluate(x, *inputs, costs)
+        return costs
+
+    x, cost, redraws = initial_swarm(problem, rng, cost_fn)
+    n = len(x)
+    # r1 and r2 of every iteration, in the order the numpy backend draws them
+    randoms = rng.random((pso.iterations, 2, n, 3))
+    g = int(np.argmin(cost))
+    gbest = x[g].copy()
+    low, high = problem.box_low, problem.box_high
+    convergence = np.empty(pso.iterations)
+    history = np.empty((pso.iterations + 1 if keep_history else 0, n, 3))
+    gbest_cost = pso_kernel.run_swarm(
+        x,
+        np.zeros_like(x),  # v: the reference starts every particle at rest
+        x.copy(),  # pbest
+        cost.copy(),  # pbest_cost
+        gbest,
+        float(cost[g]),
+        randoms,
+        low,
+        high,
+        velocity_limit(low, high, pso.velocity_clamp),
+        np.array([pso.inertia, pso.inertia_damping, pso.c1, pso.c2]),
+        *inputs,
+        convergence,
+        history,
+    )
+    return gbest, float(gbest_cost), convergence, redraws, history if keep_history else None
 
 
 _BACKENDS = {"numpy": _search_numpy, "compiled": _search_compiled}

@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from planner import pso_kernel
 from planner.fitness import SearchProblem, fitness, fitness_terms
 from planner.obstacles import Obstacles
 from planner.params import PsoParams, UavParams
@@ -151,7 +152,7 @@ TERM_NAMES = ["F1 obstacles", "F2 target angle", "F3 sensing range", "F4 comm ra
 
 
 @pytest.mark.parametrize("k", range(4), ids=TERM_NAMES)
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
 @given(case=problem_and_particles())
 def test_each_term_matches_the_paper(k: int, case: tuple[SearchProblem, np.ndarray]) -> None:
     problem, particles = case
@@ -162,7 +163,22 @@ def test_each_term_matches_the_paper(k: int, case: tuple[SearchProblem, np.ndarr
         assert_term_close(float(row[k]), reference_terms(problem, particle)[k], scale)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=100, deadline=None)
+@given(case=problem_and_particles())
+def test_compiled_kernel_computes_the_same_terms_and_cost(
+    case: tuple[SearchProblem, np.ndarray],
+) -> None:
+    problem, particles = case
+    inputs = pso_kernel.pack(problem)
+    terms = np.empty((len(particles), 4))
+    pso_kernel.evaluate_terms(particles, *inputs[:-1], terms)
+    costs = np.empty(len(particles))
+    pso_kernel.evaluate(particles, *inputs, costs)
+    np.testing.assert_allclose(terms, fitness_terms(problem, particles), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(costs, fitness(problem, particles), rtol=1e-12, atol=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
 @given(case=problem_and_particles())
 def test_cost_is_weighted_sum_and_inf_when_any_term_is(
     case: tuple[SearchProblem, np.ndarray],

@@ -18,7 +18,7 @@ from planner.pso import mirror, search, update_velocity
 from planner.terrain import Terrain
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-BACKENDS = ["numpy"]
+BACKENDS = ["numpy", "compiled"]
 
 
 def hilly_terrain(rows: int = 41, cols: int = 51, spacing_m: float = 5.0) -> Terrain:
@@ -147,6 +147,53 @@ def test_same_seed_same_result_other_seed_differs(backend: str) -> None:
     assert np.array_equal(first.convergence, again.convergence)
     assert first.reinitialisations == again.reinitialisations
     assert not np.array_equal(first.best_agl, other.best_agl)
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    current=st.tuples(st.floats(0.0, x_max), st.floats(0.0, y_max)),
+    previous=st.tuples(st.floats(0.0, x_max), st.floats(0.0, y_max)),
+    n_obstacles=st.integers(0, 6),
+    population=st.integers(5, 40),
+    iterations=st.integers(1, 40),
+)
+def test_numpy_and_compiled_backends_agree(
+    *,
+    seed: int,
+    current: tuple[float, float],
+    previous: tuple[float, float],
+    n_obstacles: int,
+    population: int,
+    iterations: int,
+) -> None:
+    rng = np.random.default_rng(seed)
+    obstacles = Obstacles(
+        rng.uniform([0.0, 0.0], [x_max, y_max], size=(n_obstacles, 2)),
+        rng.uniform(3.0, 30.0, size=n_obstacles),
+        np.full(n_obstacles, np.inf),
+    )
+    uav = UavParams(sense_range=60.0, comm_range=400.0)
+    pso = PsoParams(population=population, iterations=iterations, max_reinit=200)
+    problem = make_problem(
+        current,
+        previous_xy=previous,
+        obstacles=obstacles,
+        terrain=terrain_for_box,
+        pso=pso,
+        uav=uav,
+    )
+    try:
+        by_numpy = search(problem, np.random.default_rng(seed), backend="numpy")
+    except InfeasiblePlanError:
+        with pytest.raises(InfeasiblePlanError):
+            search(problem, np.random.default_rng(seed), backend="compiled")
+        return
+    compiled = search(problem, np.random.default_rng(seed), backend="compiled")
+    assert compiled.reinitialisations == by_numpy.reinitialisations
+    np.testing.assert_allclose(compiled.best_agl, by_numpy.best_agl, rtol=0, atol=1e-9)
+    assert compiled.best_cost == pytest.approx(by_numpy.best_cost, rel=1e-9)
+    np.testing.assert_allclose(compiled.convergence, by_numpy.convergence, rtol=1e-9)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
