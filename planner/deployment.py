@@ -211,7 +211,8 @@ def _observe(ctx: _Step, observations: Sequence[Observation]) -> None:
         vx, vy = float(obs.velocity_mps[0]), float(obs.velocity_mps[1])
         if vx * vx + vy * vy > 1e-12:
             heading = math.atan2(vy, vx)
-        ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m, heading_rad=heading)
+        if heading != u.heading_rad or not np.array_equal(obs.position_m, u.position_m):
+            ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m, heading_rad=heading)
 
 
 def _lose(ctx: _Step, u: UavState) -> None:

@@ -12,6 +12,7 @@ in the mission frame (ENU), velocities in m/s in the same axes.
 from __future__ import annotations
 
 import enum
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -32,10 +33,15 @@ SearchFn = Callable[[Any, np.random.Generator], Any]  # (SearchProblem, rng) -> 
 
 def frozen_point(value: npt.ArrayLike, name: str = "point") -> FloatArray:
     """A read-only (3,) float array; raises ValueError naming ``name`` otherwise."""
-    point = np.array(value, dtype=np.float64).reshape(-1)
-    if point.shape != (3,) or not np.all(np.isfinite(point)):
+    if isinstance(value, np.ndarray) and value.dtype == np.float64 and not value.flags.writeable:
+        point = value.reshape(-1)  # already one of ours (the common case): no copy
+    else:
+        point = np.array(value, dtype=np.float64).reshape(-1)
+        point.setflags(write=False)
+    if point.shape != (3,) or not (
+        math.isfinite(point[0]) and math.isfinite(point[1]) and math.isfinite(point[2])
+    ):
         raise ValueError(f"{name} must be a finite [x, y, z] triple, got {value!r}")
-    point.setflags(write=False)
     return point
 
 

@@ -101,19 +101,22 @@ def simulate(
             progress(state)
         if state.status is not Status.RUNNING or n >= max_steps:
             break
-        moving = []
+        moving, starts, ends = [], [], []
         for cmd in commands:
             start = positions[cmd.uav_id]
             end = start + cmd.velocity_mps * dt
             if cmd.velocity_mps.any():
                 moving.append(cmd.uav_id)
-                if len(walls):
-                    gaps = segment_distances(start[None, :2], end[None, :2], obstacles.centers_m)
-                    gap = float((gaps[0] - walls).min())
-                    if gap < clearance.get(cmd.uav_id, math.inf):
-                        clearance[cmd.uav_id] = gap
+                starts.append(start[:2])
+                ends.append(end[:2])
             positions[cmd.uav_id] = end
             velocities[cmd.uav_id] = cmd.velocity_mps
+        if moving and len(walls):
+            # exact: the closest approach of each straight step to each cylinder's axis
+            gaps = segment_distances(np.array(starts), np.array(ends), obstacles.centers_m)
+            for uav_id, gap in zip(moving, (gaps - walls).min(axis=1), strict=True):
+                if gap < clearance.get(uav_id, math.inf):
+                    clearance[uav_id] = float(gap)
         min_sep = min(min_sep, _min_separation(state, positions))
         n += 1
     if progress is not None:
