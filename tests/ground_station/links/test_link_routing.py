@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import ARDUPILOT, eventually, run
+from link_peer import ARDUPILOT, eventually, run
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ground_station.links import LinkConfig, MavlinkConnection, PacketDirection

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from conftest import ARDUPILOT, PX4, eventually, run
+from link_peer import ARDUPILOT, PX4, eventually, run
 
 from ground_station.links import AltitudeFrame, LinkConfig, MavlinkConnection
 

@@ -1,0 +1,304 @@
+"""The VehicleLink contract, run against real simulated vehicles (``skyrelay sim``).
+
+Parametrised over link backends (pymavlink today; the MAVSDK backend joins ``BACKENDS``
+when it exists) and over both vehicle flavours. Every vehicle process is started here and
+stopped here, also when a test fails.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Callable, Iterator
+from contextlib import AbstractAsyncContextManager, AsyncExitStack
+from pathlib import Path
+
+import pytest
+from fleet import HOME, RadioMux, SimFleet
+from link_peer import free_udp_block, run
+
+from ground_station.links import (
+    AltitudeFrame,
+    CommandRejectedError,
+    Flavour,
+    LandedState,
+    LinkConfig,
+    LinkConnection,
+    LinkTimeoutError,
+    MavlinkConnection,
+    MissionItem,
+    MissionType,
+    Telemetry,
+    VehicleLink,
+)
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+SPEEDUP = 5.0
+Opener = Callable[[str, LinkConfig], AbstractAsyncContextManager[LinkConnection]]
+
+
+def _pymavlink(url: str, config: LinkConfig) -> AbstractAsyncContextManager[LinkConnection]:
+    return MavlinkConnection(url, config=config)
+
+
+BACKENDS: dict[str, Opener] = {"pymavlink": _pymavlink}
+FLAVOURS = {"px4": Flavour.PX4, "ardupilot": Flavour.ARDUPILOT}
+SYSID_PARAM = {"px4": "MAV_SYS_ID", "ardupilot": "SYSID_THISMAV"}
+
+
+@pytest.fixture(params=sorted(BACKENDS))
+def open_connection(request: pytest.FixtureRequest) -> Opener:
+    return BACKENDS[request.param]
+
+
+@pytest.fixture(params=sorted(FLAVOURS))
+def flavor(request: pytest.FixtureRequest) -> str:
+    return str(request.param)
+
+
+@pytest.fixture
+def fleets(tmp_path: Path) -> Iterator[Callable[..., SimFleet]]:
+    """Start ``skyrelay sim`` fleets; every one is stopped at the end, whatever happened."""
+
+    started: list[SimFleet] = []
+
+    def start(count: int, flavor: str, *extra: str) -> SimFleet:
+        fleet = SimFleet(count, flavor, free_udp_block(count), tmp_path, SPEEDUP, extra)
+        started.append(fleet)
+        fleet.start()
+        return fleet
+
+    try:
+        yield start
+    finally:
+        for fleet in started:
+            fleet.stop()
+
+
+def _config() -> LinkConfig:
+    return LinkConfig(command_timeout_s=0.5, command_retries=3, confirm_timeout_s=3.0).for_speedup(
+        SPEEDUP
+    )
+
+
+def _url(port: int) -> str:
+    return f"udpin://127.0.0.1:{port}"
+
+
+async def _vehicles(conn: LinkConnection, count: int, fleet: SimFleet) -> list[int]:
+    try:
+        return await conn.wait_vehicles(count, timeout_s=20)
+    except LinkTimeoutError:
+        pytest.fail(f"fleet did not come up; its log:\n{fleet.log()[-3000:]}")
+
+
+def _near(t: Telemetry, lat: float, lon: float, alt_rel_m: float, tol_m: float) -> bool:
+    p = t.position
+    if p is None:
+        return False
+    north = (p.lat_deg - lat) * 111_320.0
+    east = (p.lon_deg - lon) * 111_320.0 * math.cos(math.radians(lat))
+    return math.hypot(north, east, p.alt_rel_m - alt_rel_m) < tol_m
+
+
+def test_connect_heartbeat_and_telemetry(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    fleet = fleets(1, flavor)
+
+    async def body() -> None:
+        async with open_connection(_url(fleet.base_port), _config()) as conn:
+            assert await _vehicles(conn, 1, fleet) == [1]
+            async with conn.link(1) as link:
+                assert isinstance(link, VehicleLink)
+                await link.wait_heartbeat(5)
+                assert link.flavour is FLAVOURS[flavor]
+                t = await link.wait_until(
+                    lambda t: None not in (t.position, t.home, t.gps, t.battery, t.health),
+                    timeout_s=10,
+                    what="full telemetry",
+                )
+                assert t.position is not None
+                assert t.home is not None
+                assert t.gps is not None
+                assert t.battery is not None
+                assert t.position.lat_deg == pytest.approx(HOME[0], abs=1e-4)
+                assert t.position.lon_deg == pytest.approx(HOME[1], abs=1e-4)
+                assert t.home.alt_amsl_m == pytest.approx(HOME[2], abs=2.0)
+                assert t.gps.has_3d_fix
+                assert t.battery.remaining_pct is None or t.battery.remaining_pct > 50
+                assert not t.armed
+                assert t.landed_state in (LandedState.ON_GROUND, LandedState.UNDEFINED)
+                assert t.heartbeat_age_s is not None
+                assert t.heartbeat_age_s < 2.0
+
+    run(body())
+
+
+def test_fly_takeoff_goto_land(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    fleet = fleets(1, flavor)
+
+    async def body() -> None:
+        async with open_connection(_url(fleet.base_port), _config()) as conn:
+            await _vehicles(conn, 1, fleet)
+            async with conn.link(1) as link:
+                t = await link.start_offboard_control(20.0, timeout_s=30)
+                assert t.armed
+                assert t.mode == {"px4": "OFFBOARD", "ardupilot": "GUIDED"}[flavor]
+                lat, lon = HOME[0] + 60 / 111_320.0, HOME[1]  # 60 m north
+                await link.goto_global(lat, lon, 25.0, frame=AltitudeFrame.RELATIVE_HOME)
+                await link.wait_until(
+                    lambda t: _near(t, lat, lon, 25.0, 3.0), timeout_s=60, what="goto reached"
+                )
+                # The same point in the AMSL frame: the vehicle stays where it is.
+                await link.goto_global(lat, lon, HOME[2] + 25.0, frame=AltitudeFrame.AMSL)
+                await link.land()
+                await link.wait_until(
+                    lambda t: (
+                        t.landed_state is LandedState.ON_GROUND
+                        and t.position is not None
+                        and t.position.alt_rel_m < 1.0
+                    ),
+                    timeout_s=60,
+                    what="landed",
+                )
+
+    run(body(), timeout_s=120)
+
+
+def test_several_sysids_behind_one_udpin_endpoint(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str, udp_port: int
+) -> None:
+    fleet = fleets(3, flavor)
+
+    async def body() -> None:
+        mux = RadioMux([fleet.base_port + i for i in range(3)], udp_port)
+        await mux.start()
+        try:
+            async with open_connection(_url(udp_port), _config()) as conn:
+                assert await _vehicles(conn, 3, fleet) == [1, 2, 3]
+                async with AsyncExitStack() as stack:
+                    links = [await stack.enter_async_context(conn.link(s)) for s in (1, 2, 3)]
+                    # All three take off at once, each only on its own commands.
+                    climbs = [
+                        link.start_offboard_control(10.0 + 5 * i, timeout_s=40)
+                        for i, link in enumerate(links)
+                    ]
+                    await asyncio.gather(*climbs)
+                    for i, link in enumerate(links):
+                        pos = link.latest().position
+                        assert pos is not None
+                        assert pos.alt_rel_m == pytest.approx(10.0 + 5 * i, abs=1.5)
+                        assert await link.param_get(SYSID_PARAM[flavor]) == link.sysid
+        finally:
+            await mux.stop()
+
+    run(body(), timeout_s=120)
+
+
+def test_param_get_and_set(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    fleet = fleets(2, flavor)
+    int_param, float_param = {
+        "px4": ("COM_OBL_RC_ACT", "COM_OF_LOSS_T"),
+        "ardupilot": ("FS_GCS_ENABLE", "FENCE_RADIUS"),
+    }[flavor]
+
+    async def body() -> None:
+        async with open_connection(_url(fleet.base_port + 1), _config()) as conn:
+            assert await _vehicles(conn, 1, fleet) == [2]
+            async with conn.link(2) as link:
+                assert await link.param_get(SYSID_PARAM[flavor]) == 2
+                old = await link.param_get(int_param)
+                assert isinstance(old, int)
+                new = 2 if old != 2 else 1
+                assert await link.param_set(int_param, new) == new
+                assert await link.param_get(int_param) == new
+                assert await link.param_set(float_param, 123.5) == pytest.approx(123.5)
+                with pytest.raises(LinkTimeoutError) as info:
+                    await link.param_get("NO_SUCH_PARAM")
+                assert info.value.sysid == 2
+
+    run(body(), timeout_s=60)
+
+
+def test_mission_and_fence_upload(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    fleet = fleets(1, flavor)
+    north = 1 / 111_320.0
+
+    async def body() -> None:
+        async with open_connection(_url(fleet.base_port), _config()) as conn:
+            await _vehicles(conn, 1, fleet)
+            async with conn.link(1) as link:
+                await link.wait_until(lambda t: t.home is not None, timeout_s=10, what="home")
+                mission = [
+                    MissionItem.takeoff(HOME[0], HOME[1], 15.0, frame=AltitudeFrame.RELATIVE_HOME),
+                    MissionItem.waypoint(
+                        HOME[0] + 40 * north, HOME[1], 20.0, frame=AltitudeFrame.RELATIVE_HOME
+                    ),
+                    MissionItem.land(HOME[0] + 40 * north, HOME[1]),
+                ]
+                await link.upload_mission(mission)
+                fence = [MissionItem.fence_circle(HOME[0], HOME[1], 500.0)]
+                await link.upload_mission(fence, mission_type=MissionType.FENCE)
+
+    run(body(), timeout_s=60)
+
+
+def test_refused_command_names_the_result(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    fleet = fleets(1, flavor)
+
+    async def body() -> None:
+        async with open_connection(_url(fleet.base_port), _config()) as conn:
+            await _vehicles(conn, 1, fleet)
+            async with conn.link(1) as link:
+                if flavor == "px4":  # OFFBOARD without a setpoint stream
+                    refused = link.set_mode("OFFBOARD")
+                else:  # NAV_TAKEOFF while disarmed
+                    await link.set_mode("GUIDED")
+                    refused = link.takeoff(10.0)
+                with pytest.raises(CommandRejectedError) as info:
+                    await refused
+                err = info.value
+                assert err.sysid == 1
+                assert err.result in {"DENIED", "FAILED", "TEMPORARILY_REJECTED"}
+                assert err.command.startswith(("set_mode(OFFBOARD)", "takeoff"))
+                assert f"on vehicle 1: {err.result}" in str(err)
+
+    run(body(), timeout_s=60)
+
+
+def test_vehicle_that_stops_answering_times_out(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    fleet = fleets(1, flavor)
+
+    async def body() -> None:
+        async with open_connection(_url(fleet.base_port), _config()) as conn:
+            await _vehicles(conn, 1, fleet)
+            async with conn.link(1) as link:
+                await link.wait_heartbeat(5)
+                fleet.pause()
+                try:
+                    with pytest.raises(LinkTimeoutError) as info:
+                        await link.arm()
+                    assert (info.value.command, info.value.sysid) == ("arm", 1)
+                    assert info.value.result == "TIMEOUT"
+                    with pytest.raises(LinkTimeoutError):
+                        await link.wait_heartbeat(1.0)
+                    age = link.latest().heartbeat_age_s
+                    assert age is not None
+                    assert age > 1.0
+                finally:
+                    fleet.resume()
+                await link.wait_heartbeat(10)  # and back
+
+    run(body(), timeout_s=60)
