@@ -24,7 +24,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from enum import StrEnum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ground_station.links import messages
 from ground_station.links.codec import MavlinkCodec, SequenceTracker, SeqVerdict, patch_payload
@@ -33,6 +33,9 @@ from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
 from ground_station.links.errors import EndpointError, LinkTimeoutError
 from ground_station.links.tracker import TelemetryTracker
 from ground_station.links.types import LinkStats, Telemetry
+
+if TYPE_CHECKING:
+    from ground_station.links.pymavlink_link import PymavlinkLink
 
 Message = Any  # pymavlink MAVLink_message
 Address = tuple[str, int]
@@ -192,7 +195,7 @@ class MavlinkConnection:
         self._remote: Address | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._vehicle_found = asyncio.Event()
-        self._links: dict[int, Any] = {}
+        self._links: dict[int, PymavlinkLink] = {}
         self._start_s = clock()
         self.datagrams_in = self.packets_out = self.own_echoes = 0
 
@@ -277,7 +280,7 @@ class MavlinkConnection:
             ch = self._channels[sysid] = SystemChannel(sysid, self._clock)
         return ch
 
-    def link(self, sysid: int) -> Any:
+    def link(self, sysid: int) -> PymavlinkLink:
         """The ``PymavlinkLink`` of one system id on this endpoint (one object per sysid)."""
         from ground_station.links.pymavlink_link import PymavlinkLink  # noqa: PLC0415 (cycle)
 
