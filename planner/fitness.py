@@ -1,4 +1,4 @@
-"""Relay-placement cost F = sum_k b_k F_k of the paper (Thuy et al., ICCAIS 2022, eq. 5-9).
+"""Relay-placement cost F = sum_k b_k F_k (Thuy et al., ICCAIS 2022, Sec. III-A).
 
 UAV i, at P_i and linked to the previous node P_{i-1} (the base station for UAV 1),
 looks for its next point P_new on the way to the centre E of the disaster area. A
@@ -28,7 +28,8 @@ code has it::
 F3, sensing range (r = |P_new - P_i|, 3-D): ``F3 = |R_S - r|`` if ``r <= R_S`` else inf.
 
 F4, communication range (c = |P_new - P_{i-1}|, 3-D): ``F4 = |R_C - c|`` if ``c <= R_C``
-else inf.
+else inf. (The paper's text writes c_i for |P_i - P_{i-1}|, which does not depend on the
+candidate; the reference code measures from the candidate, and so do we.)
 
 Weights b = [10, 1, 1, 1] (reference code; ``pso.weights``). A candidate with any
 infinite term costs inf whatever its weight: the terms encode hard constraints.

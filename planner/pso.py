@@ -22,9 +22,10 @@ out are the authors' MATLAB code's (PSO.m; SUMMARY.md "Reference-code details"):
 Defaults (``PsoParams``): population 100 (paper; the reference code's 50 through the
 mission file), 100 iterations, w = 1, w_damp = 0.98, c1 = c2 = 1.5 (paper).
 
-Unlike the reference, which updates gbest as soon as any particle improves on it, the
-whole swarm moves with the same gbest and gbest is updated once per iteration, after
-the swarm (synchronous PSO, vectorised over the swarm).
+Algorithm 1 and the reference code update gbest as soon as a particle improves on it;
+here the whole swarm moves with the same gbest, which is updated once per iteration,
+after the swarm (synchronous PSO, so that the swarm is one vectorised step). The best
+costs are the same (``bench/pso.py`` runs a particle-by-particle port beside it).
 
 Two backends compute the same thing: ``"numpy"`` (the readable one below) and
 ``"compiled"`` (``planner.pso_kernel``, numba, imported and compiled on first use and

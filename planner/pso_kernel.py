@@ -17,9 +17,11 @@ importing ``planner`` does not import numba.
 Kernel inputs (``pack``): ``heights`` (rows, cols) and ``grid`` = [x0, y0, dx, dy] for the
 terrain; ``points`` (3, 3) = [P_i, P_{i-1}, E]; ``obstacles`` (k, 3) = [cx, cy, R + offset];
 ``limits`` = [D, S, R_S, R_C, reach_S^2, reach_C^2] (the last two: see ``_cost``);
-``weights`` = [b1..b4]. Another cost term (e.g. issue 7's
-line of sight) is one more helper, one more slot in ``_terms`` and ``_cost``, and one
-more weight.
+``weights`` = [b1..b4]. Another cost term (e.g. issue 7's line of sight) is one more
+helper, one more slot in ``_terms`` and ``_cost``, and one more weight.
+
+Paper scenario 1's first search (population 100, 100 iterations) takes about 0.6 ms
+here, against about 11 ms for the numpy backend (``bench/pso.py``).
 """
 
 # Kernel entry points take plain positional arrays: numba dispatches those fastest.
@@ -77,12 +79,14 @@ def pack(problem: SearchProblem) -> KernelInputs:
 
 
 # error_model="numpy": no zero-division checks (they cost 3x here). inline="always": the
-# helpers are fused into the loops that call them. _nrt=False: these functions allocate
-# nothing (the caller passes every array), and without numba's reference counting the
-# inlined helpers do not incref/decref their six array arguments for every candidate
-# (atomic operations that cost 4x the cost function itself).
-_helper = njit(cache=True, error_model="numpy", inline="always", _nrt=False)
-_entry = njit(cache=True, error_model="numpy", _nrt=False)
+# helpers are fused into the loops that call them. _nrt=False (a numba option its stubs
+# do not list; the numba maintainers' workaround in numba#2350): these functions
+# allocate nothing, the caller passes every array, and without the runtime's reference
+# counting the inlined helpers no longer incref/decref their array arguments for every
+# candidate, atomic operations that numba's pruning cannot remove across the branches
+# here and that cost 4x the cost function itself.
+_helper = njit(cache=True, error_model="numpy", inline="always", _nrt=False)  # type: ignore[call-overload]
+_entry = njit(cache=True, error_model="numpy", _nrt=False)  # type: ignore[call-overload]
 
 
 @_helper
@@ -166,7 +170,8 @@ def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights):  # ty
     candidate whose horizontal distance alone is beyond R_S of P_i or R_C of P_{i-1}
     (squared, with a 1e-9 relative margin so that rounding cannot matter) is out of range
     at any height; most of an early swarm is out there, and skipping its terrain lookup
-    and angle halves the search time. Near the boundary the exact F3/F4 test decides.
+    and angle saves a third of the kernel's time. Near the boundary the exact F3/F4 test
+    decides.
     """
     if _surely_beyond(limits[4], x - points[0, 0], y - points[0, 1]):
         return math.inf
