@@ -124,9 +124,14 @@ def _summary(report: dict, out: Path, pictures: list[Path]) -> None:
     print(f"report:   {out / 'report.json'}  ({out / 'report.md'})")
     print(f"pictures: {'  '.join(str(p) for p in pictures)}")
     nodes = sum(1 for u in report["uavs"] if u["state"] == Phase.OCCUPIED.value)
+    chain = (
+        f"{nodes - 1} relays + 1 UAV at the destination"
+        if report["reached_target"]
+        else f"{nodes} relays"
+    )
     print(
         f"{report['mission']} (seed {report['seed']}, controller {report['controller']}): "
-        f"{report['uav_count']} UAVs dispatched, {nodes} relays in the chain, mean link "
+        f"{report['uav_count']} UAVs dispatched, {chain}, mean link "
         f"{'-' if mean is None else f'{mean:.1f}'} m (last excluded), "
         f"min obstacle clearance {'-' if clear is None else f'{clear:.1f}'} m"
     )

@@ -104,3 +104,14 @@ def test_python_m_planner_plan_is_the_same_verb(tmp_path: Path) -> None:
     )  # fmt: skip
     assert proc.returncode == 2
     assert proc.stderr.strip() == "nowhere.toml: file not found"
+
+
+def test_the_demo_mission_completes_with_at_least_three_relays(tmp_path: Path) -> None:
+    """The Quickstart's mission: built-in terrain, geo frame, cylinders in the way."""
+    proc = plan(str(MISSIONS / "demo.toml"), "--out", str(tmp_path / "demo"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads((tmp_path / "demo" / "report.json").read_text())
+    relays = [u for u in report["uavs"] if u["actual_position"] != report["target_position"]]
+    assert len(relays) >= 3
+    assert report["constraints"]["all_links_within_range"]
+    assert report["constraints"]["min_obstacle_clearance_m"] > 0.0
