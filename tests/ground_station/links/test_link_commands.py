@@ -336,3 +336,37 @@ def test_opening_a_busy_port_is_an_endpoint_error(udp_port: int) -> None:
                 pass
 
     run(body())
+
+
+def test_request_message_and_set_message_interval(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    async def body() -> None:
+        async with (
+            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
+            make_peer([1], gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            got: list[Any] = []
+            original = peer._on_command_long
+
+            def record(v: Any, msg: Any) -> None:
+                got.append(msg)
+                original(v, msg)
+
+            peer._on_command_long = record  # type: ignore[method-assign]
+            link = conn.link(1)
+            await link.request_message("HOME_POSITION")
+            await link.set_message_interval("GLOBAL_POSITION_INT", 20.0)
+            await link.set_message_interval(33, 0)
+            assert [(m.command, m.param1, m.param2) for m in got] == [
+                (512, 242.0, 0.0),
+                (511, 33.0, 50_000.0),  # 20 Hz = every 50 000 us
+                (511, 33.0, -1.0),  # 0 Hz: stop
+            ]
+            with pytest.raises(ValueError, match="unknown MAVLink message name"):
+                await link.request_message("NOT_A_MESSAGE")
+            with pytest.raises(ValueError, match="rate_hz must be >= 0"):
+                await link.set_message_interval(33, -1)
+
+    run(body())
