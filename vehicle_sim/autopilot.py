@@ -97,6 +97,7 @@ class Autopilot(Guidance):
         self.changed = True  # mode/arming changed since the face last looked
         self.collisions = 0
         self.now_s = 0.0
+        self.gust = (0.0, 0.0)  # gust sample for the next step (east, north m/s), caller-drawn
         Guidance.__init__(self)
 
     # -- inbound intents ---------------------------------------------------------------
@@ -258,7 +259,8 @@ class Autopilot(Guidance):
         st = self.state
         demand = self.demand(now_s) if self.armed else IDLE
         ground_m = self.ground.height_m(st.x_m, st.y_m)
-        new = step(st, demand, dt_s, self.dyn, ground_m)
+        gust_e, gust_n = self.gust
+        new = step(st, demand, dt_s, self.dyn, ground_m, gust_e_mps=gust_e, gust_n_mps=gust_n)
         self.state = new
         if new.crashed and not st.crashed:
             speed = math.sqrt(st.vx_mps**2 + st.vy_mps**2 + st.vz_mps**2)

@@ -1,0 +1,8 @@
+"""``python -m vehicle_sim``: the same as ``skyrelay sim``."""
+
+import sys
+
+from vehicle_sim.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,485 @@
+"""The MAVLink face of one vehicle: datagrams in -> intents; state -> frames out (sans-I/O).
+
+``receive(datagram, now_s, wall_s)`` returns the replies to send at once (every
+COMMAND_LONG / COMMAND_INT gets exactly one COMMAND_ACK addressed to its sender);
+``tick(now_s, wall_s)`` returns the telemetry due at simulated time ``now_s``. Stream
+intervals are simulated seconds; at ``--speedup S`` a stream of R Hz goes out at
+``min(R * S, stream_cap_hz)`` frames per wall second (HEARTBEAT is never capped). Frames
+for another system id, unknown ids, bad checksums and malformed payloads are counted in
+``stats`` and ignored; no input makes this class raise.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import struct
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from vehicle_sim.autopilot import Autopilot
+from vehicle_sim.codec import Decoder, Encoder, Frame, ParseStats, c_string, message_def
+from vehicle_sim.codec import parse_datagram as _parse
+from vehicle_sim.intents import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    UNSUPPORTED,
+    Command,
+    MissionItem,
+    Setpoint,
+)
+from vehicle_sim.missions import MissionProtocol, item_from_float
+from vehicle_sim.params import ParamType, decode_value, encode_value
+from vehicle_sim.setpoints import position_target_echo, setpoint_from_global, setpoint_from_local
+from vehicle_sim.telemetry import Telemetry
+
+log = logging.getLogger(__name__)
+
+COMMAND_ACK = message_def("COMMAND_ACK")
+PARAM_VALUE = message_def("PARAM_VALUE")
+MESSAGE_INTERVAL = message_def("MESSAGE_INTERVAL")
+FTP = message_def("FILE_TRANSFER_PROTOCOL", "<BBB251s")
+TIMESYNC = message_def("TIMESYNC")
+_PARAM_TAIL = struct.Struct("<HH16sB")
+_FTP_HEADER = struct.Struct("<HBBBBBBI")  # seq, session, opcode, size, req_opcode, burst, pad, off
+
+INBOUND = [
+    "HEARTBEAT", "COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_POSITION_TARGET_LOCAL_NED",
+    "SET_POSITION_TARGET_GLOBAL_INT", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET",
+    "REQUEST_DATA_STREAM", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
+    "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
+    "MISSION_SET_CURRENT", "FILE_TRANSFER_PROTOCOL", "TIMESYNC",
+]  # fmt: skip
+_DECODER = Decoder(
+    INBOUND,
+    {
+        "PARAM_SET": ("<4sBB16sB", ("raw", "target_system", "target_component", "param_id",
+                                    "param_type")),
+        "FILE_TRANSFER_PROTOCOL": ("<BBB251s", ("target_network", "target_system",
+                                                "target_component", "payload")),
+    },
+)  # fmt: skip
+# Accepted and deliberately not acted on: other systems' telemetry and acks, RC input
+# (the simulated vehicles have no RC), time and ping traffic.
+IGNORED_IDS = frozenset({0x4, 0x2, 22, 33, 24, 30, 1, 47, 65, 69, 70, 77, 111, 253, 148, 245})
+
+# message id -> (Telemetry method name, default rate Hz in simulated time)
+STREAMS: dict[int, tuple[str, float]] = {
+    1: ("sys_status", 2.0),
+    24: ("gps_raw_int", 2.0),
+    33: ("global_position_int", 10.0),
+    32: ("local_position_ned", 10.0),
+    30: ("attitude", 10.0),
+    74: ("vfr_hud", 4.0),
+    245: ("extended_sys_state", 2.0),
+    147: ("battery_status", 1.0),
+    242: ("home_position", 0.5),
+    42: ("mission_current", 1.0),
+    85: ("position_target_local_ned", 4.0),
+    87: ("position_target_global_int", 4.0),
+}
+STREAM_NAMES = {
+    "SYS_STATUS": 1, "GPS_RAW_INT": 24, "GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32,
+    "ATTITUDE": 30, "VFR_HUD": 74, "EXTENDED_SYS_STATE": 245, "BATTERY_STATUS": 147,
+    "HOME_POSITION": 242, "MISSION_CURRENT": 42, "POSITION_TARGET_LOCAL_NED": 85,
+    "POSITION_TARGET_GLOBAL_INT": 87,
+}  # fmt: skip
+# REQUEST_DATA_STREAM ids -> messages, as ArduPilot groups them (SRx_ parameters)
+DATA_STREAMS = {
+    1: (), 2: (1, 24, 42, 87), 3: (), 4: (), 6: (33, 32), 10: (30,), 11: (74,),
+    12: (147, 245),
+}  # fmt: skip
+# MAV_PROTOCOL_CAPABILITY: MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT,
+# SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, FLIGHT_TERMINATION, MAVLINK2, MISSION_RALLY
+_CAPABILITIES = 1 | 2 | 4 | 8 | 128 | 256 | 2048 | 8192 | 32768
+_CAP_FENCE = 16384
+_CAP_BYTEWISE, _CAP_C_CAST = 16, 131072
+_INT32_MAX = 2**31 - 1
+
+
+@dataclass(slots=True)
+class FaceStats(ParseStats):
+    other_target: int = 0
+    ignored: int = 0  # listed in IGNORED_IDS, or a request we have no answer for
+    unhandled: int = 0  # a valid message this vehicle does not implement
+    rejected_setpoints: int = 0
+    handler_errors: int = 0
+
+
+class MavlinkFace:
+    """One vehicle's MAVLink endpoint logic (owned by the server, one per vehicle)."""
+
+    def __init__(
+        self,
+        ap: Autopilot,
+        *,
+        speedup: float = 1.0,
+        stream_cap_hz: float = 0.0,
+        rates_hz: dict[int, float] | None = None,
+    ) -> None:
+        self.ap = ap
+        self.enc = Encoder(ap.sysid, 1)
+        self.tel = Telemetry(ap, self.enc)
+        self.stats = FaceStats()
+        self.min_interval_s = speedup / stream_cap_hz if stream_cap_hz > 0 else 0.0
+        self.defaults = {mid: rate for mid, (_, rate) in STREAMS.items()}
+        self.defaults.update(rates_hz or {})
+        self.interval_s: dict[int, float] = {}
+        self.next_due_s: dict[int, float] = {}
+        for mid, rate in self.defaults.items():
+            self._set_rate(mid, rate, 0.0)
+        self._builders: dict[int, Callable[[float], bytes | None]] = {
+            mid: getattr(self, name) if name.startswith("position_target") else getattr(
+                self.tel, name)
+            for mid, (name, _) in STREAMS.items()
+        }  # fmt: skip
+        self._next_heartbeat_s = 0.0
+        self._next_any_s = 0.0
+        self.target_mask = 0
+        self.target_frame = 1
+        self.target_local = True
+        fl = ap.flavour
+        types = frozenset({0, 2} if ap.faults.no_fence else {0, 1, 2})
+        self.missions = MissionProtocol(
+            self.enc,
+            types=types,
+            home_item=None if fl.is_px4 else self._home_item,
+            on_mission=ap.set_mission,
+        )
+        self.capabilities = _CAPABILITIES | (_CAP_BYTEWISE if fl.param_bytewise else _CAP_C_CAST)
+        if not ap.faults.no_fence:
+            self.capabilities |= _CAP_FENCE
+        self._handlers: dict[int, Callable[[Frame, object, float, float], list[bytes]]] = {
+            0: self._heartbeat, 76: self._command_long, 75: self._command_int,
+            11: self._set_mode, 84: self._setpoint_local, 86: self._setpoint_global,
+            21: self._param_list, 20: self._param_read, 23: self._param_set,
+            66: self._data_stream, 44: self._mission_count, 73: self._mission_item_int,
+            39: self._mission_item, 43: self._mission_request_list,
+            51: self._mission_request_int, 40: self._mission_request,
+            45: self._mission_clear, 41: self._mission_set_current, 110: self._ftp,
+            111: self._timesync,
+        }  # fmt: skip
+
+    # -- streams ------------------------------------------------------------------------
+
+    def _set_rate(self, msgid: int, rate_hz: float, now_s: float) -> None:
+        if rate_hz > 0 and math.isfinite(rate_hz):
+            self.interval_s[msgid] = max(1.0 / rate_hz, self.min_interval_s)
+            self.next_due_s[msgid] = now_s
+        else:
+            self.interval_s.pop(msgid, None)
+            self.next_due_s.pop(msgid, None)
+        self._next_any_s = now_s
+
+    def tick(self, now_s: float, wall_s: float) -> list[bytes]:
+        """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries)."""
+        ap = self.ap
+        out: list[bytes] = []
+        if ap.changed or now_s >= self._next_heartbeat_s:
+            ap.changed = False
+            out.append(self.tel.heartbeat(now_s))
+            self._next_heartbeat_s = now_s + 1.0
+        if ap.outbox:
+            out.extend(self.tel.statustext(sev, text) for sev, text in ap.outbox)
+            ap.outbox.clear()
+        if ap.events:
+            self._events(now_s, out)
+        if now_s >= self._next_any_s:
+            nxt = math.inf
+            due = self.next_due_s
+            for mid, at in due.items():
+                if now_s >= at:
+                    frame = self._builders[mid](now_s)
+                    if frame is not None:
+                        out.append(frame)
+                    iv = self.interval_s[mid]
+                    nxt_at = at + iv if at + iv > now_s else now_s + iv
+                    due[mid] = nxt_at
+                    nxt = min(nxt, nxt_at)
+                else:
+                    nxt = min(nxt, at)
+            self._next_any_s = nxt
+        if self.missions.upload is not None:
+            self.missions.tick(wall_s)
+        if self.missions.out:
+            out.extend(self.missions.out)
+            self.missions.out.clear()
+        return out
+
+    def _events(self, now_s: float, out: list[bytes]) -> None:
+        for kind, value in self.ap.events:
+            if kind == "reached":
+                self.missions.reached(value)
+            elif kind == "mission_current":
+                out.append(self.tel.mission_current(now_s))
+            elif kind == "home":
+                frame = self.tel.home_position(now_s)
+                if frame is not None:
+                    out.append(frame)
+        self.ap.events.clear()
+
+    def position_target_local_ned(self, now_s: float) -> bytes | None:
+        return position_target_echo(self, now_s, local=True)
+
+    def position_target_global_int(self, now_s: float) -> bytes | None:
+        return position_target_echo(self, now_s, local=False)
+
+    # -- inbound ------------------------------------------------------------------------
+
+    def receive(self, data: bytes, now_s: float, wall_s: float) -> list[bytes]:
+        """Handle one datagram; returns the frames to send back at once."""
+        out: list[bytes] = []
+        stats = self.stats
+        for frame in _parse(data, stats):
+            handler = self._handlers.get(frame.msgid)
+            if handler is None:
+                if frame.msgid in IGNORED_IDS:
+                    stats.ignored += 1
+                else:
+                    stats.unhandled += 1
+                continue
+            try:
+                msg = _DECODER.decode(frame.msgid, frame.payload)
+                target = getattr(msg, "target_system", 0)
+                if target not in (0, self.ap.sysid):
+                    stats.other_target += 1
+                    continue
+                out.extend(handler(frame, msg, now_s, wall_s))
+            except Exception:  # a malformed field must never take the vehicle down
+                stats.handler_errors += 1
+                log.debug("vehicle %d: error handling msg %d", self.ap.sysid, frame.msgid,
+                          exc_info=True)  # fmt: skip
+        if self.missions.out:
+            out.extend(self.missions.out)
+            self.missions.out.clear()
+        return out
+
+    def _ack(self, frame: Frame, command: int, result: int) -> bytes:
+        return self.enc.pack(COMMAND_ACK, command, result, 0, 0, frame.sysid, frame.compid)
+
+    def _heartbeat(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if frame.sysid != self.ap.sysid:
+            self.ap.gcs_heartbeat(frame.sysid, msg.type, now_s)
+        return []
+
+    def _command_long(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if msg.target_component not in (0, 1):
+            self.stats.other_target += 1
+            return []  # for a camera or gimbal of ours that does not exist: not our answer
+        cmd = Command(msg.command, msg.param1, msg.param2, msg.param3, msg.param4,
+                      msg.param5, msg.param6, msg.param7)  # fmt: skip
+        return self._command(frame, cmd, now_s)
+
+    def _command_int(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if msg.target_component not in (0, 1):
+            self.stats.other_target += 1
+            return []
+        scale = 1e-7 if msg.frame in (0, 3, 5, 6, 10, 11) else 1e-4
+        x = math.nan if msg.x == _INT32_MAX else msg.x * scale
+        y = math.nan if msg.y == _INT32_MAX else msg.y * scale
+        cmd = Command(msg.command, msg.param1, msg.param2, msg.param3, msg.param4, x, y,
+                      msg.z, msg.frame)  # fmt: skip
+        return self._command(frame, cmd, now_s)
+
+    def _command(self, frame: Frame, cmd: Command, now_s: float) -> list[bytes]:
+        extra: list[bytes] = []
+        c = cmd.command
+        if c == 511:  # SET_MESSAGE_INTERVAL
+            result = self._message_interval(cmd, now_s)
+        elif c == 510:  # GET_MESSAGE_INTERVAL
+            mid = -1 if math.isnan(cmd.p1) else int(cmd.p1)
+            iv = self.interval_s.get(mid)
+            us = -1 if iv is None else round(iv * 1e6)
+            extra.append(self.enc.pack(MESSAGE_INTERVAL, us, mid & 0xFFFF))
+            result = ACCEPTED
+        elif c == 512:  # REQUEST_MESSAGE
+            result = self._request_message(cmd.p1, now_s, extra)
+        elif c == 520:  # REQUEST_AUTOPILOT_CAPABILITIES
+            result = self._request_message(148.0, now_s, extra)
+        elif c == 410:  # GET_HOME_POSITION
+            result = self._request_message(242.0, now_s, extra)
+        elif c in (246, 519):  # reboot, PROTOCOL_VERSION: not simulated
+            result = UNSUPPORTED
+        else:
+            result = self.ap.command(cmd, now_s)
+        frames = [self._ack(frame, c, result), *extra]
+        # texts the command produced go out right after its ACK
+        frames.extend(self.tel.statustext(s, t) for s, t in self.ap.outbox)
+        self.ap.outbox.clear()
+        return frames
+
+    def _message_interval(self, cmd: Command, now_s: float) -> int:
+        if math.isnan(cmd.p1) or math.isnan(cmd.p2):
+            return DENIED
+        mid = int(cmd.p1)
+        if mid not in STREAMS:
+            return DENIED if mid != 0 else ACCEPTED  # HEARTBEAT keeps its 1 Hz
+        if cmd.p2 == -1:
+            self._set_rate(mid, 0.0, now_s)
+        elif cmd.p2 == 0:
+            self._set_rate(mid, self.defaults.get(mid, 0.0), now_s)
+        elif cmd.p2 > 0:
+            self._set_rate(mid, 1e6 / cmd.p2, now_s)
+        else:
+            return DENIED
+        return ACCEPTED
+
+    def _request_message(self, p1: float, now_s: float, extra: list[bytes]) -> int:
+        if math.isnan(p1):
+            return DENIED
+        mid = int(p1)
+        if mid == 148:
+            extra.append(self.tel.autopilot_version(now_s, self.capabilities))
+            return ACCEPTED
+        if mid == 0:
+            extra.append(self.tel.heartbeat(now_s))
+            return ACCEPTED
+        builder = self._builders.get(mid)
+        if builder is None:
+            return UNSUPPORTED
+        frame = builder(now_s)
+        if frame is None:
+            return FAILED  # e.g. HOME_POSITION before a GPS fix
+        extra.append(frame)
+        return ACCEPTED
+
+    def _set_mode(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        result = self.ap.set_custom_mode(msg.base_mode, msg.custom_mode, now_s)
+        # ArduPilot acks SET_MODE as command 11; PX4 turns it into DO_SET_MODE (176)
+        command = 176 if self.ap.px4 else 11
+        frames = [self._ack(frame, command, result)]
+        frames.extend(self.tel.statustext(s, t) for s, t in self.ap.outbox)
+        self.ap.outbox.clear()
+        return frames
+
+    def _setpoint_local(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        sp = setpoint_from_local(self.ap, msg)
+        return self._setpoint(sp, msg, now_s, local=True)
+
+    def _setpoint_global(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        sp = setpoint_from_global(self.ap, msg)
+        return self._setpoint(sp, msg, now_s, local=False)
+
+    def _setpoint(self, sp: Setpoint | None, msg, now_s: float, *, local: bool) -> list[bytes]:
+        if sp is None or not self.ap.position_target(sp, now_s):
+            self.stats.rejected_setpoints += 1
+            return []
+        self.target_mask, self.target_frame, self.target_local = (
+            msg.type_mask, msg.coordinate_frame, local,
+        )  # fmt: skip
+        return []
+
+    # -- parameters ---------------------------------------------------------------------
+
+    def _param_value(self, index: int) -> bytes:
+        params = self.ap.params
+        d, value = params.at(index)
+        raw = encode_value(value, d.type, bytewise=self.ap.flavour.param_bytewise)
+        tail = _PARAM_TAIL.pack(len(params), index, d.name.encode("ascii"), int(d.type))
+        return self.enc.frame(PARAM_VALUE, raw + tail)
+
+    def _param_list(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        return [self._param_value(i) for i in range(len(self.ap.params))]
+
+    def _param_read(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        params = self.ap.params
+        if msg.param_index == -1:
+            index = params.index_of(c_string(msg.param_id))
+        else:
+            index = msg.param_index if 0 <= msg.param_index < len(params) else None
+        if index is None:
+            self.stats.ignored += 1
+            return []  # unknown names get no answer (as PX4 and ArduPilot do)
+        return [self._param_value(index)]
+
+    def _param_set(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        params = self.ap.params
+        index = params.index_of(c_string(msg.param_id))
+        if index is None:
+            self.stats.ignored += 1
+            return []
+        d, _ = params.at(index)
+        bytewise = self.ap.flavour.param_bytewise and msg.param_type != ParamType.REAL32
+        value = decode_value(msg.raw, d.type if bytewise else ParamType.REAL32, bytewise=bytewise)
+        if not math.isfinite(value):
+            self.stats.ignored += 1
+            return [self._param_value(index)]  # refused: report the value kept
+        params.set(d.name, value)
+        return [self._param_value(index)]
+
+    def _data_stream(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        ids = (
+            tuple(mid for group in DATA_STREAMS.values() for mid in group)
+            if msg.req_stream_id == 0
+            else DATA_STREAMS.get(msg.req_stream_id, ())
+        )
+        rate = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for mid in ids:
+            self._set_rate(mid, rate, now_s)
+        return []
+
+    # -- missions -----------------------------------------------------------------------
+
+    def _home_item(self) -> MissionItem:
+        ap = self.ap
+        hx, hy, hz = ap.home or ap.origin
+        lat, lon, alt = ap.frame.to_geodetic(hx, hy, hz)
+        return MissionItem(0, 0, 16, 0, 1, x=round(lat * 1e7), y=round(lon * 1e7), z=alt)
+
+    def _mission_count(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        self.missions.count((frame.sysid, frame.compid), msg.count, msg.mission_type, wall_s)
+        return []
+
+    def _mission_item_int(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        item = MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
+                           msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z,
+                           msg.mission_type)  # fmt: skip
+        self.missions.item((frame.sysid, frame.compid), item, wall_s)
+        return []
+
+    def _mission_item(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        item = item_from_float(msg)
+        self.missions.item((frame.sysid, frame.compid), item, wall_s)
+        return []
+
+    def _mission_request_list(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        self.missions.request_list((frame.sysid, frame.compid), msg.mission_type)
+        return []
+
+    def _mission_request_int(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        self.missions.request((frame.sysid, frame.compid), msg.seq, msg.mission_type, as_int=True)
+        return []
+
+    def _mission_request(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        self.missions.request((frame.sysid, frame.compid), msg.seq, msg.mission_type, as_int=False)
+        return []
+
+    def _mission_clear(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        self.missions.clear((frame.sysid, frame.compid), msg.mission_type)
+        return []
+
+    def _mission_set_current(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if 0 <= msg.seq < max(1, len(self.ap.mission)):
+            self.ap.jump_to(msg.seq, now_s)
+        return []
+
+    # -- odds and ends ------------------------------------------------------------------
+
+    def _ftp(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        """MAVLink FTP is not implemented: NAK every request, so clients fall back at once."""
+        seq, session, opcode, _, _, _, _, offset = _FTP_HEADER.unpack_from(msg.payload)
+        if opcode in (1, 2):  # TerminateSession, ResetSessions: nothing to end, ACK
+            reply_op, size, data = 128, 0, b""
+        else:
+            # FileNotFound for opens and directory lists, UnknownCommand for the rest
+            error = 10 if opcode in (3, 4, 6, 7) else 7
+            reply_op, size, data = 129, 1, bytes((error,))
+        header = _FTP_HEADER.pack((seq + 1) & 0xFFFF, session, reply_op, size, opcode, 0, 0,
+                                  offset)  # fmt: skip
+        return [self.enc.pack(FTP, 0, frame.sysid, frame.compid, header + data)]
+
+    def _timesync(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if msg.tc1 != 0:
+            return []
+        return [self.enc.pack(TIMESYNC, round(now_s * 1e9), msg.ts1)]

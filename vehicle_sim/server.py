@@ -1,0 +1,299 @@
+"""The fleet over UDP: the only module with sockets and clocks (asyncio).
+
+One UDP socket per vehicle, as PX4 SITL instances have: vehicle ``i`` sends to
+``target_host:(base_port + i - 1)`` and replies to whoever talks to it (``--listen``
+binds that port instead, for clients that connect out). One tick task steps every
+vehicle: simulated time is ``speedup * (monotonic() - start)``, each vehicle advances
+to it in steps of at most ``1 / sim_tick_hz`` simulated seconds, and the frames each
+step produced leave bundled in datagrams of at most 1400 bytes, the way PX4 packs its
+UDP link.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import math
+import sys
+import time
+from typing import Any, cast
+
+import numpy as np
+
+from vehicle_sim import control
+from vehicle_sim.control import VehicleHandle
+from vehicle_sim.fleet import FleetConfig, World, build_world, make_vehicle
+from vehicle_sim.world import obstacle_hits, vehicle_hits
+
+log = logging.getLogger(__name__)
+MTU_BYTES = 1400
+PEER_EXPIRY_S = 30.0  # wall seconds a replying peer keeps receiving after it falls silent
+
+
+class VehicleLink(asyncio.DatagramProtocol):
+    """One vehicle's socket: inbound frames to its face, outbound bundles to its peers."""
+
+    def __init__(self, fleet: Fleet, handle: VehicleHandle, target: tuple[str, int] | None):
+        self.fleet = fleet
+        self.v = handle
+        self.target = target
+        self.peers: dict[tuple[str, int], float] = {}
+        self.transport: asyncio.DatagramTransport | None = None
+        self.sent_frames = 0
+        self.t_s = 0.0  # this vehicle's simulated time
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = cast(asyncio.DatagramTransport, transport)
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.v.silenced:
+            return
+        wall = time.monotonic()
+        self.peers[addr] = wall
+        replies = self.v.face.receive(data, self.fleet.sim_now(wall), wall)
+        if replies:
+            self.send(replies)
+
+    def error_received(self, exc: Exception) -> None:
+        log.debug("vehicle %d: socket error %s", self.v.ap.sysid, exc)
+
+    def send(self, frames: list[bytes]) -> None:
+        transport = self.transport
+        if self.v.silenced or transport is None or transport.is_closing():
+            return
+        self.sent_frames += len(frames)
+        chunks: list[bytes] = []
+        buf = b""
+        for f in frames:
+            if len(buf) + len(f) > MTU_BYTES and buf:
+                chunks.append(buf)
+                buf = f
+            else:
+                buf += f
+        if buf:
+            chunks.append(buf)
+        now = time.monotonic()
+        dests = [a for a, seen in self.peers.items() if now - seen < PEER_EXPIRY_S]
+        if self.target is not None and self.target not in dests:
+            dests.append(self.target)
+        for addr in dests:
+            for chunk in chunks:
+                transport.sendto(chunk, addr)
+
+
+class ControlProtocol(asyncio.DatagramProtocol):
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = cast(asyncio.DatagramTransport, transport)
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        replies = [control.handle(self.fleet.handles, line) for line in data.splitlines() if line]
+        if self.transport is not None:
+            for reply in replies or [{"ok": False, "error": "empty request"}]:
+                self.transport.sendto(json.dumps(reply).encode() + b"\n", addr)
+
+
+class Fleet:
+    """N vehicles, their sockets and the tick loop."""
+
+    def __init__(self, cfg: FleetConfig, world: World | None = None) -> None:
+        self.cfg = cfg
+        self.world = world or build_world(cfg)
+        self.handles: dict[int, VehicleHandle] = {}
+        for sysid in range(1, cfg.count + 1):
+            ap, face = make_vehicle(cfg, self.world, sysid)
+            self.handles[sysid] = VehicleHandle(ap, face)
+        self.links: list[VehicleLink] = []
+        self.t0_wall = time.monotonic()
+        self.stop = asyncio.Event()
+        self.contacts: set[tuple[str, int, int]] = set()
+        self.rng = np.random.default_rng(cfg.seed)
+        self._control: asyncio.DatagramTransport | None = None
+        self.ticks = 0
+
+    def sim_now(self, wall_s: float | None = None) -> float:
+        wall = time.monotonic() if wall_s is None else wall_s
+        return self.cfg.speedup * (wall - self.t0_wall)
+
+    async def open(self) -> None:
+        """Bind every socket (raises OSError naming the port on failure)."""
+        loop = asyncio.get_running_loop()
+        cfg = self.cfg
+        for sysid, handle in self.handles.items():
+            port = cfg.base_port + sysid - 1
+            local = (cfg.bind_host, port) if cfg.listen else (cfg.bind_host, 0)
+            target = None if cfg.listen else (cfg.target_host, port)
+            try:
+                _, proto = await loop.create_datagram_endpoint(
+                    lambda h=handle, t=target: VehicleLink(self, h, t), local_addr=local
+                )
+            except OSError as exc:
+                await self.close()
+                raise OSError(exc.errno, f"cannot bind UDP {local[0]}:{local[1]}: "
+                              f"{exc.strerror}") from None  # fmt: skip
+            assert isinstance(proto, VehicleLink)
+            self.links.append(proto)
+        if cfg.control_port is not None:
+            try:
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda: ControlProtocol(self), local_addr=("127.0.0.1", cfg.control_port)
+                )
+            except OSError as exc:
+                await self.close()
+                raise OSError(exc.errno, f"cannot bind control port 127.0.0.1:"
+                              f"{cfg.control_port}: {exc.strerror}") from None  # fmt: skip
+            self._control = transport  # type: ignore[assignment]
+        self.t0_wall = time.monotonic()
+
+    async def close(self) -> None:
+        for link in self.links:
+            if link.transport is not None:
+                link.transport.close()
+        self.links.clear()
+        if self._control is not None:
+            self._control.close()
+            self._control = None
+
+    def step_all(self, wall_s: float) -> None:
+        """Advance every vehicle to now and send what it produced."""
+        t_sim = self.sim_now(wall_s)
+        max_dt = 1.0 / self.cfg.sim_tick_hz
+        gust = self.cfg.gust_mps
+        world = self.world
+        check = len(world.obstacles) > 0 or len(self.links) > 1
+        before = [(lk.v.ap.state.x_m, lk.v.ap.state.y_m, lk.v.ap.state.z_m) for lk in self.links
+                  ] if check else None  # fmt: skip
+        for link in self.links:
+            ap, face = link.v.ap, link.v.face
+            span = t_sim - link.t_s
+            if span <= 0:
+                continue
+            n = max(1, math.ceil(span / max_dt - 1e-9))
+            dt = span / n
+            frames: list[bytes] = []
+            t = link.t_s
+            for _ in range(n):
+                t += dt
+                if gust > 0:
+                    ap.gust = (float(self.rng.normal(0, gust)), float(self.rng.normal(0, gust)))
+                ap.step(dt, t)
+                frames.extend(face.tick(t, wall_s))
+            link.t_s = t
+            if frames:
+                link.send(frames)
+        if before is not None:
+            self._collisions(before)
+        self.ticks += 1
+
+    def _collisions(self, before: list[tuple[float, float, float]]) -> None:
+        flying = [i for i, lk in enumerate(self.links) if not lk.v.ap.state.on_ground
+                  and not lk.v.ap.state.crashed]  # fmt: skip
+        if not flying:
+            self.contacts.clear()
+            return
+        start = np.array([before[i] for i in flying])
+        end = np.array([(s.x_m, s.y_m, s.z_m) for s in (self.links[i].v.ap.state for i in flying)])
+        world = self.world
+        hits = obstacle_hits(start, end, world.obstacles, world.obstacle_ground_m,
+                             size_m=world.vehicle_size_m)  # fmt: skip
+        hits += vehicle_hits(start, end, size_m=world.vehicle_size_m)
+        now: set[tuple[str, int, int]] = set()
+        for hit in hits:
+            i = flying[hit.index]
+            key = (hit.kind, i, hit.other if hit.kind == "obstacle" else flying[hit.other])
+            now.add(key)
+            if key in self.contacts:
+                continue  # still touching: reported already
+            if hit.kind == "obstacle":
+                self.links[i].v.ap.collide(f"obstacle {hit.other}")
+            else:
+                j = key[2]
+                self.links[i].v.ap.collide(f"vehicle {j + 1}")
+                self.links[j].v.ap.collide(f"vehicle {i + 1}")
+        self.contacts = now
+
+    async def run(self) -> None:
+        """Tick until ``stop`` is set (or --duration passes)."""
+        cfg = self.cfg
+        tick_hz = min(cfg.max_tick_hz, cfg.sim_tick_hz * cfg.speedup)
+        period = 1.0 / max(tick_hz, 1.0)
+        status = StatusPrinter(self) if _want_status(cfg) else None
+        deadline = math.inf if cfg.duration_s is None else time.monotonic() + cfg.duration_s
+        next_tick = time.monotonic()
+        while not self.stop.is_set():
+            wall = time.monotonic()
+            if wall >= deadline:
+                break
+            self.step_all(wall)
+            if status is not None:
+                status.maybe_print(wall)
+            next_tick += period
+            delay = next_tick - time.monotonic()
+            if delay < -period:  # fell behind (overloaded): do not try to catch up in a burst
+                next_tick = time.monotonic()
+                delay = 0.0
+            await asyncio.sleep(delay if delay > 0 else 0)
+        if status is not None:
+            status.finish()
+
+
+def _want_status(cfg: FleetConfig) -> bool:
+    return sys.stderr.isatty() if cfg.status is None else cfg.status
+
+
+class StatusPrinter:
+    """A one-line status per vehicle on the terminal, redrawn once a second."""
+
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self.next_s = 0.0
+        self.lines = 0
+        self.tty = sys.stderr.isatty()
+
+    def maybe_print(self, wall_s: float) -> None:
+        if wall_s < self.next_s:
+            return
+        self.next_s = wall_s + 1.0
+        rows = [self.row(v) for v in self.fleet.handles.values()]
+        out = sys.stderr
+        if self.tty and self.lines:
+            out.write(f"\x1b[{self.lines}F")
+        for row in rows:
+            out.write(row + ("\x1b[K\n" if self.tty else "\n"))
+        out.flush()
+        self.lines = len(rows)
+
+    def row(self, v: VehicleHandle) -> str:
+        ap = v.ap
+        st = ap.state
+        home_z = (ap.home or ap.origin)[2]
+        flags = "".join(
+            flag for flag, on in (("S", v.silenced), ("X", st.crashed),
+                                  ("F", bool(ap.fs_memory.active))) if on
+        )  # fmt: skip
+        return (
+            f"sysid {ap.sysid:3d} {ap.flavour.mode_name(ap.mode):<12} "
+            f"{'ARMED' if ap.armed else 'disarmed':<8} alt {st.z_m - home_z:7.1f} m "
+            f"speed {math.hypot(st.vx_mps, st.vy_mps):5.1f} m/s "
+            f"bat {100 * ap.battery_fraction():5.1f}% t {ap.now_s:8.1f} s {flags}"
+        )
+
+    def finish(self) -> None:
+        sys.stderr.flush()
+
+
+async def serve(cfg: FleetConfig, *, ready: Any = None) -> Fleet:
+    """Open the fleet, run it until stopped, close it; returns the fleet for inspection."""
+    fleet = Fleet(cfg)
+    await fleet.open()
+    if ready is not None:
+        ready(fleet)
+    try:
+        await fleet.run()
+    finally:
+        await fleet.close()
+    return fleet

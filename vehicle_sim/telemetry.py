@@ -1,0 +1,232 @@
+"""Telemetry builders: autopilot state -> MAVLink frames (pure functions of the state).
+
+Units follow the message definitions: GLOBAL_POSITION_INT in degE7 / mm / cm/s (NED),
+LOCAL_POSITION_NED from the vehicle's own origin (where it booted), times since boot
+in *simulated* milliseconds (``time_boot_ms = round(now_s * 1000)``; at ``--speedup S``
+they advance S times faster than the wall clock, like everything else).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from vehicle_sim.codec import Encoder, message_def
+from vehicle_sim.dynamics import attitude_rad, battery_current_a
+from vehicle_sim.flavours import Mode
+
+if TYPE_CHECKING:
+    from vehicle_sim.autopilot import Autopilot
+
+HEARTBEAT = message_def("HEARTBEAT")
+SYS_STATUS = message_def("SYS_STATUS")
+GPS_RAW_INT = message_def("GPS_RAW_INT")
+GLOBAL_POSITION_INT = message_def("GLOBAL_POSITION_INT")
+LOCAL_POSITION_NED = message_def("LOCAL_POSITION_NED")
+ATTITUDE = message_def("ATTITUDE")
+VFR_HUD = message_def("VFR_HUD")
+EXTENDED_SYS_STATE = message_def("EXTENDED_SYS_STATE")
+BATTERY_STATUS = message_def("BATTERY_STATUS")
+HOME_POSITION = message_def("HOME_POSITION")
+MISSION_CURRENT = message_def("MISSION_CURRENT")
+POSITION_TARGET_LOCAL_NED = message_def("POSITION_TARGET_LOCAL_NED")
+POSITION_TARGET_GLOBAL_INT = message_def("POSITION_TARGET_GLOBAL_INT")
+STATUSTEXT = message_def("STATUSTEXT")
+AUTOPILOT_VERSION = message_def("AUTOPILOT_VERSION")
+
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY = 3, 4, 5, 6
+LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
+
+# SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate/attitude/yaw/z/xy control,
+# motor outputs, AHRS, battery, pre-arm check
+_GPS = 0x20
+_BATTERY = 0x2000000
+_PREARM = 0x10000000
+_SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | _GPS | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000
+_SENSORS |= 0x200000 | _BATTERY | _PREARM
+_UINT16_MAX = 0xFFFF
+
+
+class Telemetry:
+    """Builds each streamed message for one vehicle, caching the per-state geodesy."""
+
+    __slots__ = ("_geo", "_geo_state", "ap", "enc")
+
+    def __init__(self, ap: Autopilot, enc: Encoder) -> None:
+        self.ap = ap
+        self.enc = enc
+        self._geo_state: object = None
+        self._geo = (0.0, 0.0, 0.0)
+
+    def latlon(self) -> tuple[float, float, float]:
+        st = self.ap.state
+        if st is not self._geo_state:
+            self._geo = self.ap.frame.to_geodetic(st.x_m, st.y_m, st.z_m)
+            self._geo_state = st
+        return self._geo
+
+    def heartbeat(self, now_s: float) -> bytes:
+        ap = self.ap
+        if ap.state.crashed:
+            status = MAV_STATE_EMERGENCY
+        elif ap.fs_memory.active - {"battery_low"}:
+            status = MAV_STATE_CRITICAL
+        else:
+            status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
+        fl = ap.flavour
+        return self.enc.pack(
+            HEARTBEAT, fl.custom_mode(ap.mode), 2, fl.autopilot, fl.base_mode(ap.mode, ap.armed),
+            status, 3,
+        )  # fmt: skip
+
+    def sys_status(self, now_s: float) -> bytes:
+        ap = self.ap
+        health = _SENSORS
+        if not ap.gps_ok:
+            health &= ~_GPS
+        if ap.prearm_failure() is not None:
+            health &= ~_PREARM
+        if ap.battery_fraction() < 0.15:
+            health &= ~_BATTERY
+        volts = ap.battery_voltage()
+        amps = battery_current_a(ap.state, ap.dyn)
+        remaining = round(100 * ap.battery_fraction())
+        return self.enc.pack(
+            SYS_STATUS, _SENSORS, _SENSORS, health, 200, round(volts * 1000),
+            round(amps * 100), 0, 0, 0, 0, 0, 0, remaining, 0, 0, 0,
+        )  # fmt: skip
+
+    def gps_raw_int(self, now_s: float) -> bytes:
+        ap = self.ap
+        st = ap.state
+        usec = round(now_s * 1e6)
+        ground = math.hypot(st.vx_mps, st.vy_mps)
+        cog = round(math.degrees(math.atan2(st.vx_mps, st.vy_mps)) % 360 * 100) % 36000
+        if not ap.gps_ok:
+            return self.enc.pack(
+                GPS_RAW_INT, usec, 0, 0, 0, _UINT16_MAX, _UINT16_MAX, 0, _UINT16_MAX, 1, 0, 0,
+                0, 0, 0, 0, 0,
+            )  # fmt: skip
+        lat, lon, alt = self.latlon()
+        return self.enc.pack(
+            GPS_RAW_INT, usec, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 80, 120,
+            round(ground * 100), cog, 3, 12, round(alt * 1000), 500, 800, 200, 0, 0,
+        )  # fmt: skip
+
+    def global_position_int(self, now_s: float) -> bytes:
+        ap = self.ap
+        st = ap.state
+        lat, lon, alt = self.latlon()
+        home_z = (ap.home or ap.origin)[2]
+        hdg = round(math.degrees(st.yaw_rad) * 100) % 36000
+        return self.enc.pack(
+            GLOBAL_POSITION_INT, round(now_s * 1000) & 0xFFFFFFFF, round(lat * 1e7),
+            round(lon * 1e7), round(alt * 1000), round((st.z_m - home_z) * 1000),
+            _i16(st.vy_mps * 100), _i16(st.vx_mps * 100), _i16(-st.vz_mps * 100), hdg,
+        )  # fmt: skip
+
+    def local_position_ned(self, now_s: float) -> bytes:
+        ap = self.ap
+        st = ap.state
+        ox, oy, oz = ap.origin
+        return self.enc.pack(
+            LOCAL_POSITION_NED, round(now_s * 1000) & 0xFFFFFFFF, st.y_m - oy, st.x_m - ox,
+            oz - st.z_m, st.vy_mps, st.vx_mps, -st.vz_mps,
+        )  # fmt: skip
+
+    def attitude(self, now_s: float) -> bytes:
+        st = self.ap.state
+        roll, pitch = attitude_rad(st, self.ap.dyn)
+        yaw = st.yaw_rad if st.yaw_rad <= math.pi else st.yaw_rad - 2 * math.pi
+        return self.enc.pack(
+            ATTITUDE, round(now_s * 1000) & 0xFFFFFFFF, roll, pitch, yaw, 0.0, 0.0,
+            st.yaw_rate_rps,
+        )  # fmt: skip
+
+    def vfr_hud(self, now_s: float) -> bytes:
+        ap = self.ap
+        st = ap.state
+        ground = math.hypot(st.vx_mps, st.vy_mps)
+        air = math.hypot(st.vx_mps - ap.dyn.wind_e_mps, st.vy_mps - ap.dyn.wind_n_mps)
+        _, _, alt = self.latlon()
+        throttle = 0 if not st.motors_on else (10 if st.on_ground else 50)
+        heading = round(math.degrees(st.yaw_rad)) % 360
+        return self.enc.pack(VFR_HUD, air, ground, alt, st.vz_mps, heading, throttle)
+
+    def extended_sys_state(self, now_s: float) -> bytes:
+        return self.enc.pack(EXTENDED_SYS_STATE, 0, self.landed_state())
+
+    def landed_state(self) -> int:
+        ap = self.ap
+        st = ap.state
+        if st.on_ground or st.crashed:
+            return LANDED_ON_GROUND
+        if ap.busy_taking_off():
+            return LANDED_TAKEOFF
+        if ap.mode is Mode.LAND or (ap.mode is Mode.RTL and ap.rtl_phase == "land"):
+            return LANDED_LANDING
+        return LANDED_IN_AIR
+
+    def battery_status(self, now_s: float) -> bytes:
+        ap = self.ap
+        frac = ap.battery_fraction()
+        cells = ap.dyn.battery_cells
+        cell_mv = round(ap.battery_voltage() / cells * 1000)
+        volts = [cell_mv] * min(cells, 10) + [_UINT16_MAX] * (10 - min(cells, 10))
+        amps = battery_current_a(ap.state, ap.dyn)
+        hours_left = ap.battery_remaining_mah() / 1000 / max(amps, 0.1)
+        if frac < 0.05:
+            charge = 4
+        elif frac < 0.07:
+            charge = 3
+        elif frac < 0.15:
+            charge = 2
+        else:
+            charge = 1
+        return self.enc.pack(
+            BATTERY_STATUS, round(ap.state.used_mah), -1, 0x7FFF, *volts, round(amps * 100), 0, 1,
+            1, round(100 * frac), round(hours_left * 3600), charge, 0, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+
+    def home_position(self, now_s: float) -> bytes | None:
+        ap = self.ap
+        if ap.home is None:
+            return None
+        hx, hy, hz = ap.home
+        lat, lon, alt = ap.frame.to_geodetic(hx, hy, hz)
+        ox, oy, oz = ap.origin
+        return self.enc.pack(
+            HOME_POSITION, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), hy - oy, hx - ox,
+            oz - hz, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, round(now_s * 1e6),
+        )  # fmt: skip
+
+    def mission_current(self, now_s: float) -> bytes:
+        ap = self.ap
+        total = len(ap.mission)
+        if total == 0:
+            state = 1
+        elif ap.mission_seq >= total:
+            state = 5
+        elif ap.mode is Mode.MISSION:
+            state = 3
+        else:
+            state = 2
+        seq = min(ap.mission_seq, max(total - 1, 0))
+        return self.enc.pack(MISSION_CURRENT, seq, total, state, int(ap.mode is Mode.MISSION))
+
+    def statustext(self, severity: int, text: str) -> bytes:
+        raw = text.encode("ascii", errors="replace")[:50]
+        return self.enc.pack(STATUSTEXT, severity, raw, 0, 0)
+
+    def autopilot_version(self, now_s: float, capabilities: int) -> bytes:
+        ap = self.ap
+        sw = ap.flavour.flight_sw_version
+        zeros8 = [0] * 8
+        return self.enc.pack(
+            AUTOPILOT_VERSION, capabilities, 0x5EED0000 + ap.sysid, sw, sw, 0, 0, 0, 0,
+            *zeros8, *zeros8, *zeros8, *([0] * 18),
+        )  # fmt: skip
+
+
+def _i16(value: float) -> int:
+    return max(-32768, min(32767, round(value)))
