@@ -142,9 +142,11 @@ class Route:
         """The point at arc length ``s_m`` (clamped to the route)."""
         cum = self.cumulative_m
         if s_m <= 0.0 or len(cum) == 1:
-            return self.points_m[0].copy()
+            first: FloatArray = self.points_m[0].copy()
+            return first
         if s_m >= cum[-1]:
-            return self.points_m[-1].copy()
+            last: FloatArray = self.points_m[-1].copy()
+            return last
         k = int(np.searchsorted(cum, s_m, side="right")) - 1
         t = (s_m - cum[k]) / (cum[k + 1] - cum[k])
         p: FloatArray = self.points_m[k] + t * (self.points_m[k + 1] - self.points_m[k])

@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from tqdm import tqdm
@@ -117,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if report["reached_target"] else 1
 
 
-def _summary(report: dict, out: Path, pictures: list[Path]) -> None:
+def _summary(report: dict[str, Any], out: Path, pictures: list[Path]) -> None:
     t, c = report["totals"], report["constraints"]
     mean = t["mean_link_length_m"]
     clear = c["min_obstacle_clearance_m"]

@@ -70,7 +70,7 @@ def build_report(result: SimulationResult) -> dict[str, Any]:
                 angle_ideal=angle_ideal,
             )
         )
-    links = []
+    links: list[dict[str, Any]] = []
     prev_name: str | int = "base"
     prev = base
     for owner, node in zip(state.node_owner, state.nodes_m, strict=True):
@@ -80,11 +80,13 @@ def build_report(result: SimulationResult) -> dict[str, Any]:
         )
         prev_name, prev = name, node
     chain = [e for e in uavs if e["chain_index"] is not None]
-    lengths = [link["length_m"] for link in links]
+    lengths: list[float] = [float(link["length_m"]) for link in links]
     body = lengths[:-1] if len(lengths) > 1 else lengths
     dev_pos = [_dist(e["actual_position"], e["ideal_position"]) for e in chain]
     dev_ang = [abs(_wrap(e["target_angle_actual"] - angle_ideal)) for e in chain]
-    first_dispatch = min((u.dispatched_s for u in dispatched), default=None)
+    first_dispatch = min(
+        (u.dispatched_s for u in dispatched if u.dispatched_s is not None), default=None
+    )
     end = state.complete_s if state.complete_s is not None else state.time_s
     clearances = list(result.min_clearance_m.values())
     min_clear = min(clearances) if clearances else math.inf
@@ -195,7 +197,11 @@ def _uav_entry(
         "target_angle_ideal": angle_ideal,
         "target_angle_actual": angle_actual,
         "search_time_s": None if u.explore_s is None else end - u.explore_s,
-        "deployment_time_s": None if u.occupied_s is None else u.occupied_s - u.dispatched_s,
+        "deployment_time_s": (
+            None
+            if u.occupied_s is None or u.dispatched_s is None
+            else u.occupied_s - u.dispatched_s
+        ),
         "link_length_m": link,
         "temporary_goals": len(u.temporary_goals),
         "searches": u.searches,
@@ -216,7 +222,7 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _mean(values: list[float]) -> float | None:
+def _mean(values: list[float] | list[float | None]) -> float | None:
     vals = [v for v in values if v is not None and math.isfinite(v)]
     return sum(vals) / len(vals) if vals else None
 
