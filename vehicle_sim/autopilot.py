@@ -163,6 +163,12 @@ class Autopilot(Guidance):
     def offboard_signal(self, now_s: float) -> bool:
         return now_s - self.setpoint_s <= self.params["COM_OF_LOSS_T"]
 
+    def fence_enabled(self) -> bool:
+        p = self.params
+        if self.px4:
+            return p.get("GF_MAX_HOR_DIST", 0.0) > 0 or p.get("GF_MAX_VER_DIST", 0.0) > 0
+        return p.get("FENCE_ENABLE", 0.0) != 0
+
     # -- faults from the fleet ---------------------------------------------------------
 
     def kill(self, reason: str) -> None:

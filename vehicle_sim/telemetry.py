@@ -44,6 +44,7 @@ _BATTERY = 0x2000000
 _PREARM = 0x10000000
 _SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | _GPS | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x4000 | 0x8000
 _SENSORS |= 0x200000 | _BATTERY | _PREARM
+_FENCE = 0x100000
 _UINT16_MAX = 0xFFFF
 
 
@@ -81,7 +82,15 @@ class Telemetry:
 
     def sys_status(self, now_s: float) -> bytes:
         ap = self.ap
-        health = _SENSORS
+        present = _SENSORS
+        health = _SENSORS | _FENCE  # the fence bit is healthy unless breached
+        enabled = _SENSORS
+        if not ap.faults.no_fence:
+            present |= _FENCE
+            if ap.fence_enabled():
+                enabled |= _FENCE
+        if "fence" in ap.fs_memory.active or "geofence" in ap.fs_memory.active:
+            health &= ~_FENCE
         if not ap.gps_ok:
             health &= ~_GPS
         if ap.prearm_failure() is not None:
@@ -92,7 +101,7 @@ class Telemetry:
         amps = battery_current_a(ap.state, ap.dyn)
         remaining = round(100 * ap.battery_fraction())
         return self.enc.pack(
-            SYS_STATUS, _SENSORS, _SENSORS, health, 200, round(volts * 1000),
+            SYS_STATUS, present, enabled, health, 200, round(volts * 1000),
             round(amps * 100), 0, 0, 0, 0, 0, 0, remaining, 0, 0, 0,
         )  # fmt: skip
 
