@@ -260,7 +260,7 @@ def _advance(ctx: _Step, u: UavState) -> None:
         if gap < tol:
             _arrive_transit(ctx, u)
             return
-    elif gap < cfg.deployment.waypoint_tolerance:
+    elif gap < u.arrive_tol_m:
         ctx.emit(EventKind.WAYPOINT, u.uav_id, point_m=_tup(u.goal_m), leg=u.leg.value)
         if u.leg is Leg.DESTINATION:
             _occupy(ctx, u, cfg.target_m, reached_destination=True)
@@ -333,6 +333,16 @@ def _fly_to(ctx: _Step, u: UavState, goal: FloatArray, leg: Leg) -> None:
     if cfg.safe:
         path = plan_clear_path(u.position_m, goal, cfg.obstacles.centers_m, cfg.plan_radii_m)
         route = Route.through(path if path is not None else np.stack([u.position_m, goal]))
+    # A point next to a hovering relay (PSO does not know where the relays are) cannot be
+    # reached: the relay's adr push balances m2g at up to b_adr + 2 D from it. Arrival
+    # is then within the tolerance of that reach (the next search still starts from the
+    # point itself), instead of a watchdog trip.
+    tol = cfg.deployment.waypoint_tolerance
+    reach = cfg.behavior.b_adr + 2.0 * cfg.uav.size
+    for other in ctx.uavs.values():
+        if other.phase is Phase.OCCUPIED and other.uav_id != u.uav_id:
+            d = float(np.linalg.norm(goal - other.position_m))
+            tol = max(tol, cfg.deployment.waypoint_tolerance + reach - d)
     ctx.uavs[u.uav_id] = replace(
         u,
         leg=leg,
@@ -342,6 +352,7 @@ def _fly_to(ctx: _Step, u: UavState, goal: FloatArray, leg: Leg) -> None:
         vias=(goal,),
         via_index=0,
         watchdog=Watchdog(since_s=ctx.t),
+        arrive_tol_m=tol,
     )
 
 

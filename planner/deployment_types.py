@@ -180,6 +180,7 @@ class UavState:
     route_s: float = 0.0  # progress along the route, metres
     vias: tuple[FloatArray, ...] = ()  # paper controller: nodes to pass, in order
     via_index: int = 0
+    arrive_tol_m: float = 0.0  # the explore leg's goal counts as reached within this
     search_origin_m: FloatArray | None = None  # the last point reached while exploring
     searches: int = 0
     temporary_goals: tuple[FloatArray, ...] = ()
