@@ -139,8 +139,11 @@ def _attitude(state: VehicleState, m: Any) -> Changes:
 
 
 def _sys_status(state: VehicleState, m: Any) -> Changes:
+    # ArduPilot sends 0 V, not UINT16_MAX, when it has no battery monitor
     return {
-        "battery_voltage_v": None if m.voltage_battery == 65535 else m.voltage_battery / 1000.0,
+        "battery_voltage_v": None
+        if m.voltage_battery in (0, 65535)
+        else m.voltage_battery / 1000.0,
         "battery_current_a": None if m.current_battery == -1 else m.current_battery / 100.0,
         "battery_pct": None if m.battery_remaining == -1 else float(m.battery_remaining),
     }

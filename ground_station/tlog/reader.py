@@ -271,10 +271,17 @@ class TlogReader:
 
     def messages(self, types: Iterable[str]) -> Iterator[TlogRecord]:
         """Only the records of ``types``, decoded; every other CRC is still checked."""
+        for _, records in self.scan(types):
+            yield from records
+
+    def scan(self, types: Iterable[str]) -> Iterator[tuple[TlogChunk, list[TlogRecord]]]:
+        """Each chunk's arrays with its records of ``types`` decoded: one pass serves
+        both vectorised statistics over every record and a look at a few types."""
         ids = np.array(sorted(self.dialect.ids_of(list(types))), np.int32)
         for chunk in self.chunks():
             data = chunk.data
             rows = np.flatnonzero(np.isin(chunk.msgids, ids))
+            records = []
             for start, length, msgid, ts in zip(
                 chunk.starts[rows].tolist(),
                 chunk.lengths[rows].tolist(),
@@ -283,7 +290,8 @@ class TlogReader:
                 strict=True,
             ):
                 packet = data[start + 8 : start + 8 + length]
-                yield TlogRecord(ts, packet, self._decode(msgid, packet))
+                records.append(TlogRecord(ts, packet, self._decode(msgid, packet)))
+            yield chunk, records
 
     def _decode(self, msgid: int, packet: bytes) -> Any:
         try:

@@ -1,0 +1,257 @@
+"""One pass over a tlog: counts, link statistics and each vehicle's time series.
+
+Counts by type and by source, and packet loss from sequence numbers, come from the
+splitter's arrays for every record; only the few types the report reads are decoded.
+``TlogAnalysis`` holds the raw material; :mod:`ground_station.tlog.flight` turns a
+vehicle's series into flight metrics.
+
+Packet loss per (sysid, compid) stream: successive sequence numbers differing by d
+(mod 256) mean d - 1 packets lost; d = 0 is a duplicate, not a loss. Runs of 256 or more
+lost packets wrap around and are undercounted; no log can tell those apart.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ground_station.mqtt import modes
+from ground_station.tlog.reader import TlogReader, TlogStats
+
+FloatArray = npt.NDArray[np.float64]
+
+DECODED = (
+    "HEARTBEAT",
+    "GLOBAL_POSITION_INT",
+    "GPS_RAW_INT",
+    "SYS_STATUS",
+    "BATTERY_STATUS",
+    "RADIO_STATUS",
+    "STATUSTEXT",
+    "EXTENDED_SYS_STATE",
+    "HOME_POSITION",
+)
+LOSS_WINDOW_S = 10.0
+
+
+@dataclass(slots=True)
+class VehicleSeries:
+    """Samples of one vehicle (a sysid whose autopilot sends HEARTBEATs), log-relative t."""
+
+    sysid: int
+    compid: int
+    autopilot: str
+    vehicle_type: str
+    heartbeat: list[tuple[float, str, bool]] = field(default_factory=list)  # t, mode, armed
+    position: list[tuple[float, ...]] = field(default_factory=list)  # t lat lon amsl rel vn ve
+    sys_status: list[tuple[float, float, float, float]] = field(default_factory=list)  # t V A %
+    battery: list[tuple[float, float, float]] = field(default_factory=list)  # t, %, mAh
+    gps: list[tuple[float, int, float, float]] = field(default_factory=list)  # t fix sats hdop
+    landed: list[tuple[float, int]] = field(default_factory=list)
+    home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL
+
+    def positions(self) -> FloatArray:
+        """(n, 7) array: t, lat_deg, lon_deg, alt_amsl_m, alt_rel_m, vn_mps, ve_mps."""
+        return np.asarray(self.position, np.float64).reshape(-1, 7)
+
+
+@dataclass(slots=True)
+class RadioSeries:
+    """RADIO_STATUS samples from one radio: t, rssi, remrssi, noise, remnoise, rxerrors, fixed."""
+
+    sysid: int
+    compid: int
+    samples: list[tuple[float, int, int, int, int, int, int]] = field(default_factory=list)
+
+    def array(self) -> FloatArray:
+        return np.asarray(self.samples, np.float64).reshape(-1, 7)
+
+
+@dataclass(frozen=True, slots=True)
+class StreamLoss:
+    sysid: int
+    compid: int
+    packets: int
+    lost: int
+    duplicates: int
+    windows_t_s: FloatArray  # start of each LOSS_WINDOW_S window
+    windows_loss_pct: FloatArray  # NaN where the stream was silent
+
+    @property
+    def loss_pct(self) -> float:
+        total = self.packets + self.lost
+        return 100.0 * self.lost / total if total else 0.0
+
+
+@dataclass(slots=True)
+class TlogAnalysis:
+    path: str
+    size_bytes: int
+    dialect: str
+    stats: TlogStats = field(default_factory=TlogStats)
+    first_us: int | None = None
+    last_us: int | None = None
+    by_type: Counter[str] = field(default_factory=Counter)
+    versions: Counter[int] = field(default_factory=Counter)
+    streams: list[StreamLoss] = field(default_factory=list)
+    vehicles: dict[int, VehicleSeries] = field(default_factory=dict)
+    radios: dict[tuple[int, int], RadioSeries] = field(default_factory=dict)
+    statustext: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        if self.first_us is None or self.last_us is None:
+            return 0.0
+        return (self.last_us - self.first_us) * 1e-6
+
+
+def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> TlogAnalysis:
+    """Read ``path`` once and gather everything the report needs."""
+    reader = TlogReader(path, dialect=dialect)
+    result = TlogAnalysis(path=os.fspath(path), size_bytes=os.path.getsize(path), dialect=dialect)
+    ids: list[npt.NDArray[np.int32]] = []
+    keys: list[npt.NDArray[np.int64]] = []
+    seqs: list[npt.NDArray[np.uint8]] = []
+    times: list[npt.NDArray[np.int64]] = []
+    v2 = 0
+    for chunk, records in reader.scan(DECODED):
+        if result.first_us is None:
+            result.first_us = int(chunk.timestamps_us[0])
+        result.last_us = int(chunk.timestamps_us[-1])
+        ids.append(chunk.msgids)
+        keys.append(chunk.sysids.astype(np.int64) * 256 + chunk.compids)
+        seqs.append(chunk.seqs)
+        times.append(chunk.timestamps_us)
+        v2 += int(np.count_nonzero(chunk.flags & 4))
+        for rec in records:
+            _take(
+                result, rec.msg, rec.sysid, rec.compid, (rec.timestamp_us - result.first_us) * 1e-6
+            )
+    result.stats = reader.stats
+    if not ids:
+        return result
+    all_ids = np.concatenate(ids)
+    counts = np.bincount(all_ids) if all_ids.size else np.zeros(0, np.int64)
+    for msgid in np.flatnonzero(counts).tolist():
+        result.by_type[reader.dialect.type_name(msgid)] = int(counts[msgid])
+    result.versions[2] = v2
+    result.versions[1] = int(all_ids.size) - v2
+    assert result.first_us is not None
+    rel_s = ((np.concatenate(times) - result.first_us) * 1e-6).astype(np.float64)
+    result.streams = _stream_losses(np.concatenate(keys), np.concatenate(seqs), rel_s)
+    return result
+
+
+def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> None:
+    """Route one decoded message into the series it feeds (a dispatch on its type)."""
+    if m is None:
+        return
+    kind = m.get_type()
+    if kind == "STATUSTEXT":
+        text = m.text.decode("utf-8", "replace") if isinstance(m.text, bytes) else str(m.text)
+        result.statustext.append(
+            {
+                "t_s": round(t, 3),
+                "sysid": sysid,
+                "compid": compid,
+                "severity": modes.severity_name(m.severity),
+                "text": text.rstrip("\x00"),
+            }
+        )
+        return
+    if kind == "RADIO_STATUS":
+        radio = result.radios.setdefault((sysid, compid), RadioSeries(sysid, compid))
+        radio.samples.append((t, m.rssi, m.remrssi, m.noise, m.remnoise, m.rxerrors, m.fixed))
+        return
+    vehicle = result.vehicles.get(sysid)
+    if kind == "HEARTBEAT" and modes.is_autopilot(m.autopilot):
+        if vehicle is None:
+            vehicle = result.vehicles[sysid] = VehicleSeries(
+                sysid, compid, modes.autopilot_name(m.autopilot), modes.vehicle_type_name(m.type)
+            )
+        if compid == vehicle.compid:
+            name = modes.mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)
+            vehicle.heartbeat.append((t, name, modes.is_armed(m.base_mode)))
+        return
+    if vehicle is None or compid != vehicle.compid:
+        return
+    if kind == "GLOBAL_POSITION_INT":
+        if m.lat != 0 or m.lon != 0:
+            vehicle.position.append(
+                (
+                    t,
+                    m.lat * 1e-7,
+                    m.lon * 1e-7,
+                    m.alt / 1e3,
+                    m.relative_alt / 1e3,
+                    m.vx / 100.0,
+                    m.vy / 100.0,
+                )
+            )
+    elif kind == "SYS_STATUS":  # 0 V: no battery monitor (ArduPilot sends 0, not UINT16_MAX)
+        vehicle.sys_status.append(
+            (
+                t,
+                np.nan if m.voltage_battery in (0, 65535) else m.voltage_battery / 1e3,
+                np.nan if m.current_battery == -1 else m.current_battery / 100.0,
+                np.nan if m.battery_remaining == -1 else float(m.battery_remaining),
+            )
+        )
+    elif kind == "BATTERY_STATUS" and m.id == 0:
+        vehicle.battery.append(
+            (
+                t,
+                np.nan if m.battery_remaining == -1 else float(m.battery_remaining),
+                np.nan if m.current_consumed == -1 else float(m.current_consumed),
+            )
+        )
+    elif kind == "GPS_RAW_INT":
+        vehicle.gps.append(
+            (
+                t,
+                m.fix_type,
+                np.nan if m.satellites_visible == 255 else m.satellites_visible,
+                np.nan if m.eph == 65535 else m.eph / 100.0,
+            )
+        )
+    elif kind == "EXTENDED_SYS_STATE":
+        vehicle.landed.append((t, m.landed_state))
+    elif kind == "HOME_POSITION" and vehicle.home is None:
+        vehicle.home = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1e3)
+
+
+def _stream_losses(
+    keys: npt.NDArray[np.int64], seqs: npt.NDArray[np.uint8], t_s: FloatArray
+) -> list[StreamLoss]:
+    order = np.argsort(keys, kind="stable")  # per stream, in log order
+    keys, seqs, t_s = keys[order], seqs[order].astype(np.int64), t_s[order]
+    bounds = np.flatnonzero(np.diff(keys)) + 1
+    n_windows = int(t_s.max() // LOSS_WINDOW_S) + 1 if t_s.size else 0
+    out = []
+    for lo, hi in zip(np.r_[0, bounds], np.r_[bounds, keys.size], strict=True):
+        s, t = seqs[lo:hi], t_s[lo:hi]
+        step = (np.diff(s) % 256) if s.size > 1 else np.zeros(0, np.int64)
+        lost_at = np.where(step >= 2, step - 1, 0)
+        window = (t // LOSS_WINDOW_S).astype(np.int64)
+        got = np.bincount(window, minlength=n_windows).astype(np.float64)
+        lost = np.bincount(window[1:], weights=lost_at, minlength=n_windows)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            pct = np.where(got > 0, 100.0 * lost / (got + lost), np.nan)
+        key = int(keys[lo])
+        out.append(
+            StreamLoss(
+                sysid=key // 256,
+                compid=key % 256,
+                packets=int(hi - lo),
+                lost=int(lost_at.sum()),
+                duplicates=int(np.count_nonzero(step == 0)),
+                windows_t_s=np.arange(n_windows, dtype=np.float64) * LOSS_WINDOW_S,
+                windows_loss_pct=pct,
+            )
+        )
+    return out

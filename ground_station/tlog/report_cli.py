@@ -1,0 +1,212 @@
+"""``skyrelay report``: analyse a tlog into report.json, report.md and pictures.
+
+    skyrelay report TLOG [--mission MISSION] [--out DIR]
+
+Exit codes (DESIGN.md): 0 written, 2 bad input (one line on stderr), 3 cannot write.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from ground_station.tlog.analysis import TlogAnalysis, analyse
+from ground_station.tlog.chain import ChainResult, rebuild_chain
+from ground_station.tlog.errors import TlogError
+from ground_station.tlog.flight import num, vehicle_summary
+from ground_station.tlog.report_md import render
+from ground_station.tlog.report_plots import (
+    altitude_speed,
+    chain_over_time,
+    link_quality,
+    track_map,
+)
+from planner import Mission, MissionError, load_mission
+
+PROG = "skyrelay report"
+
+
+class _BadInputError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise _BadInputError(message)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Analyse a tlog: flights, modes, battery, GPS, link.")
+    p.add_argument("tlog", type=Path)
+    p.add_argument("--mission", type=Path, help="mission file: rebuild the relay chain over it")
+    p.add_argument("--out", type=Path, help="output directory (default: report-<tlog name>)")
+    p.add_argument(
+        "--dialect", default="ardupilotmega", help="MAVLink dialect (default ardupilotmega)"
+    )
+    p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return p
+
+
+def _utc(us: int | None) -> str | None:
+    if us is None:
+        return None
+    return datetime.fromtimestamp(us / 1e6, UTC).isoformat(timespec="milliseconds")
+
+
+def _stat(col: np.ndarray[Any, Any]) -> dict[str, Any]:
+    return {"min": int(col.min()), "mean": num(col.mean(), 1), "max": int(col.max())}
+
+
+def build_report(
+    analysis: TlogAnalysis, chain: ChainResult | None, pictures: list[str]
+) -> dict[str, Any]:
+    """The whole report as a JSON-ready dict."""
+    end_s = analysis.duration_s
+    radios = []
+    for (sysid, compid), radio in sorted(analysis.radios.items()):
+        a = radio.array()
+        radios.append(
+            {
+                "sysid": sysid,
+                "compid": compid,
+                "samples": len(a),
+                **{
+                    name: _stat(a[:, i])
+                    for i, name in enumerate(("rssi", "remrssi", "noise", "remnoise"), start=1)
+                },
+                "rxerrors_increase": int(a[-1, 5] - a[0, 5]) % 65536,
+                "fixed_increase": int(a[-1, 6] - a[0, 6]) % 65536,
+            }
+        )
+    return {
+        "tlog": analysis.path,
+        "tlog_name": Path(analysis.path).name,
+        "size_bytes": analysis.size_bytes,
+        "dialect": analysis.dialect,
+        "start_utc": _utc(analysis.first_us),
+        "end_utc": _utc(analysis.last_us),
+        "duration_s": num(end_s),
+        "reader": analysis.stats.as_dict(),
+        "messages": sum(analysis.by_type.values()),
+        "messages_by_type": dict(sorted(analysis.by_type.items(), key=lambda kv: (-kv[1], kv[0]))),
+        "mavlink_versions": {"1": analysis.versions[1], "2": analysis.versions[2]},
+        "sources": [
+            {
+                "sysid": s.sysid,
+                "compid": s.compid,
+                "packets": s.packets,
+                "lost": s.lost,
+                "duplicates": s.duplicates,
+                "loss_pct": num(s.loss_pct, 2),
+            }
+            for s in analysis.streams
+        ],
+        "vehicles": [vehicle_summary(v, end_s) for _, v in sorted(analysis.vehicles.items())],
+        "radios": radios,
+        "statustext": analysis.statustext,
+        "chain": chain.section if chain is not None else None,
+        "pictures": pictures,
+        "definitions": {
+            "t_s": "seconds since the log's first record",
+            "flight_time_s": "airborne (landed state, else armed and > 1 m above home)",
+            "distance_m": "horizontal path while armed, dropouts > 5 s and > 100 m/s left out",
+            "lost": "sequence-number gaps per sysid/compid; duplicates counted apart",
+        },
+    }
+
+
+def _write(out: Path, analysis: TlogAnalysis, mission: Mission | None) -> dict[str, Any]:
+    chain = None
+    if mission is not None:
+        chain = rebuild_chain(mission, analysis.vehicles, end_s=analysis.duration_s)
+    pictures = ["track_map.png", "altitude_speed.png", "link_quality.png"]
+    track_map(analysis, out / pictures[0], mission, chain)
+    altitude_speed(analysis, out / pictures[1])
+    link_quality(analysis, out / pictures[2], sorted(analysis.vehicles))
+    if chain is not None and chain.section.get("rebuilt"):
+        pictures.append("chain.png")
+        chain_over_time(chain, out / "chain.png")
+    report = build_report(analysis, chain, pictures)
+    text = json.dumps(report, indent=1, allow_nan=False, default=_jsonable)
+    (out / "report.json").write_text(text + "\n")
+    (out / "report.md").write_text(render(report))
+    return report
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        value = x.item()
+        return None if isinstance(value, float) and not math.isfinite(value) else value
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+    except _BadInputError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    logging.basicConfig(level=args.log_level, format=f"{PROG}: %(levelname)s %(message)s")
+    logging.getLogger("matplotlib").setLevel(logging.WARNING)
+    tlog: Path = args.tlog
+    if not tlog.is_file():
+        print(
+            f"{PROG}: {tlog}: {'no such file' if not tlog.exists() else 'not a file'}",
+            file=sys.stderr,
+        )
+        return 2
+    mission = None
+    if args.mission is not None:
+        try:
+            mission = load_mission(args.mission)
+        except MissionError as exc:
+            print(f"{PROG}: {exc}", file=sys.stderr)
+            return 2
+    try:
+        analysis = analyse(tlog, dialect=args.dialect)
+    except TlogError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    out: Path = args.out or Path(f"report-{tlog.stem}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        report = _write(out, analysis, mission)
+    except OSError as exc:
+        print(f"{PROG}: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    st = analysis.stats
+    print(
+        f"{tlog.name}: {report['messages']} messages of {len(report['messages_by_type'])} types "
+        f"over {report['duration_s']} s, {len(report['vehicles'])} vehicle(s); skipped "
+        f"{st.bad_crc} bad CRC, {st.garbage_bytes} garbage bytes, {st.truncated} truncated"
+    )
+    for v in report["vehicles"]:
+        print(
+            f"  sysid {v['sysid']} {v['vehicle_type']}: flight {v['flight_time_s']} s, "
+            f"distance {v['distance_m']} m, max alt {v['max_alt_rel_m']} m, "
+            f"modes {' > '.join(m['mode'] for m in v['modes'][:8])}"
+        )
+    if report["chain"] and report["chain"].get("rebuilt"):
+        c = report["chain"]
+        print(
+            f"  chain: {c['uav_count']} UAVs, mean link {c['totals']['mean_link_length_m']} m, "
+            f"broken {len(c['broken'])} time(s), reaches target {c['reaches_target']}"
+        )
+    print(
+        f"wrote {out / 'report.json'}, {out / 'report.md'} and {len(report['pictures'])} pictures"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
