@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
+REASON_GRACE_S = 0.1  # how long a refusal waits for the vehicle's STATUSTEXT reason
 
 
 def said(texts: list[str]) -> str:
@@ -79,6 +80,11 @@ async def command_long(
                     continue
                 if attempt > 0 and done is not None and done():
                     return None
+                # The reason (STATUSTEXT "PreArm: ...") may trail the ACK by a moment.
+                grace = loop.time() + REASON_GRACE_S
+                while (more := await sub.get(grace)) is not None:
+                    if more.get_type() == "STATUSTEXT":
+                        texts.append(_text(more))
                 result = enum_name("MAV_RESULT", msg.result)
                 raise CommandRejectedError(
                     f"{name} on vehicle {sysid}: {result}{said(texts)}",

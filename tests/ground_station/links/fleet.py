@@ -4,7 +4,8 @@
 as PX4 SITL does) and always stops it, paused or not. ``RadioMux`` is a real UDP relay
 like a telemetry radio or a MAVProxy output: it takes every vehicle's port and carries
 all of them to one ground-station port, and broadcasts what the ground station sends to
-every vehicle (each ignores frames addressed to another system id).
+every vehicle (each ignores frames addressed to another system id). It can lose and
+delay packets both ways, as a radio at the edge of its range does.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -79,6 +81,11 @@ class SimFleet:
                 proc.wait(5)
 
 
+def _send(transport: asyncio.DatagramTransport, data: bytes, dest: tuple[str, int]) -> None:
+    if not transport.is_closing():
+        transport.sendto(data, dest)
+
+
 class _Side(asyncio.DatagramProtocol):
     def __init__(self, on_datagram: object) -> None:
         self.on_datagram = on_datagram
@@ -93,11 +100,29 @@ class RadioMux:
 
     vehicle_ports: list[int]
     gcs_port: int
+    loss: float = 0.0  # per direction, seeded
+    delay_s: float = 0.0  # each way
+    seed: int = 0
+    _rng: random.Random = field(init=False)
     _vehicle_side: list[asyncio.DatagramTransport] = field(default_factory=list)
     _vehicle_addrs: dict[int, tuple[str, int]] = field(default_factory=dict)
     _radio: asyncio.DatagramTransport | None = None
     forwarded_up: int = 0
     forwarded_down: int = 0
+
+    def __post_init__(self) -> None:
+        self._rng = random.Random(self.seed)
+
+    def _carry(
+        self, transport: asyncio.DatagramTransport, data: bytes, dest: tuple[str, int]
+    ) -> bool:
+        if self._rng.random() < self.loss:
+            return False
+        if self.delay_s > 0:
+            asyncio.get_running_loop().call_later(self.delay_s, _send, transport, data, dest)
+        else:
+            transport.sendto(data, dest)
+        return True
 
     async def start(self) -> None:
         loop = asyncio.get_running_loop()
@@ -110,8 +135,9 @@ class RadioMux:
             def up(data: bytes, addr: tuple[str, int], port: int = port) -> None:
                 self._vehicle_addrs[port] = addr
                 if self._radio is not None:
-                    self._radio.sendto(data, ("127.0.0.1", self.gcs_port))
-                    self.forwarded_up += 1
+                    self.forwarded_up += self._carry(
+                        self._radio, data, ("127.0.0.1", self.gcs_port)
+                    )
 
             side, _ = await loop.create_datagram_endpoint(
                 lambda up=up: _Side(up), local_addr=("127.0.0.1", port)
@@ -122,8 +148,7 @@ class RadioMux:
         for side, port in zip(self._vehicle_side, self.vehicle_ports, strict=True):
             dest = self._vehicle_addrs.get(port)
             if dest is not None:
-                side.sendto(data, dest)
-                self.forwarded_down += 1
+                self.forwarded_down += self._carry(side, data, dest)
 
     async def stop(self) -> None:
         for t in [*self._vehicle_side, self._radio]:

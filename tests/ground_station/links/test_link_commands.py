@@ -163,6 +163,31 @@ def test_refusal_raises_naming_command_sysid_result(
     run(body())
 
 
+def test_refusal_carries_the_vehicles_reason(make_peer: Callable[..., Any], udp_port: int) -> None:
+    async def body() -> None:
+        async with (
+            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
+            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+
+            def refuse(v: Any, msg: Any) -> None:  # ACK first, the reason right after
+                peer.send(v, v.mav.command_ack_encode(msg.command, FAILED, 0, 0, 255, 0))
+                peer.send(v, v.mav.statustext_encode(2, b"PreArm: GPS 1: Bad fix"))
+
+            peer._on_command_long = refuse  # type: ignore[method-assign]
+            with pytest.raises(CommandRejectedError) as info:
+                await conn.link(1).arm()
+            assert (
+                str(info.value)
+                == "arm on vehicle 1: FAILED; the vehicle said: PreArm: GPS 1: Bad fix"
+            )
+            assert not v.armed
+
+    run(body())
+
+
 def test_lost_command_is_retried_with_rising_confirmation(
     make_peer: Callable[..., Any], udp_port: int
 ) -> None:

@@ -199,6 +199,40 @@ def test_several_sysids_behind_one_udpin_endpoint(
     run(body(), timeout_s=120)
 
 
+def test_fly_over_a_lossy_delayed_radio(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str, udp_port: int
+) -> None:
+    """20 % loss and 50 ms delay each way: commands retry, setpoints repeat, all succeed."""
+    fleet = fleets(1, flavor)
+
+    async def body() -> None:
+        radio = RadioMux([fleet.base_port], udp_port, loss=0.2, delay_s=0.05, seed=11)
+        await radio.start()
+        try:
+            async with open_connection(_url(udp_port), _config()) as conn:
+                await _vehicles(conn, 1, fleet)
+                async with conn.link(1) as link:
+                    await link.param_set(SYSID_PARAM[flavor], 1)
+                    await link.start_offboard_control(15.0, timeout_s=40)
+                    lat, lon = HOME[0], HOME[1] + 40 / (111_320.0 * math.cos(math.radians(HOME[0])))
+                    await link.goto_global(lat, lon, 20.0, frame=AltitudeFrame.RELATIVE_HOME)
+                    await link.wait_until(
+                        lambda t: _near(t, lat, lon, 20.0, 3.0), timeout_s=60, what="goto reached"
+                    )
+                    await link.upload_mission(
+                        [MissionItem.fence_circle(HOME[0], HOME[1], 400.0)],
+                        mission_type=MissionType.FENCE,
+                    )
+                    await link.rtl()
+                    stats = link.latest().link
+                    assert stats.lost > 0  # the radio really dropped packets
+                    assert 0.1 < stats.loss_fraction < 0.3
+        finally:
+            await radio.stop()
+
+    run(body(), timeout_s=150)
+
+
 def test_param_get_and_set(
     open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
 ) -> None:
@@ -269,9 +303,16 @@ def test_refused_command_names_the_result(
                     await refused
                 err = info.value
                 assert err.sysid == 1
-                assert err.result in {"DENIED", "FAILED", "TEMPORARILY_REJECTED"}
-                assert err.command.startswith(("set_mode(OFFBOARD)", "takeoff"))
-                assert f"on vehicle 1: {err.result}" in str(err)
+                if flavor == "px4":
+                    assert (err.command, err.result) == (
+                        "set_mode(OFFBOARD)",
+                        "TEMPORARILY_REJECTED",
+                    )
+                else:
+                    assert (err.command, err.result) == ("takeoff(10 m)", "FAILED")
+                assert str(err).startswith(
+                    f"{err.command} on vehicle 1: {err.result}; the vehicle said: "
+                )
 
     run(body(), timeout_s=60)
 
