@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 
@@ -103,3 +104,34 @@ def test_out_of_time_is_a_failure_not_a_hang(mission: Mission) -> None:
     assert r.events[-1].kind is EventKind.MISSION_FAILED
     assert "simulated time ran out" in r.events[-1].data["reason"]
     assert math.isclose(r.state.time_s, 30.0, abs_tol=0.051)
+
+
+def _cluttered(mission: Mission, world: int) -> Mission:
+    """The paper's DEM with 40-70 random cylinders: greedy exploration can dead-end."""
+    from planner.obstacles import Obstacles  # noqa: PLC0415
+
+    rng = np.random.default_rng(1000 + world)
+    n = int(rng.integers(40, 70))
+    centers: list[np.ndarray] = []
+    radii: list[float] = []
+    base, target = np.array([200.0, 100.0]), np.array([880.0, 820.0])
+    while len(centers) < n:
+        p, r = rng.uniform([100, 100], [950, 850]), float(rng.uniform(20, 50))
+        if min(np.linalg.norm(p - base), np.linalg.norm(p - target)) >= r + 30:
+            centers.append(p)
+            radii.append(r)
+    obstacles = Obstacles(np.array(centers), np.array(radii), np.full(n, np.inf))
+    uav = mission.uav.model_copy(update={"count": 10})
+    return replace(mission, obstacles=obstacles, uav=uav, seed=world)
+
+
+def test_a_cul_de_sac_ends_in_a_stated_failure_never_inside_an_obstacle(mission: Mission) -> None:
+    r = simulate(_cluttered(mission, 1))
+    assert not r.reached_target
+    assert r.state.status is Status.FAILED
+    assert "fleet exhausted" in r.state.reason
+    assert min(r.min_clearance_m.values()) > 0.0
+    links = [
+        np.linalg.norm(b - a) for a, b in itertools.pairwise([mission.base_m, *r.state.nodes_m])
+    ]
+    assert max(links) <= mission.uav.comm_range + 1e-9
