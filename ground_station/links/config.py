@@ -35,8 +35,9 @@ class LinkConfig:
     param_retries: int = 3
     mission_timeout_s: float = 1.5
     mission_retries: int = 5
-    # The latest position setpoint is re-sent this often (PX4 OFFBOARD needs > 2 Hz).
-    setpoint_period_s: float = 0.1
+    # The latest setpoint is re-sent this often: 20 Hz, so that a rate check of ">= 10 Hz"
+    # holds with margin (PX4 OFFBOARD itself needs > 2 Hz).
+    setpoint_period_s: float = 0.05
     # A velocity setpoint is repeated this long, then replaced by zero velocity (hover).
     velocity_hold_s: float = 1.0
     # How many setpoint periods stream before OFFBOARD is requested.

@@ -188,10 +188,11 @@ class PymavlinkLink:
         await self._confirm(lambda t: t.armed, "arm")
 
     async def disarm(self, *, force: bool = False) -> None:
-        self._stop_setpoints()
         params = (0.0, 21196.0) if force else (0.0,)  # 21196: the documented force magic
         await self._command(400, params, name="disarm", done=lambda t: not t.armed)
         await self._confirm(lambda t: not t.armed, "disarm")
+        # Only now: a refused disarm (in the air) must not starve PX4's OFFBOARD stream.
+        self._stop_setpoints()
 
     async def set_mode(self, name: str) -> None:
         self._require_vehicle(f"set_mode({name})")

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 from link_peer import ARDUPILOT, PX4, eventually, run
 
-from ground_station.links import AltitudeFrame, LinkConfig, MavlinkConnection
+from ground_station.links import AltitudeFrame, CommandRejectedError, LinkConfig, MavlinkConnection
 
 pytestmark = pytest.mark.integration
 
@@ -149,5 +149,26 @@ def test_lost_setpoints_are_covered_by_the_stream(
                 )
                 assert t.position is not None
                 assert t.position.lat_deg == pytest.approx(47.3985)
+
+    run(body())
+
+
+def test_a_refused_disarm_keeps_the_stream_alive(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    async def body() -> None:
+        async with (
+            MavlinkConnection(_url(udp_port), config=FAST) as conn,
+            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            async with conn.link(1) as link:
+                await link.goto_global(47.4, 8.55, 30.0, frame=AltitudeFrame.RELATIVE_HOME)
+                v.ack_script[400] = [1]  # TEMPORARILY_REJECTED: "not landed"
+                with pytest.raises(CommandRejectedError):
+                    await link.disarm()
+                before = len(v.setpoints)
+                await eventually(lambda: len(v.setpoints) > before + 3)
 
     run(body())
