@@ -65,11 +65,26 @@ def test_replay_at_10x_delivers_byte_identical_packets_in_order(
     # 30 s of the real flight at 10x: about 3 s of wall time
     with _udp_listener(udp_port) as sock:
         proc = subprocess.Popen(
-            [sys.executable, "-m", "ground_station.cli", "replay", str(phoenix),
-             "--to", f"udpout:127.0.0.1:{udp_port}", "--speed", "10",
-             "--from", "100", "--to-time", "130"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=skyrelay_env,
-        )  # fmt: skip
+            [
+                sys.executable,
+                "-m",
+                "ground_station.cli",
+                "replay",
+                str(phoenix),
+                "--to",
+                f"udpout:127.0.0.1:{udp_port}",
+                "--speed",
+                "10",
+                "--from",
+                "100",
+                "--to-time",
+                "130",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=skyrelay_env,
+        )
         try:
             got = _receive_until_exit(sock, proc)
             out, err = proc.communicate(timeout=DEADLINE_S)
@@ -161,10 +176,24 @@ def test_udpin_waits_for_a_peer_then_sends_to_it(
     phoenix: Path, udp_port: int, skyrelay_env: dict[str, str]
 ) -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ground_station.cli", "replay", str(phoenix),
-         "--to", f"udpin://127.0.0.1:{udp_port}", "--speed", "max", "--to-time", "20"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=skyrelay_env,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "ground_station.cli",
+            "replay",
+            str(phoenix),
+            "--to",
+            f"udpin://127.0.0.1:{udp_port}",
+            "--speed",
+            "max",
+            "--to-time",
+            "20",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=skyrelay_env,
+    )
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
             gcs.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
@@ -204,10 +233,21 @@ def test_replay_to_mqtt_shows_the_vehicle_state(
 
             task = asyncio.create_task(pump())
             proc = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "ground_station.cli", "replay", str(phoenix),
-                "--mqtt", mosquitto.url, "--name", "phoenix", "--speed", "max",
-                stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=skyrelay_env,
-            )  # fmt: skip
+                sys.executable,
+                "-m",
+                "ground_station.cli",
+                "replay",
+                str(phoenix),
+                "--mqtt",
+                mosquitto.url,
+                "--name",
+                "phoenix",
+                "--speed",
+                "max",
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                env=skyrelay_env,
+            )
             out, err = await asyncio.wait_for(proc.communicate(), DEADLINE_S)
             assert proc.returncode == 0, err.decode()
 
@@ -289,3 +329,92 @@ def test_unreachable_broker_is_exit_3(phoenix: Path, capsys: pytest.CaptureFixtu
     err = capsys.readouterr().err
     assert "mqtt://127.0.0.1:1 not reachable within 0.5 s" in err
     assert err.count("\n") == 1, err
+
+
+@pytest.mark.integration
+@pytest.mark.slow
+def test_mavproxy_watches_a_replay(
+    phoenix: Path, udp_port: int, tmp_path: Path, skyrelay_env: dict[str, str]
+) -> None:
+    mavproxy = Path(sys.executable).parent / "mavproxy.py"
+    assert mavproxy.is_file(), "MAVProxy is installed by ./dev (pip install --no-deps MAVProxy)"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-u",
+            str(mavproxy),
+            f"--master=udpin:127.0.0.1:{udp_port}",
+            "--non-interactive",
+            "--nowait",
+            "--default-modules=",
+            f"--state-basedir={tmp_path}",
+            f"--logfile={tmp_path / 'mavproxy.tlog'}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+    )
+    lines: list[str] = []
+
+    def read_until(marker: str) -> None:
+        assert proc.stdout is not None
+        deadline = time.monotonic() + DEADLINE_S
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                pytest.fail(f"MAVProxy exited before {marker!r}: {lines}")
+            lines.append(line.rstrip())
+            if marker in line:
+                return
+        pytest.fail(f"MAVProxy never printed {marker!r}: {lines}")
+
+    try:
+        read_until("Telemetry log:")  # its UDP socket is bound by now
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "ground_station.cli",
+                "replay",
+                str(phoenix),
+                "--to",
+                f"udpout:127.0.0.1:{udp_port}",
+                "--speed",
+                "20",
+                "--from",
+                "140",
+                "--to-time",
+                "200",
+            ],
+            capture_output=True,
+            text=True,
+            env=skyrelay_env,
+            timeout=DEADLINE_S,
+            check=False,
+        )
+        assert done.returncode == 0, done.stderr
+        read_until("Flight plan received")  # the vehicle's STATUSTEXT at 192.5 s
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    text = "\n".join(lines)
+    assert "Detected vehicle 1:1" in text
+    assert "Mode STABILIZE" in text
+    assert "LOITER>" in text  # MAVProxy's prompt follows the vehicle's mode
+    assert "AUTO>" in text
+    assert "AP: Failsafe: Terrain data missing" in text
+    # what MAVProxy logged from the vehicle and its GCS is what we sent, byte for byte
+    # (its buffered log may lack the last packets when it is stopped)
+    theirs = [
+        r.packet
+        for r in TlogReader(tmp_path / "mavproxy.tlog")
+        if (r.sysid, r.compid) != (255, 230)  # MAVProxy's own heartbeats
+    ]
+    sent = _expected(phoenix, 140, 200)
+    assert len(theirs) > len(sent) // 2
+    assert theirs == sent[: len(theirs)]
