@@ -16,7 +16,10 @@ Prints messages per second (good messages in the file / wall time, best of N) fo
 - ``split``           TlogReader(f).chunks(): the compiled frame splitter alone
                       (CRC of every frame), as arrays
 
-and the ratios against ``mavutil all``. Default files: ../shared/data/tlogs/*.tlog.
+and the ratios against ``mavutil all``; then the writer: TlogWriter.write (one
+unbuffered O_APPEND write per record, so a killed process loses nothing) against a
+buffered ``file.write`` of the same bytes (fast, but loses its buffer on a kill).
+Default files: ../shared/data/tlogs/*.tlog.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,7 +40,7 @@ os.environ["MAVLINK20"] = "1"
 
 from pymavlink import mavutil  # noqa: E402
 
-from ground_station.tlog import TlogReader  # noqa: E402
+from ground_station.tlog import TlogReader, TlogWriter  # noqa: E402
 
 GPI = "GLOBAL_POSITION_INT"
 
@@ -83,6 +87,24 @@ CASES: list[tuple[str, Callable[[Path], int]]] = [
     ("ours records", _ours_records),
     ("split", _split),
 ]
+
+
+def _writer_rates(paths: list[Path]) -> tuple[float, float]:
+    """Records per second: TlogWriter.write vs buffered file.write, same records."""
+    records = [(r.timestamp_us, r.packet) for p in paths for r in TlogReader(p)]
+    with tempfile.TemporaryDirectory() as tmp:
+        target = Path(tmp) / "w.tlog"
+        t0 = time.perf_counter()
+        with TlogWriter(target) as writer:
+            for ts, packet in records:
+                writer.write(packet, ts)
+        ours = len(records) / (time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        with target.open("wb") as f:
+            for ts, packet in records:
+                f.write(ts.to_bytes(8, "big") + packet)
+        buffered = len(records) / (time.perf_counter() - t0)
+    return ours, buffered
 
 
 def _best(fn: Callable[[Path], int], path: Path, repeat: int) -> float:
@@ -132,6 +154,12 @@ def main(argv: list[str] | None = None) -> int:
     split_mb = sum(p.stat().st_size for p in paths) / totals["split"] / 1e6
     print(
         f"  split rate     {messages / totals['split'] / 1e6:8.2f} M frames/s ({split_mb:.0f} MB/s)"
+    )
+    ours, buffered = _writer_rates(paths)
+    print()
+    print(
+        f"writer: TlogWriter {ours:,.0f} records/s (one write(2) each), buffered file.write "
+        f"{buffered:,.0f} records/s: {ours / buffered:.2f}x, {1e6 / ours:.1f} us per record"
     )
     return 0
 
