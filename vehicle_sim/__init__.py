@@ -11,9 +11,12 @@ from vehicle_sim.dynamics import Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.errors import SimConfigError, SimError
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory, evaluate
 from vehicle_sim.flavours import ARDUPILOT, FLAVOURS, PX4, Flavour, Mode
+from vehicle_sim.fleet import FleetConfig
 from vehicle_sim.geodesy import LocalFrame
 from vehicle_sim.intents import Command, Faults, MissionItem, Setpoint
+from vehicle_sim.mavlink_face import MavlinkFace
 from vehicle_sim.params import ParamDef, ParamStore, ParamType
+from vehicle_sim.server import Fleet, serve
 from vehicle_sim.world import DemGround, FlatGround, Ground
 
 __all__ = [
@@ -31,8 +34,11 @@ __all__ = [
     "Faults",
     "FlatGround",
     "Flavour",
+    "Fleet",
+    "FleetConfig",
     "Ground",
     "LocalFrame",
+    "MavlinkFace",
     "MissionItem",
     "Mode",
     "ParamDef",
@@ -43,5 +49,6 @@ __all__ = [
     "SimError",
     "VehicleState",
     "evaluate",
+    "serve",
     "step",
 ]
