@@ -40,6 +40,8 @@ class LinkConfig:
     setpoint_period_s: float = 0.05
     # A velocity setpoint is repeated this long, then replaced by zero velocity (hover).
     velocity_hold_s: float = 1.0
+    # arm() refuses to act on a vehicle whose last HEARTBEAT is older than this.
+    stale_heartbeat_s: float = 3.0
     # How many setpoint periods stream before OFFBOARD is requested.
     offboard_warmup_setpoints: int = 5
 

@@ -184,6 +184,18 @@ class PymavlinkLink:
 
     # --- commands ---------------------------------------------------------------------------
     async def arm(self) -> None:
+        self._require_vehicle("arm")
+        age_s = self.latest().heartbeat_age_s
+        limit_s = self._conn.config.stale_heartbeat_s
+        if age_s is None or age_s > limit_s:
+            # Never arm on the strength of an old heartbeat: the vehicle may be gone.
+            raise LinkError(
+                f"arm on vehicle {self._sysid}: last HEARTBEAT {_age(age_s)} ago "
+                f"(more than {limit_s:g} s); not arming a vehicle that is not heard",
+                command="arm",
+                sysid=self._sysid,
+                result="STALE_HEARTBEAT",
+            )
         await self._command(400, (1.0,), name="arm", done=lambda t: t.armed)
         await self._confirm(lambda t: t.armed, "arm")
 

@@ -297,6 +297,28 @@ def test_silent_vehicle_times_out_naming_command_and_attempts(
     run(body())
 
 
+def test_no_arming_on_a_stale_heartbeat(make_peer: Callable[..., Any], udp_port: int) -> None:
+    async def body() -> None:
+        config = LinkConfig(heartbeat_period_s=0.1, stale_heartbeat_s=0.3)
+        async with (
+            MavlinkConnection(_udpin(udp_port), config=config) as conn,
+            make_peer([1], gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            v.frozen = True  # still answers commands, but no HEARTBEAT any more
+            link = conn.link(1)
+            await link.wait_until(
+                lambda t: (t.heartbeat_age_s or 0) > 0.3, timeout_s=3, what="stale"
+            )
+            with pytest.raises(LinkError, match="not arming a vehicle that is not heard") as info:
+                await link.arm()
+            assert (info.value.result, info.value.sysid) == ("STALE_HEARTBEAT", 1)
+            assert v.commands == []
+
+    run(body())
+
+
 def test_commands_before_any_heartbeat_fail_clearly(udp_port: int) -> None:
     async def body() -> None:
         async with MavlinkConnection(_udpin(udp_port), config=FAST) as conn:
