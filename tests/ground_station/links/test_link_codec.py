@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ground_station.links import AltitudeFrame, MissionItem, MissionType
+from ground_station.links import AltitudeFrame, LinkConfig, MissionItem, MissionType
 from ground_station.links import messages as m
 from ground_station.links.codec import (
     MavlinkCodec,
@@ -275,3 +275,33 @@ def test_param_names_are_checked() -> None:
     for bad in ("", "X" * 17, "ÄNDERUNG"):
         with pytest.raises(ValueError, match=r"1\.\.16 ASCII"):
             m.param_id(bad)
+
+
+# --- configuration ---------------------------------------------------------------------------
+
+
+def test_link_config_defaults_and_speedup() -> None:
+
+    cfg = LinkConfig()
+    assert (cfg.gcs_sysid, cfg.gcs_compid) == (255, 190)  # Mission Planner / QGC, SYSID_MYGCS
+    fast = cfg.for_speedup(20)
+    assert fast.heartbeat_period_s == pytest.approx(0.05)  # 1 Hz of simulated time
+    assert fast.setpoint_period_s == pytest.approx(0.0025)
+    assert fast.command_timeout_s == cfg.command_timeout_s  # round trips are wall time
+    with pytest.raises(ValueError, match="speedup must be positive"):
+        cfg.for_speedup(0)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("gcs_sysid", 0, "gcs_sysid must be within 1..255"),
+        ("command_timeout_s", 0.0, "command_timeout_s must be a positive number of seconds"),
+        ("setpoint_period_s", math.nan, "setpoint_period_s must be a positive"),
+        ("command_retries", -1, "command_retries must be within 0..100"),
+    ],
+)
+def test_link_config_validates(field: str, value: float, match: str) -> None:
+
+    with pytest.raises(ValueError, match=match):
+        LinkConfig(**{field: value})  # type: ignore[arg-type]
