@@ -27,6 +27,7 @@ from scipy.sparse.csgraph import dijkstra
 FloatArray = npt.NDArray[np.float64]
 
 VERTICES_PER_CIRCLE = 24  # polygon sides per circle; sides stay outside it by construction
+WINDOW_MARGIN_M = 100.0  # first graph: circles within this of the ends' bounding box
 _TOL = 1e-6
 
 
@@ -59,9 +60,48 @@ def plan_clear_path(
     *,
     vertices_per_circle: int = VERTICES_PER_CIRCLE,
 ) -> FloatArray | None:
-    """A clear polyline (n, 3) from start to goal, or None when there is none."""
+    """A clear polyline (n, 3) from start to goal, or None when there is none.
+
+    The graph is built over the circles near the two ends first (within a margin of
+    their bounding box, doubled until the path found is clear of *every* circle, or all
+    circles are in), so that a leg among a few nearby obstacles costs little however
+    many the map has.
+    """
     start = np.asarray(start_m, dtype=np.float64)
     goal = np.asarray(goal_m, dtype=np.float64)
+    if len(required_m) == 0:
+        return np.stack([start, goal])
+    lo = np.minimum(start[:2], goal[:2])
+    hi = np.maximum(start[:2], goal[:2])
+    margin = WINDOW_MARGIN_M
+    while True:
+        reach = required_m + margin
+        near = np.all((centers_m > lo - reach[:, None]) & (centers_m < hi + reach[:, None]), axis=1)
+        path = _plan(start, goal, centers_m[near], required_m[near], vertices_per_circle)
+        if near.all():
+            return path
+        if path is not None and _path_clear(path, start, goal, centers_m, required_m):
+            return path
+        margin *= 2.0
+
+
+def _path_clear(
+    path: FloatArray, start: FloatArray, goal: FloatArray, centers: FloatArray, required: FloatArray
+) -> bool:
+    d_start = np.hypot(*(start[:2] - centers).T)
+    d_goal = np.hypot(*(goal[:2] - centers).T)
+    need = np.minimum(required, np.minimum(d_start, d_goal) - _TOL)
+    d = segment_distances(path[:-1, :2], path[1:, :2], centers)
+    return bool(np.all(d >= need[None, :] - _TOL))
+
+
+def _plan(
+    start: FloatArray,
+    goal: FloatArray,
+    centers_m: FloatArray,
+    required_m: FloatArray,
+    vertices_per_circle: int,
+) -> FloatArray | None:
     if len(required_m) == 0:
         return np.stack([start, goal])
     # ends already inside a margin: they may move outwards, never deeper
