@@ -228,8 +228,9 @@ class MqttPublisher:
     async def _run(self) -> None:
         delay_s, failures = self._backoff[0], 0
         while not self._closing:
+            client = self._client()
             try:
-                async with self._client() as client:
+                async with client:
                     self._counts["connects"] += 1
                     self._connected.set()
                     self._log.info(
@@ -245,6 +246,7 @@ class MqttPublisher:
             except Exception:  # a bug of ours must not end telemetry for the whole run
                 self._last_error = "internal error"
                 self._log.exception("MQTT publisher failed; restarting the connection")
+            _retrieve_disconnect_error(client)
             self._connected.clear()
             if self._closing:
                 break
@@ -328,3 +330,15 @@ class MqttPublisher:
                 self._commands.put_nowait(command)
             except asyncio.QueueFull:
                 self._log.warning("MQTT command %s dropped: nobody is reading commands", command)
+
+
+def _retrieve_disconnect_error(client: aiomqtt.Client) -> None:
+    """Mark the client's disconnect error as seen.
+
+    aiomqtt stores an unexpected disconnect in a future that only its message iterator
+    reads; when a publish notices the loss first, asyncio would later log "Future
+    exception was never retrieved" for an error we have already handled.
+    """
+    future = getattr(client, "_disconnected", None)
+    if isinstance(future, asyncio.Future) and future.done() and not future.cancelled():
+        future.exception()
