@@ -3,7 +3,7 @@
 Commands go through ``commands.command_long`` (ACK armed before send, bounded retries,
 state check before each retry); mode and arming changes return only once the HEARTBEAT
 shows them, so ``latest()`` agrees with what just succeeded. Setpoints are held and
-re-sent by one task per link (see protocol.py). Firmware differences come from the
+re-sent by a ``SetpointStream`` per link. Firmware differences come from the
 vehicle's ``FlavourStrategy``, chosen by its HEARTBEAT.
 """
 
@@ -13,7 +13,6 @@ import asyncio
 import contextlib
 import math
 from collections.abc import AsyncIterator, Awaitable, Callable, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Self
 
 from ground_station.links import commands, messages, mission
@@ -21,6 +20,7 @@ from ground_station.links.codec import message_id
 from ground_station.links.errors import LinkError, LinkTimeoutError
 from ground_station.links.flavours import AirborneStep, Flavour, FlavourStrategy
 from ground_station.links.params import ParamClient, param_strategy
+from ground_station.links.setpoints import SetpointStream
 from ground_station.links.tracker import MAV_COMP_ID_AUTOPILOT1
 from ground_station.links.types import (
     AltitudeFrame,
@@ -37,13 +37,6 @@ _AIRBORNE = (LandedState.IN_AIR, LandedState.TAKEOFF)
 _NAN = math.nan
 
 
-@dataclass(frozen=True, slots=True)
-class _Setpoint:
-    build: Callable[[int], Any]  # time_boot_ms -> message
-    set_at_s: float
-    is_velocity: bool
-
-
 class PymavlinkLink:
     """``async with connection.link(sysid) as link: await link.arm()``."""
 
@@ -54,11 +47,7 @@ class PymavlinkLink:
         self._command_lock = asyncio.Lock()
         self._mission_lock = asyncio.Lock()
         self._params = ParamClient(conn, sysid)
-        self._setpoint: _Setpoint | None = None
-        self._setpoint_set = asyncio.Event()
-        self._last_setpoint_s = -math.inf
-        self._setpoint_task: asyncio.Task[None] | None = None
-        self.setpoints_sent = 0
+        self._stream = SetpointStream(conn, sysid, lambda: self._compid)
         self._steps: dict[AirborneStep, Callable[[float, float], Awaitable[None]]] = {
             AirborneStep.HOLD_SETPOINT: self._step_hold_setpoint,
             AirborneStep.WARM_UP_SETPOINTS: self._step_warm_up,
@@ -70,18 +59,14 @@ class PymavlinkLink:
 
     # --- lifetime ---------------------------------------------------------------------------
     async def __aenter__(self) -> Self:
-        self._ensure_setpoint_task()
+        self._stream.start()
         return self
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
 
     async def close(self) -> None:
-        task, self._setpoint_task = self._setpoint_task, None
-        if task is not None:
-            task.cancel()
-            with contextlib.suppress(asyncio.CancelledError):
-                await task
+        await self._stream.close()
         self._conn._forget_link(self._sysid)
 
     # --- identity and state -----------------------------------------------------------------
@@ -204,7 +189,7 @@ class PymavlinkLink:
         await self._command(400, params, name="disarm", done=lambda t: not t.armed)
         await self._confirm(lambda t: not t.armed, "disarm")
         # Only now: a refused disarm (in the air) must not starve PX4's OFFBOARD stream.
-        self._stop_setpoints()
+        self._stream.stop()
 
     async def set_mode(self, name: str) -> None:
         self._require_vehicle(f"set_mode({name})")
@@ -256,7 +241,8 @@ class PymavlinkLink:
                 velocity_ned_mps=velocity_ned_mps, yaw_deg=yaw_deg, time_boot_ms=boot_ms,
             )  # fmt: skip
 
-        self._hold_setpoint(build, is_velocity=False)
+        self._require_vehicle("goto_global")
+        self._stream.hold(build, is_velocity=False)
 
     async def set_velocity_ned(
         self,
@@ -275,19 +261,20 @@ class PymavlinkLink:
                 sysid, compid, vel, yaw_deg=yaw_deg, yaw_rate_dps=yaw_rate_dps, time_boot_ms=boot_ms
             )
 
-        self._hold_setpoint(build, is_velocity=True)
+        self._require_vehicle("set_velocity_ned")
+        self._stream.hold(build, is_velocity=True)
 
     async def hold(self) -> None:
         await self.set_mode(self.strategy.hold_mode or "HOLD")
-        self._stop_setpoints()
+        self._stream.stop()
 
     async def land(self) -> None:
         await self.set_mode(self.strategy.land_mode or "LAND")
-        self._stop_setpoints()
+        self._stream.stop()
 
     async def rtl(self) -> None:
         await self.set_mode(self.strategy.rtl_mode or "RTL")
-        self._stop_setpoints()
+        self._stream.stop()
 
     async def param_get(self, name: str) -> float | int:
         self._require_vehicle(f"param_get({name})")
@@ -354,13 +341,13 @@ class PymavlinkLink:
         await self.goto_global(pos.lat_deg, pos.lon_deg, alt_m, frame=AltitudeFrame.RELATIVE_HOME)
 
     async def _step_warm_up(self, alt_m: float, timeout_s: float) -> None:
-        start = self.setpoints_sent
+        start = self._stream.sent
         need = self._conn.config.offboard_warmup_setpoints
         period = self._conn.config.setpoint_period_s
         loop = asyncio.get_running_loop()
         deadline = loop.time() + period * (need + 2) + 1.0
         # Polling a counter the setpoint task bumps; an Event per send would cost more.
-        while self.setpoints_sent - start < need and loop.time() < deadline:  # noqa: ASYNC110
+        while self._stream.sent - start < need and loop.time() < deadline:  # noqa: ASYNC110
             await asyncio.sleep(period / 2)
 
     async def _step_setpoint_mode(self, alt_m: float, timeout_s: float) -> None:
@@ -380,57 +367,10 @@ class PymavlinkLink:
             what=f"start_offboard_control: climb to {alt_m:g} m",
         )
 
-    # --- setpoint stream ----------------------------------------------------------------------
-    def _ensure_setpoint_task(self) -> None:
-        if self._setpoint_task is None or self._setpoint_task.done():
-            self._setpoint_task = asyncio.create_task(
-                self._setpoint_loop(), name=f"setpoints sysid {self._sysid}"
-            )
-
-    def _hold_setpoint(self, build: Callable[[int], Any], *, is_velocity: bool) -> None:
-        self._require_vehicle("setpoint")
-        self._setpoint = _Setpoint(build, asyncio.get_running_loop().time(), is_velocity)
-        self._send_setpoint()
-        self._setpoint_set.set()
-        self._ensure_setpoint_task()
-
-    def _stop_setpoints(self) -> None:
-        self._setpoint = None
-
-    def _send_setpoint(self) -> None:
-        sp = self._setpoint
-        if sp is None:
-            return
-        now = asyncio.get_running_loop().time()
-        if sp.is_velocity and now - sp.set_at_s > self._conn.config.velocity_hold_s:
-            sysid, compid = self._sysid, self._compid
-
-            def hover(boot_ms: int) -> Any:
-                return messages.velocity_target_ned(
-                    sysid, compid, (0.0, 0.0, 0.0), time_boot_ms=boot_ms
-                )
-
-            sp = self._setpoint = _Setpoint(hover, now, is_velocity=False)
-        self._conn.send(self._sysid, sp.build(self._conn.boot_ms()))
-        self._last_setpoint_s = now
-        self.setpoints_sent += 1
-
-    async def _setpoint_loop(self) -> None:
-        period = self._conn.config.setpoint_period_s
-        while True:
-            if self._setpoint is None:
-                self._setpoint_set.clear()
-                await self._setpoint_set.wait()
-                continue
-            delay = self._last_setpoint_s + period - asyncio.get_running_loop().time()
-            if delay > 0:
-                await asyncio.sleep(delay)
-                continue
-            try:
-                self._send_setpoint()
-            except (OSError, RuntimeError) as exc:
-                self._conn.logger.warning("vehicle %d: setpoint not sent: %s", self._sysid, exc)
-                await asyncio.sleep(period)
+    @property
+    def setpoints_sent(self) -> int:
+        """How many setpoint packets this link has sent (stream repeats included)."""
+        return self._stream.sent
 
 
 def _is_airborne(t: Telemetry) -> bool:
