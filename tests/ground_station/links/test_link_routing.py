@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -11,6 +12,7 @@ from link_peer import ARDUPILOT, eventually, run
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ground_station.links import LinkConfig, MavlinkConnection, PacketDirection
+from ground_station.tlog import TlogWriter, read_tlog
 
 pytestmark = pytest.mark.integration
 
@@ -174,3 +176,28 @@ def test_telemetry_iterator_yields_fresh_snapshots(
                 assert link.latest().link.received >= snap.link.received
 
     run(body())
+
+
+def test_packet_hook_feeds_a_tlog_writer(
+    make_peer: Callable[..., Any], udp_port: int, tmp_path: Path
+) -> None:
+    """The hook's arguments fit TlogWriter as is; every packet both ways lands in the file."""
+
+    async def body() -> int:
+        with TlogWriter(tmp_path / "mission.tlog") as tlog:
+            sink = lambda d, t_s, raw: tlog.write(raw, round(t_s * 1e6))  # noqa: E731
+            async with (
+                MavlinkConnection(_url(udp_port), config=FAST, packet_sink=sink) as conn,
+                make_peer([1], gcs_port=udp_port),
+            ):
+                await conn.wait_vehicles(1, 5)
+                await conn.link(1).arm()
+            return int(tlog.records_written)
+
+    written = run(body())
+    records = list(read_tlog(tmp_path / "mission.tlog", decode=("COMMAND_LONG", "COMMAND_ACK")))
+    assert len(records) == written > 0
+    kinds = {r.msg.get_type() for r in records if r.msg is not None}
+    assert kinds == {"COMMAND_LONG", "COMMAND_ACK"}
+    stamps = [r.timestamp_us for r in records]
+    assert stamps == sorted(stamps)
