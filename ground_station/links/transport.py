@@ -187,6 +187,7 @@ class MavlinkConnection:
         self.logger = logger or logging.getLogger(__name__)
         self._sink = packet_sink
         self._sink_failed = False
+        self._handler_failed = False
         self._clock = clock
         self._wall_clock = wall_clock
         self.codec = MavlinkCodec(self.config.gcs_sysid, self.config.gcs_compid)
@@ -332,30 +333,41 @@ class MavlinkConnection:
 
     def _on_datagram(self, data: bytes, addr: Address) -> None:
         self.datagrams_in += 1
-        own = (self.config.gcs_sysid, self.config.gcs_compid)
         for msg in self.codec.decode(data):
-            raw = msg.get_msgbuf()
-            self._emit(PacketDirection.IN, bytes(raw))
-            seq, sysid, compid = _header(raw)
-            if (sysid, compid) == own:
-                self.own_echoes += 1  # a multiplexer reflecting our packets back
-                continue
-            if sysid == 0:
-                continue
-            ch = self.channel(sysid)
-            crc = msg.get_crc()
-            verdict = ch.check(compid, seq, crc if crc is not None else hash(bytes(raw)))
-            if not verdict.accept:
-                if verdict.late:
-                    ch.offer(msg)
-                continue
-            if ch.address != addr:
-                ch.address = addr
-                self._greet(addr)
-            ch.dispatch(msg)
-            if ch.became_vehicle:
-                self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
-                self._vehicle_found.set()
+            try:
+                self._on_message(msg, addr)
+            except Exception:
+                # A frame with a valid CRC can still carry nonsense; it must not stop the link.
+                self.codec.bad_packets += 1
+                if not self._handler_failed:
+                    self._handler_failed = True
+                    self.logger.exception(
+                        "%s: could not handle %s (reported once)", self.endpoint, msg.get_type()
+                    )
+
+    def _on_message(self, msg: Message, addr: Address) -> None:
+        raw = msg.get_msgbuf()
+        self._emit(PacketDirection.IN, bytes(raw))
+        seq, sysid, compid = _header(raw)
+        if (sysid, compid) == (self.config.gcs_sysid, self.config.gcs_compid):
+            self.own_echoes += 1  # a multiplexer reflecting our packets back
+            return
+        if sysid == 0:
+            return
+        ch = self.channel(sysid)
+        crc = msg.get_crc()
+        verdict = ch.check(compid, seq, crc if crc is not None else hash(bytes(raw)))
+        if not verdict.accept:
+            if verdict.late:
+                ch.offer(msg)
+            return
+        if ch.address != addr:
+            ch.address = addr
+            self._greet(addr)
+        ch.dispatch(msg)
+        if ch.became_vehicle:
+            self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
+            self._vehicle_found.set()
 
     def _greet(self, addr: Address) -> None:
         """Our HEARTBEAT at once to a new address, so a vehicle knows its GCS without delay."""

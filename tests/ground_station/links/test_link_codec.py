@@ -10,7 +10,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ground_station.links import AltitudeFrame, LinkConfig, MissionItem, MissionType
+from ground_station.links import (
+    AltitudeFrame,
+    LinkConfig,
+    MavlinkConnection,
+    MissionItem,
+    MissionType,
+)
 from ground_station.links import messages as m
 from ground_station.links.codec import (
     MavlinkCodec,
@@ -305,3 +311,43 @@ def test_link_config_validates(field: str, value: float, match: str) -> None:
 
     with pytest.raises(ValueError, match=match):
         LinkConfig(**{field: value})  # type: ignore[arg-type]
+
+
+# --- hostile but well-formed frames ----------------------------------------------------------
+
+_FUZZ_TYPES = [
+    "HEARTBEAT", "GLOBAL_POSITION_INT", "SYS_STATUS", "GPS_RAW_INT", "HOME_POSITION",
+    "EXTENDED_SYS_STATE", "BATTERY_STATUS", "VFR_HUD", "STATUSTEXT", "AUTOPILOT_VERSION",
+    "COMMAND_ACK", "PARAM_VALUE", "MISSION_REQUEST_INT", "MISSION_ACK",
+]  # fmt: skip
+
+
+def _frame(msg_name: str, payload: bytes, sysid: int, seq: int) -> bytes:
+    """A MAVLink 2 frame with a correct CRC around arbitrary payload bytes."""
+    cls = mavlink.mavlink_map[message_id(msg_name)]
+    msg_id = message_id(msg_name)
+    header = bytes([0xFD, len(payload), 0, 0, seq, sysid, 1]) + msg_id.to_bytes(3, "little")
+    crc = mavlink.x25crc(header[1:] + payload)
+    crc.accumulate(bytes([cls.crc_extra]))
+    return header + payload + struct.pack("<H", crc.crc)
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.sampled_from(_FUZZ_TYPES), st.binary(min_size=1, max_size=60), st.integers(1, 3)
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
+def test_well_formed_frames_with_nonsense_fields_never_break_the_endpoint(
+    frames: list[tuple[str, bytes, int]],
+) -> None:
+    conn = MavlinkConnection("udpin://127.0.0.1:1")  # never opened: no socket needed
+    for seq, (name, payload, sysid) in enumerate(frames):
+        conn._on_datagram(_frame(name, payload, sysid, seq & 0xFF), ("127.0.0.1", 9))
+    for sysid in {s for _, _, s in frames}:
+        snap = conn.telemetry_of(sysid)
+        assert snap.sysid == sysid
+        assert snap.link.received + snap.link.duplicates >= 1
