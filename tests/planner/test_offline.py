@@ -125,6 +125,7 @@ def _cluttered(mission: Mission, world: int) -> Mission:
     return replace(mission, obstacles=obstacles, uav=uav, seed=world)
 
 
+@pytest.mark.slow
 def test_a_cul_de_sac_ends_in_a_stated_failure_never_inside_an_obstacle(mission: Mission) -> None:
     r = simulate(_cluttered(mission, 1))
     assert not r.reached_target
