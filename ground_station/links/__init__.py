@@ -26,6 +26,13 @@ from ground_station.links.protocol import LinkConnection, VehicleLink
 from ground_station.links.pymavlink_link import PymavlinkLink
 from ground_station.links.transport import MavlinkConnection, PacketDirection, PacketSink
 from ground_station.links.types import (
+    CAP_MISSION_FENCE,
+    CAP_MISSION_RALLY,
+    SENSOR_AHRS,
+    SENSOR_BATTERY,
+    SENSOR_GEOFENCE,
+    SENSOR_GPS,
+    SENSOR_PREARM_CHECK,
     AltitudeFrame,
     Battery,
     GlobalPosition,
@@ -40,6 +47,13 @@ from ground_station.links.types import (
 )
 
 __all__ = [
+    "CAP_MISSION_FENCE",
+    "CAP_MISSION_RALLY",
+    "SENSOR_AHRS",
+    "SENSOR_BATTERY",
+    "SENSOR_GEOFENCE",
+    "SENSOR_GPS",
+    "SENSOR_PREARM_CHECK",
     "AltitudeFrame",
     "Battery",
     "CommandRejectedError",

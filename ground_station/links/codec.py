@@ -7,9 +7,9 @@ start of the next (UDP keeps packet boundaries, a stream parser would not).
 
 ``SequenceTracker`` reads the 8-bit sequence numbers of one sender (system, component):
 gaps count as lost packets, a repeat is a duplicate, a missing number arriving from
-behind is a late (reordered) packet. The endpoint drops duplicates, and gives late
-packets to request matchers only, never to the state tracker, so that a radio that
-repeats or reorders frames never moves state backwards.
+behind is a late (reordered) packet. The endpoint drops duplicates, and keeps late
+copies of streamed state (positions, heartbeats) from the state tracker, so that a radio
+that repeats or reorders frames never moves state backwards.
 """
 
 from __future__ import annotations

@@ -39,6 +39,20 @@ _U16_UNKNOWN = 0xFFFF
 
 Message = Any  # a pymavlink MAVLink_message; its fields are dynamic attributes
 
+# Streamed state: a late (overtaken) copy is older than what was already applied.
+SUPERSEDED = frozenset(
+    {
+        "HEARTBEAT",
+        "GLOBAL_POSITION_INT",
+        "SYS_STATUS",
+        "GPS_RAW_INT",
+        "EXTENDED_SYS_STATE",
+        "BATTERY_STATUS",
+        "VFR_HUD",
+        "HOME_POSITION",
+    }
+)
+
 # Handled by matchers (acks, params, missions) or of no use to the snapshot.
 IGNORED = frozenset(
     {
@@ -127,9 +141,16 @@ class TelemetryTracker:
         """A HEARTBEAT from an autopilot (not a GCS, not a camera) has been heard."""
         return self.autopilot_compid is not None
 
-    def update(self, msg: Message) -> bool:
-        """Apply one message; True if the snapshot may have changed."""
+    def update(self, msg: Message, *, late: bool = False) -> bool:
+        """Apply one message; True if the snapshot may have changed.
+
+        ``late``: the packet was overtaken by newer ones. For streamed state a newer copy
+        has already been applied, so the old one is ignored; one-off messages (a reply to
+        REQUEST_MESSAGE, a STATUSTEXT) are still news.
+        """
         kind: str = msg.get_type()
+        if late and kind in SUPERSEDED:
+            return False
         handler = self._handlers.get(kind)
         if handler is None:
             if kind not in IGNORED:
@@ -168,6 +189,7 @@ class TelemetryTracker:
             link=stats,
             status_text=self._status_text,
             time_boot_ms=self._time_boot_ms,
+            capabilities=self.capabilities,
         )
 
     # --- handlers -----------------------------------------------------------------------------

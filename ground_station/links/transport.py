@@ -3,7 +3,7 @@
 ``MavlinkConnection`` parses every datagram (``MavlinkCodec``), drops repeated packets per
 sender (``SequenceTracker``), and routes each message by source system id to a
 ``SystemChannel``: the channel's ``TelemetryTracker`` and whatever ``Subscription``s the
-links have armed (late, overtaken packets go to the subscriptions only). For ``udpin``
+links have armed (a late, overtaken copy of streamed state is kept from the tracker). For ``udpin``
 endpoints, packets to a system go to the address it was last heard from (a MAVProxy or
 radio multiplexer may carry many); for ``udpout`` they go to the configured host. Our
 GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every address we know, and at
@@ -125,15 +125,11 @@ class SystemChannel:
             self.duplicates += 1
         return verdict
 
-    def offer(self, msg: Message) -> None:
-        """To the request matchers only (a late packet: news to them, old to the state)."""
+    def dispatch(self, msg: Message, *, late: bool = False) -> None:
         for sub in tuple(self._subscriptions):
             sub.offer(msg)
-
-    def dispatch(self, msg: Message) -> None:
-        self.offer(msg)
         was_vehicle = self.tracker.is_vehicle
-        if self.tracker.update(msg):
+        if self.tracker.update(msg, late=late):
             if msg.get_type() == "HEARTBEAT" and self.tracker.is_vehicle:
                 self.heartbeat_seen.set()
                 self.heartbeat_seen = asyncio.Event()
@@ -357,14 +353,12 @@ class MavlinkConnection:
         ch = self.channel(sysid)
         crc = msg.get_crc()
         verdict = ch.check(compid, seq, crc if crc is not None else hash(bytes(raw)))
-        if not verdict.accept:
-            if verdict.late:
-                ch.offer(msg)
-            return
-        if ch.address != addr:
+        if not (verdict.accept or verdict.late):
+            return  # a duplicate
+        if verdict.accept and ch.address != addr:
             ch.address = addr
             self._greet(addr)
-        ch.dispatch(msg)
+        ch.dispatch(msg, late=verdict.late)
         if ch.became_vehicle:
             self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
             self._vehicle_found.set()

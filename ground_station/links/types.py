@@ -45,6 +45,16 @@ SENSOR_BATTERY = 0x2000000
 SENSOR_PREARM_CHECK = 0x10000000
 SENSOR_GEOFENCE = 0x100000
 
+# MAV_PROTOCOL_CAPABILITY bits a pre-flight check asks about.
+CAP_MISSION_INT = 0x4
+CAP_COMMAND_INT = 0x8
+CAP_PARAM_ENCODE_BYTEWISE = 0x10
+CAP_SET_POSITION_TARGET_GLOBAL_INT = 0x100
+CAP_MAVLINK2 = 0x2000
+CAP_MISSION_FENCE = 0x4000
+CAP_MISSION_RALLY = 0x8000
+CAP_PARAM_ENCODE_C_CAST = 0x20000
+
 
 def _check_lat_lon(lat_deg: float, lon_deg: float) -> None:
     if not (math.isfinite(lat_deg) and -90.0 <= lat_deg <= 90.0):
@@ -145,6 +155,11 @@ class Telemetry:
     link: LinkStats
     status_text: str | None  # the last STATUSTEXT
     time_boot_ms: int | None
+    capabilities: int | None = None  # AUTOPILOT_VERSION MAV_PROTOCOL_CAPABILITY bits
+
+    def has_capability(self, bit: int) -> bool:
+        """True if AUTOPILOT_VERSION was heard and declares ``bit`` (e.g. CAP_MISSION_FENCE)."""
+        return self.capabilities is not None and bool(self.capabilities & bit)
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,6 +16,7 @@ from ground_station.links import (
     MavlinkConnection,
     MissionItem,
     MissionType,
+    types,
 )
 from ground_station.links import messages as m
 from ground_station.links.codec import (
@@ -351,3 +352,42 @@ def test_well_formed_frames_with_nonsense_fields_never_break_the_endpoint(
         snap = conn.telemetry_of(sysid)
         assert snap.sysid == sysid
         assert snap.link.received + snap.link.duplicates >= 1
+
+
+def test_capability_and_sensor_constants_match_the_dialect() -> None:
+    for name in ("MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "MAVLINK2",
+                 "SET_POSITION_TARGET_GLOBAL_INT", "MISSION_FENCE", "MISSION_RALLY",
+                 "PARAM_ENCODE_C_CAST"):  # fmt: skip
+        assert getattr(types, f"CAP_{name}") == getattr(mavlink, f"MAV_PROTOCOL_CAPABILITY_{name}")
+    assert types.SENSOR_GPS == mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    assert types.SENSOR_AHRS == mavlink.MAV_SYS_STATUS_AHRS
+    assert types.SENSOR_BATTERY == mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+    assert types.SENSOR_PREARM_CHECK == mavlink.MAV_SYS_STATUS_PREARM_CHECK
+    assert types.SENSOR_GEOFENCE == mavlink.MAV_SYS_STATUS_GEOFENCE
+
+
+def test_late_streamed_state_is_ignored_but_late_one_off_replies_are_kept() -> None:
+    conn = MavlinkConnection("udpin://127.0.0.1:1")
+    peer = mavlink.MAVLink(None, srcSystem=4, srcComponent=1)
+
+    def packet(msg: object, seq: int) -> bytes:
+        peer.seq = seq
+        return bytes(msg.pack(peer))  # type: ignore[attr-defined]
+
+    def gpi(alt_mm: int) -> object:
+        return peer.global_position_int_encode(0, 473977420, 85455940, alt_mm, 0, 0, 0, 0, 0)
+
+    hb = peer.heartbeat_encode(2, 12, 0, 0, 3)
+    av = peer.autopilot_version_encode(0x4000, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+    text = peer.statustext_encode(6, b"late but news")
+    # Sent 0..4, arriving 0, 3, 4, then the overtaken 1 and 2.
+    for seq, msg in [(0, hb), (3, gpi(500_000)), (4, hb), (1, gpi(400_000)), (2, av)]:
+        conn._on_datagram(packet(msg, seq), ("127.0.0.1", 9))
+    conn._on_datagram(packet(text, 6), ("127.0.0.1", 9))
+    conn._on_datagram(packet(gpi(450_000), 5), ("127.0.0.1", 9))  # late: 6 came first
+    t = conn.telemetry_of(4)
+    assert t.position is not None
+    assert t.position.alt_amsl_m == 500.0  # neither older position moved it back
+    assert t.capabilities == 0x4000  # the overtaken one-off reply still counts
+    assert t.status_text == "late but news"
+    assert (t.link.late, t.link.lost, t.link.duplicates) == (3, 0, 0)

@@ -18,6 +18,7 @@ from fleet import HOME, RadioMux, SimFleet
 from link_peer import free_udp_block, run
 
 from ground_station.links import (
+    CAP_MISSION_FENCE,
     AltitudeFrame,
     CommandRejectedError,
     Flavour,
@@ -27,6 +28,7 @@ from ground_station.links import (
     LinkTimeoutError,
     MavlinkConnection,
     MissionItem,
+    MissionRejectedError,
     MissionType,
     Telemetry,
     VehicleLink,
@@ -281,6 +283,37 @@ def test_mission_and_fence_upload(
                 await link.upload_mission(mission)
                 fence = [MissionItem.fence_circle(HOME[0], HOME[1], 500.0)]
                 await link.upload_mission(fence, mission_type=MissionType.FENCE)
+
+    run(body(), timeout_s=60)
+
+
+def test_fence_capability_and_a_vehicle_without_fences(
+    open_connection: Opener, fleets: Callable[..., SimFleet], flavor: str
+) -> None:
+    """What a pre-flight check reads: AUTOPILOT_VERSION's fence bit, and the upload itself."""
+    fleet = fleets(2, flavor, "--fault", "no-fence@2")
+    fence = [MissionItem.fence_circle(HOME[0], HOME[1], 300.0)]
+
+    async def capabilities(link: VehicleLink) -> Telemetry:
+        await link.request_message("AUTOPILOT_VERSION")
+        return await link.wait_until(
+            lambda t: t.capabilities is not None, timeout_s=10, what="AUTOPILOT_VERSION"
+        )
+
+    async def body() -> None:
+        async with (
+            open_connection(_url(fleet.base_port), _config()) as conn1,
+            open_connection(_url(fleet.base_port + 1), _config()) as conn2,
+        ):
+            await _vehicles(conn1, 1, fleet)
+            await _vehicles(conn2, 1, fleet)
+            with_fence, without = conn1.link(1), conn2.link(2)
+            assert (await capabilities(with_fence)).has_capability(CAP_MISSION_FENCE)
+            await with_fence.upload_mission(fence, mission_type=MissionType.FENCE)
+            assert not (await capabilities(without)).has_capability(CAP_MISSION_FENCE)
+            with pytest.raises(MissionRejectedError) as info:
+                await without.upload_mission(fence, mission_type=MissionType.FENCE)
+            assert (info.value.sysid, info.value.result) == (2, "UNSUPPORTED")
 
     run(body(), timeout_s=60)
 
