@@ -2,12 +2,28 @@
 
 Nothing in this package opens a socket, reads a clock or writes a file, except the
 terrain loader and mission reader (reading) and the report/plot writers (writing).
+The plots (matplotlib) are left out of these re-exports: import ``planner.plots``.
 """
 
+from planner.behaviours import paper_velocity
+from planner.clearpath import plan_clear_path
+from planner.deployment import initial_state, step
+from planner.deployment_config import config_from_mission
+from planner.deployment_types import (
+    Command,
+    DeploymentState,
+    Event,
+    EventKind,
+    Observation,
+    Phase,
+    Status,
+)
 from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
+from planner.fitness import SearchProblem, fitness, fitness_terms
 from planner.geo import GeoOrigin, geodetic_to_mission, mission_to_geodetic
 from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
 from planner.obstacles import Obstacles
+from planner.offline import SimulationResult, simulate
 from planner.params import (
     BehaviorParams,
     DeploymentParams,
@@ -15,27 +31,53 @@ from planner.params import (
     SimulationParams,
     UavParams,
 )
+from planner.pso import PsoResult
+from planner.pso import search as pso_search
+from planner.report import build_report, write_report
+from planner.safety import ClearanceFilter
 from planner.terrain import Terrain
 from planner.terrain_io import load_terrain
 
 __all__ = [
     "BehaviorParams",
+    "ClearanceFilter",
+    "Command",
     "DeploymentParams",
+    "DeploymentState",
+    "Event",
+    "EventKind",
     "GeoOrigin",
     "InfeasiblePlanError",
     "Mission",
     "MissionError",
     "MissionFile",
+    "Observation",
     "Obstacles",
+    "Phase",
     "PlannerError",
     "PsoParams",
+    "PsoResult",
+    "SearchProblem",
     "SimulationParams",
+    "SimulationResult",
+    "Status",
     "Terrain",
     "TerrainError",
     "UavParams",
+    "build_report",
+    "config_from_mission",
+    "fitness",
+    "fitness_terms",
     "geodetic_to_mission",
+    "initial_state",
     "load_mission",
     "load_terrain",
     "mission_to_geodetic",
+    "paper_velocity",
     "parse_mission_text",
+    "plan_clear_path",
+    "pso_search",
+    "simulate",
+    "step",
+    "write_report",
 ]

@@ -28,7 +28,6 @@ from rasterio.crs import CRS
 from rasterio.errors import RasterioError
 from rasterio.io import DatasetReader, MemoryFile
 from rasterio.transform import Affine, from_origin
-from scipy import ndimage
 
 from planner.errors import TerrainError
 from planner.geo import GeoOrigin, aeqd_proj
@@ -133,6 +132,8 @@ def _fill_invalid(
     if invalid.all():
         raise TerrainError("DEM has no valid height at all (every cell is nodata)")
     if invalid.any():
+        from scipy import ndimage  # noqa: PLC0415 - 0.3 s to import, needed only for holes
+
         # nearest valid neighbour: keeps ridges and valleys instead of inventing a plane
         nearest = ndimage.distance_transform_edt(
             invalid, return_distances=False, return_indices=True
@@ -182,7 +183,7 @@ def _pixel_terrain(
     spacing = grid_spacing_m or 1.0
     if origin is None and dataset.crs is not None:
         # where pixel (0, 0) lies, so that a pixel-frame mission still flies near its DEM
-        x, y = dataset.transform * (0.5, 0.5)
+        x, y = dataset.xy(0, 0)
         lons, lats = rasterio.warp.transform(dataset.crs, CRS.from_epsg(4326), [x], [y])
         origin = GeoOrigin(float(lats[0]), float(lons[0]), 0.0)
     return Terrain(
@@ -241,8 +242,9 @@ def _geo_terrain(
 
 def _native_spacing_m(dataset: DatasetReader, local: CRS) -> float:
     """The DEM's own pixel size in metres (the finer axis), measured in the local plane."""
-    x0, y0 = dataset.transform * (dataset.width / 2, dataset.height / 2)
-    x1, y1 = dataset.transform * (dataset.width / 2 + 1, dataset.height / 2 + 1)
+    row, col = dataset.height // 2, dataset.width // 2
+    x0, y0 = dataset.xy(row, col)
+    x1, y1 = dataset.xy(row + 1, col + 1)
     xs, ys = rasterio.warp.transform(dataset.crs, local, [x0, x1, x0], [y0, y0, y1])
     along_x = float(np.hypot(xs[1] - xs[0], ys[1] - ys[0]))
     along_y = float(np.hypot(xs[2] - xs[0], ys[2] - ys[0]))
