@@ -6,13 +6,13 @@ face turns bytes into intents and state into bytes; only the server touches sock
 and clocks.
 """
 
+from planner.geo import LocalFrame
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.dynamics import Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.errors import SimConfigError, SimError
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory, evaluate
 from vehicle_sim.flavours import ARDUPILOT, FLAVOURS, PX4, Flavour, Mode
 from vehicle_sim.fleet import FleetConfig
-from vehicle_sim.geodesy import LocalFrame
 from vehicle_sim.intents import Command, Faults, MissionItem, Setpoint
 from vehicle_sim.mavlink_face import MavlinkFace
 from vehicle_sim.params import ParamDef, ParamStore, ParamType

@@ -13,11 +13,11 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+from planner.geo import LocalFrame
 from vehicle_sim import failsafe
 from vehicle_sim.dynamics import IDLE, Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory
 from vehicle_sim.flavours import MANUAL_MODES, POSITION_MODES, Flavour, Mode
-from vehicle_sim.geodesy import LocalFrame
 from vehicle_sim.guidance import Guidance
 from vehicle_sim.intents import (
     ACCEPTED,

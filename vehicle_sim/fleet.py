@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from planner import GeoOrigin, Obstacles, load_mission
+from planner.geo import LocalFrame
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.dynamics import DynamicsParams
 from vehicle_sim.errors import SimConfigError
 from vehicle_sim.flavours import PX4, Flavour
-from vehicle_sim.geodesy import LocalFrame
 from vehicle_sim.intents import Faults
 from vehicle_sim.mavlink_face import MavlinkFace
 from vehicle_sim.world import DemGround, FlatGround, Ground, spread_homes

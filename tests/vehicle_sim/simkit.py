@@ -5,9 +5,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from planner import GeoOrigin
+from planner.geo import LocalFrame
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.flavours import Flavour
-from vehicle_sim.geodesy import LocalFrame
 from vehicle_sim.intents import Faults
 from vehicle_sim.world import FlatGround
 

@@ -6,7 +6,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from planner import GeoOrigin, geodetic_to_mission, mission_to_geodetic
-from vehicle_sim.geodesy import LocalFrame
+from planner.geo import LocalFrame
 
 
 @given(
