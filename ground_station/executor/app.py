@@ -1,0 +1,231 @@
+"""The live ground station as one ``asyncio.TaskGroup`` (STYLE seam 6).
+
+``GcsApp.run()`` opens what the run needs, in order -- ``mission.tlog`` (every MAVLink
+packet in and out, one unbuffered write each, so a killed run keeps everything up to
+the kill), the MQTT publisher (its connection task; the broker must answer once at the
+start, after that losing it never touches the mission), one ``MavlinkConnection`` per
+``--vehicle`` URL -- discovers the fleet, and runs in one task group: the executor, one
+telemetry pump per vehicle (MQTT state) and the MQTT command reader. The executor's end
+is everyone's end: the other tasks are cancelled, the links closed, the log closed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ground_station.executor.clock import Clock, ScaledClock
+from ground_station.executor.executor import (
+    Control,
+    ExecutorError,
+    ExecutorParams,
+    MissionExecutor,
+    Outcome,
+    StepView,
+)
+from ground_station.executor.fleet import FleetError, FleetVehicle, discover
+from ground_station.executor.progress import Progress
+from ground_station.executor.publish import MqttGlue
+from ground_station.links import (
+    Endpoint,
+    LinkConfig,
+    LinkError,
+    MavlinkConnection,
+    PacketDirection,
+)
+from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
+from ground_station.tlog import TlogError, TlogWriter
+from planner import Mission
+
+log = logging.getLogger(__name__)
+MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
+
+
+class GcsRuntimeError(Exception):
+    """A runtime fault: exit code 3, one line."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class GcsConfig:
+    """Everything ``skyrelay gcs`` was asked to do, validated at the edge."""
+
+    mission: Mission
+    endpoints: tuple[Endpoint, ...]
+    out_dir: Path
+    mqtt: MqttSettings | None = None
+    speedup: float = 1.0
+    discovery_timeout_s: float = 30.0  # wall
+    params: ExecutorParams = field(default_factory=ExecutorParams)
+    progress: bool | None = None  # None: redraw when stderr is a terminal
+
+    def __post_init__(self) -> None:
+        if not self.endpoints:
+            raise ValueError("at least one vehicle endpoint is needed")
+        if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
+            raise ValueError(f"speedup must be in (0, 1000], got {self.speedup}")
+
+
+class TlogSink:
+    """The links' packet sink: every packet to mission.tlog; a failing disk is remembered."""
+
+    def __init__(self, writer: TlogWriter) -> None:
+        self.writer = writer
+        self.error: TlogError | None = None
+        self.packets_in = self.packets_out = 0
+
+    def __call__(self, direction: PacketDirection, unix_time_s: float, raw: bytes) -> None:
+        if self.error is not None:
+            return
+        try:
+            self.writer.write(raw, int(unix_time_s * 1e6))
+        except TlogError as exc:  # the mission goes on; the exit code will say so
+            self.error = exc
+            log.error("mission.tlog: %s; no more packets are logged", exc)
+            return
+        if direction is PacketDirection.IN:
+            self.packets_in += 1
+        else:
+            self.packets_out += 1
+
+
+class _Tee:
+    def __init__(self, *listeners: Any) -> None:
+        self.listeners = [x for x in listeners if x is not None]
+
+    def on_event(self, payload: dict[str, Any]) -> None:
+        for x in self.listeners:
+            x.on_event(payload)
+
+    def on_step(self, view: StepView) -> None:
+        for x in self.listeners:
+            x.on_step(view)
+
+
+@dataclass(frozen=True, slots=True)
+class RunSummary:
+    outcome: Outcome
+    tlog_path: Path
+    packets_in: int
+    packets_out: int
+    tlog_error: str | None
+    vehicles: tuple[FleetVehicle, ...]
+
+
+class GcsApp:
+    def __init__(self, config: GcsConfig, *, clock: Clock | None = None) -> None:
+        self.config = config
+        self.clock = clock or ScaledClock(config.speedup)
+        self.executor: MissionExecutor | None = None
+        self._pending: list[Control] = []
+
+    def control(self, command: Control | str) -> None:
+        """An operator command (SIGINT, MQTT); before the executor exists, kept for it."""
+        if self.executor is not None:
+            self.executor.control(command)
+        else:
+            self._pending.append(Control(command))
+
+    async def run(self) -> RunSummary:
+        cfg = self.config
+        cfg.out_dir.mkdir(parents=True, exist_ok=True)
+        tlog_path = cfg.out_dir / "mission.tlog"
+        try:
+            writer = TlogWriter(tlog_path)
+        except TlogError as exc:
+            raise GcsRuntimeError(str(exc)) from None
+        sink = TlogSink(writer)
+        try:
+            outcome, vehicles = await self._run(sink)
+        finally:
+            writer.close(fsync=True)
+        return RunSummary(
+            outcome, tlog_path, sink.packets_in, sink.packets_out,
+            None if sink.error is None else str(sink.error), tuple(vehicles),
+        )  # fmt: skip
+
+    async def _run(self, sink: TlogSink) -> tuple[Outcome, list[FleetVehicle]]:
+        cfg = self.config
+        mission = cfg.mission
+        link_config = LinkConfig().for_speedup(cfg.speedup)
+        async with contextlib.AsyncExitStack() as stack:
+            mqtt = None
+            if cfg.mqtt is not None:
+                mqtt = await stack.enter_async_context(
+                    MqttPublisher(cfg.mqtt, mission=mission.name)
+                )
+                try:
+                    await mqtt.wait_connected(MQTT_CONNECT_TIMEOUT_S)
+                except TelemetryError as exc:
+                    raise GcsRuntimeError(str(exc)) from None
+            conns = []
+            for ep in cfg.endpoints:
+                conn = MavlinkConnection(
+                    ep, config=link_config, packet_sink=sink, clock=self.clock.now
+                )
+                try:
+                    await stack.enter_async_context(conn)
+                except LinkError as exc:
+                    raise GcsRuntimeError(str(exc)) from None
+                conns.append(conn)
+            vehicles = await self._discover(conns, stack)
+            glue = (
+                MqttGlue(mqtt, comm_range_m=mission.uav.comm_range, clock_now=self.clock.now,
+                         speedup=cfg.speedup)
+                if mqtt is not None else None
+            )  # fmt: skip
+            progress = Progress(mission.name, tty=cfg.progress)
+            executor = self.executor = MissionExecutor(
+                mission, vehicles, self.clock, params=cfg.params, listener=_Tee(glue, progress)
+            )
+            for command in self._pending:
+                executor.control(command)
+            failure: ExecutorError | None = None
+            outcome: Outcome | None = None
+            async with asyncio.TaskGroup() as tg:
+                helpers = []
+                if glue is not None and mqtt is not None:
+                    for v in vehicles:
+                        conn = conns[v.extra["endpoint_index"]]
+                        helpers.append(tg.create_task(glue.pump(v, conn), name=f"pump {v.sysid}"))
+                    helpers.append(tg.create_task(_commands(mqtt, executor), name="mqtt commands"))
+                try:
+                    outcome = await executor.run()
+                except ExecutorError as exc:
+                    failure = exc
+                finally:
+                    for task in helpers:
+                        task.cancel()
+            if failure is not None:
+                raise GcsRuntimeError(str(failure))
+            assert outcome is not None
+            progress.close()
+            return outcome, vehicles
+
+    async def _discover(
+        self, conns: Sequence[MavlinkConnection], stack: contextlib.AsyncExitStack
+    ) -> list[FleetVehicle]:
+        count = self.config.mission.uav.count
+        try:
+            found = await discover(conns, count, timeout_s=self.config.discovery_timeout_s)
+        except FleetError as exc:
+            raise GcsRuntimeError(str(exc)) from None
+        vehicles = []
+        for d in found:
+            conn = conns[d.endpoint_index]
+            link = await stack.enter_async_context(conn.link(d.sysid))
+            v = FleetVehicle(d.sysid, link, str(conn.endpoint))
+            v.extra["endpoint_index"] = d.endpoint_index
+            vehicles.append(v)
+        log.info("fleet: system ids %s", [v.sysid for v in vehicles])
+        return vehicles
+
+
+async def _commands(mqtt: MqttPublisher, executor: MissionExecutor) -> None:
+    async for command in mqtt.commands():
+        executor.control(command)

@@ -1,0 +1,145 @@
+"""The fleet: which system ids fly the mission, as which planner UAV, and what we know of each.
+
+Discovery listens on every ``--vehicle`` endpoint until the mission's ``uav.count``
+autopilots have sent a HEARTBEAT. The planner numbers its UAVs 1..N and dispatches
+them in that order; the fleet gives number 1 to the vehicle whose home lies furthest
+towards the destination, 2 to the next, and so on, so that each UAV that leaves the
+base flies away from the spares still hovering there instead of across them (the
+planner's separation keeping ignores UAVs that have not been dispatched yet).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from ground_station.links import LinkTimeoutError, Telemetry
+
+FloatArray = npt.NDArray[np.float64]
+DISCOVERY_POLL_S = 0.05  # wall seconds between looks at the endpoints while discovering
+
+
+class FleetError(Exception):
+    """The fleet is not what the mission needs (too few vehicles, duplicate system ids)."""
+
+
+@dataclass(slots=True, eq=False)
+class FleetVehicle:
+    """One vehicle of the mission and the executor's bookkeeping about it."""
+
+    sysid: int
+    link: Any  # a VehicleLink (PymavlinkLink in the field, a fake in unit tests)
+    endpoint: str
+    uav_id: int = 0  # the planner's number, given by assign_uav_ids
+    home_m: FloatArray | None = None  # mission frame
+    station_m: FloatArray | None = None  # where it hovers until dispatched
+    airborne: bool = False
+    lost: bool = False
+    lost_reason: str = ""
+    last_boot_ms: int | None = None  # GLOBAL_POSITION_INT time of the last fix used
+    last_fix_s: float = -math.inf  # mission clock time that fix arrived
+    setpoints: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def label(self) -> str:
+        return f"UAV {self.uav_id} (sysid {self.sysid})" if self.uav_id else f"sysid {self.sysid}"
+
+    def latest(self) -> Telemetry:
+        snap: Telemetry = self.link.latest()
+        return snap
+
+
+@dataclass(frozen=True, slots=True)
+class Discovered:
+    """A system id heard on one endpoint."""
+
+    sysid: int
+    endpoint_index: int
+
+
+async def discover(connections: Sequence[Any], count: int, *, timeout_s: float) -> list[Discovered]:
+    """Wait (``timeout_s`` wall seconds) until ``count`` autopilots have been heard.
+
+    ``connections`` are open ``LinkConnection`` objects (``vehicles()`` lists the system
+    ids each has heard). Returns the ``count`` lowest system ids. Raises FleetError if
+    fewer are heard in time or one system id answers on two endpoints.
+    """
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout_s
+    while True:
+        seen: dict[int, int] = {}
+        for index, conn in enumerate(connections):
+            for sysid in conn.vehicles():
+                if sysid in seen and seen[sysid] != index:
+                    first = _name(connections, seen[sysid])
+                    raise FleetError(
+                        f"system id {sysid} answers on two endpoints ({first} and "
+                        f"{_name(connections, index)}); give each vehicle its own SYSID "
+                        "or list the endpoint once"
+                    )
+                seen[sysid] = index
+        if len(seen) >= count:
+            return [Discovered(s, seen[s]) for s in sorted(seen)[:count]]
+        if loop.time() >= deadline:
+            heard = ", ".join(str(s) for s in sorted(seen)) or "none"
+            where = ", ".join(_name(connections, i) for i in range(len(connections)))
+            raise FleetError(
+                f"heard {len(seen)} of the mission's {count} vehicles within {timeout_s:g} s "
+                f"(system ids: {heard}) on {where}"
+            )
+        await asyncio.sleep(DISCOVERY_POLL_S)
+
+
+def _name(connections: Sequence[Any], index: int) -> str:
+    return str(getattr(connections[index], "endpoint", f"endpoint {index + 1}"))
+
+
+async def wait_positions(
+    vehicles: Sequence[FleetVehicle], *, timeout_s: float
+) -> dict[int, LinkTimeoutError]:
+    """Wait until every vehicle reports a position and a home; failures by sysid."""
+
+    def ready(t: Telemetry) -> bool:
+        return t.position is not None and t.home is not None
+
+    async def one(v: FleetVehicle) -> None:
+        await v.link.wait_until(ready, timeout_s=timeout_s, what="position and home known")
+
+    results = await asyncio.gather(*(one(v) for v in vehicles), return_exceptions=True)
+    failed: dict[int, LinkTimeoutError] = {}
+    for v, r in zip(vehicles, results, strict=True):
+        if isinstance(r, LinkTimeoutError):
+            failed[v.sysid] = r
+        elif isinstance(r, BaseException):
+            raise r
+    return failed
+
+
+def assign_uav_ids(
+    vehicles: Sequence[FleetVehicle], base_m: FloatArray, target_m: FloatArray
+) -> list[FleetVehicle]:
+    """Number the vehicles 1..N, furthest towards the destination first (by home).
+
+    Vehicles without a home go last, by system id. Returns them in planner order.
+    """
+    direction = np.asarray(target_m[:2] - base_m[:2], dtype=np.float64)
+    norm = float(np.hypot(direction[0], direction[1]))
+    unit = direction / norm if norm > 0 else np.array([1.0, 0.0])
+
+    def key(v: FleetVehicle) -> tuple[int, float, int]:
+        if v.home_m is None:
+            return (1, 0.0, v.sysid)
+        ahead = float((v.home_m[:2] - base_m[:2]) @ unit)
+        return (0, -round(ahead, 3), v.sysid)
+
+    ordered = sorted(vehicles, key=key)
+    for i, v in enumerate(ordered, start=1):
+        v.uav_id = i
+    return ordered

@@ -1,0 +1,119 @@
+"""Live telemetry -> the planner's observations (through planner.geo, the one frame module).
+
+A vehicle is observed at its latest GLOBAL_POSITION_INT, converted to the mission frame
+(x east, y north, z AMSL), with its NED velocity turned into ENU. It is *lost* -- an
+``Observation(available=False)``, which the planner takes as final -- when
+
+* its HEARTBEAT has been silent longer than the heartbeat timeout (a dead radio),
+* no new position fix has come for that long while it still sends heartbeats,
+* it disarmed in flight (a crash, a kill switch), or
+* it left the mode that takes our setpoints (OFFBOARD, GUIDED) and stayed out for the
+  mode grace time: a failsafe (battery, geofence) has taken it away from the mission.
+
+Ages are in simulated seconds: the links run on the mission clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ground_station.executor.fleet import FleetVehicle
+from ground_station.links import Telemetry
+from planner import GeoOrigin, geodetic_to_mission
+from planner.deployment_types import Observation
+
+MODE_GRACE_S = 2.0  # a vehicle may be out of its setpoint mode this long (sim s)
+
+
+@dataclass(frozen=True, slots=True)
+class Loss:
+    """A vehicle that became unavailable at this step, and why."""
+
+    vehicle: FleetVehicle
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class ObserveParams:
+    heartbeat_timeout_s: float = 3.0
+    mode_grace_s: float = MODE_GRACE_S
+
+    def __post_init__(self) -> None:
+        for name in ("heartbeat_timeout_s", "mode_grace_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value}")
+
+
+def loss_reason(
+    v: FleetVehicle, snap: Telemetry, now_s: float, params: ObserveParams
+) -> str | None:
+    """Why ``v`` must be given up now, or None while it is fine."""
+    age = snap.heartbeat_age_s
+    limit = params.heartbeat_timeout_s
+    if age is None or age > limit:
+        return f"no HEARTBEAT for {'ever' if age is None else f'{age:.1f} s'} (timeout {limit:g} s)"
+    if snap.time_boot_ms is not None and snap.time_boot_ms != v.last_boot_ms:
+        v.last_boot_ms = snap.time_boot_ms
+        v.last_fix_s = now_s
+    if v.airborne and now_s - v.last_fix_s > limit:
+        return f"no position for {now_s - v.last_fix_s:.1f} s (timeout {limit:g} s)"
+    if v.airborne and not snap.armed:
+        return "disarmed in flight"
+    control_mode = v.extra.get("control_mode")
+    if v.airborne and control_mode and snap.mode != control_mode:
+        since = v.extra.setdefault("out_of_mode_s", now_s)
+        if now_s - since > params.mode_grace_s:
+            return f"left {control_mode} for {snap.mode or '?'} (a failsafe?)"
+    else:
+        v.extra.pop("out_of_mode_s", None)
+    return None
+
+
+def observe(
+    vehicles: Sequence[FleetVehicle], origin: GeoOrigin, now_s: float, params: ObserveParams
+) -> tuple[list[Observation], list[Loss]]:
+    """Observations of every vehicle (lost ones as unavailable), and the new losses."""
+    observations: list[Observation] = []
+    losses: list[Loss] = []
+    fixes: list[tuple[FleetVehicle, Telemetry]] = []
+    for v in vehicles:
+        if v.lost:
+            continue
+        snap = v.latest()
+        reason = loss_reason(v, snap, now_s, params)
+        if reason is not None:
+            v.lost, v.lost_reason = True, reason
+            losses.append(Loss(v, reason))
+            continue
+        if snap.position is not None:
+            fixes.append((v, snap))
+    for v in vehicles:
+        if v.lost:
+            zero = np.zeros(3)
+            observations.append(Observation(v.uav_id, _last_position(v), zero, available=False))
+    if fixes:
+        lat = np.array([s.position.lat_deg for _, s in fixes if s.position is not None])
+        lon = np.array([s.position.lon_deg for _, s in fixes if s.position is not None])
+        alt = np.array([s.position.alt_amsl_m for _, s in fixes if s.position is not None])
+        x, y, z = geodetic_to_mission(lat, lon, alt, origin)
+        for i, (v, snap) in enumerate(fixes):
+            position = np.array([x[i], y[i], z[i]])
+            vn, ve, vd = snap.velocity_ned_mps or (0.0, 0.0, 0.0)
+            velocity = np.array([ve, vn, -vd])
+            v.extra["position_m"] = position
+            observations.append(Observation(v.uav_id, position, velocity))
+    return observations, losses
+
+
+def _last_position(v: FleetVehicle) -> np.ndarray:
+    last = v.extra.get("position_m")
+    if last is not None:
+        return np.asarray(last, dtype=np.float64)
+    if v.station_m is not None:
+        return v.station_m
+    return np.zeros(3)

@@ -1,0 +1,259 @@
+"""``skyrelay gcs MISSION --vehicle URL [--vehicle URL ...]``: fly a mission live over MAVLink.
+
+    skyrelay gcs MISSION --vehicle URL [--vehicle URL ...] [--out DIR] [--mqtt URL]
+                 [--speedup S] [--seed N] [--heartbeat-timeout S]
+
+Discovers the mission's ``uav.count`` vehicles by HEARTBEAT on the given endpoints (one
+URL may carry many system ids), anchors the mission frame (the mission's origin, else
+the first vehicle's HOME_POSITION taken as the base station), gets every vehicle
+airborne at the base station's altitude and drives the planner's deployment from live
+telemetry with 12.5 Hz global position setpoints (AMSL). Writes report.json, report.md,
+top_view.png, convergence.png and mission.tlog into ``--out`` (default
+``out/<mission name>``).
+
+SIGINT (Ctrl-C) or SIGTERM sends the fleet home (RTL) and waits until it has landed; a
+second one exits at once. MQTT ``command`` messages: abort, pause, resume, rtl.
+
+Exit codes (DESIGN.md): 0 the chain reaches the destination, 1 the mission failed or was
+stopped (the reason is printed), 2 bad input (one line on stderr, before anything
+starts), 3 runtime fault (an endpoint that cannot be opened, vehicles not found, the
+broker refusing, no vehicle airborne, mission.tlog not writable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import logging
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
+from ground_station.executor.executor import Control, ExecutorParams
+from ground_station.links import Endpoint, parse_endpoint
+from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
+from planner import Mission, MissionError, load_mission
+from planner.plots import write_plots
+from planner.report import write_report
+
+PROG = "skyrelay gcs"
+
+
+class BadInputError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInputError(message)
+
+
+def _positive(name: str, *, upper: float = math.inf) -> Any:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and 0 < value <= upper):
+            bound = f" and at most {upper:g}" if math.isfinite(upper) else ""
+            raise argparse.ArgumentTypeError(f"must be positive{bound}, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value <= 2**63 - 1:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 2**63 - 1, got {value}")
+    return value
+
+
+def _endpoint(text: str) -> Endpoint:
+    try:
+        return parse_endpoint(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _mqtt(text: str) -> MqttSettings:
+    try:
+        return parse_mqtt_url(text)
+    except MqttUrlError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    p = _Parser(
+        prog=prog,
+        description="Fly a relay-chain mission live over MAVLink: discover the fleet, take "
+        "off, drive the planner's deployment from telemetry, write the report and mission.tlog.",
+    )
+    p.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/demo.toml")
+    p.add_argument("--vehicle", action="append", type=_endpoint, required=True, metavar="URL",
+                   help="MAVLink endpoint, e.g. udpin://0.0.0.0:14540 (repeat; one URL may "
+                   "carry several system ids)")  # fmt: skip
+    p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
+    p.add_argument("--mqtt", type=_mqtt, metavar="URL", help="mqtt://[user:pass@]host:port")
+    p.add_argument("--speedup", type=_positive("speedup", upper=1000), default=1.0,
+                   help="simulated seconds per wall second of the fleet (default 1: real "
+                   "vehicles)")  # fmt: skip
+    p.add_argument("--seed", type=_seed, help="overrides the mission's [mission] seed")
+    p.add_argument("--heartbeat-timeout", type=_positive("heartbeat timeout"), default=3.0,
+                   metavar="S", help="seconds of mission time without a HEARTBEAT before a "
+                   "vehicle is lost (default 3)")  # fmt: skip
+    p.add_argument("--discovery-timeout", type=_positive("discovery timeout"), default=30.0,
+                   metavar="S", help="wall seconds to hear every vehicle (default 30)")  # fmt: skip
+    progress = p.add_mutually_exclusive_group()
+    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
+                          help="redraw per-UAV progress (default: on a terminal)")  # fmt: skip
+    progress.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument("--log-level", default="warning",
+                   choices=["debug", "info", "warning", "error"])  # fmt: skip
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> GcsConfig:
+    """Namespace -> GcsConfig; MissionError or BadInputError on bad input."""
+    mission: Mission = load_mission(args.mission, seed=args.seed)
+    out: Path = args.out if args.out is not None else Path("out") / mission.name
+    if out.exists() and not out.is_dir():
+        raise BadInputError(f"--out: {out} exists and is not a folder")
+    try:
+        params = ExecutorParams(heartbeat_timeout_s=args.heartbeat_timeout)
+        return GcsConfig(
+            mission=mission,
+            endpoints=tuple(args.vehicle),
+            out_dir=out,
+            mqtt=args.mqtt,
+            speedup=args.speedup,
+            discovery_timeout_s=args.discovery_timeout,
+            params=params,
+            progress=args.progress,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from None
+
+
+async def run_app(app: GcsApp) -> RunSummary | None:
+    """Run with SIGINT/SIGTERM handled: the first sends the fleet home, a second quits now."""
+    loop = asyncio.get_running_loop()
+    main = asyncio.current_task()
+    signals = 0
+
+    def on_signal() -> None:
+        nonlocal signals
+        signals += 1
+        if signals == 1:
+            print(f"{PROG}: interrupted: sending the fleet home (again to quit now)",
+                  file=sys.stderr)  # fmt: skip
+            app.control(Control.INTERRUPT)
+        elif main is not None:
+            main.cancel()
+
+    installed = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, on_signal)
+            installed.append(sig)
+    try:
+        return await app.run()
+    except asyncio.CancelledError:
+        if signals >= 2:
+            return None
+        raise
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)
+
+
+def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
+    parser = build_parser(prog)
+    try:
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        config = config_from_args(args)
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    except BadInputError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    logging.basicConfig(level=args.log_level.upper(), format=f"{prog}: %(levelname)s %(message)s")
+    for noisy in ("aiomqtt", "asyncio"):
+        logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
+    # the planner's step runs in a worker thread: hand the GIL back to the event loop
+    # (setpoints, heartbeats) more often than the default 5 ms
+    sys.setswitchinterval(0.001)
+    app = GcsApp(config)
+    try:
+        summary = asyncio.run(run_app(app))
+    except GcsRuntimeError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 1
+    if summary is None:
+        print(f"{prog}: stopped at once (second interrupt); the vehicles' failsafes take over",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    return _finish(summary, config, prog)
+
+
+def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:
+    outcome = summary.outcome
+    out = config.out_dir
+    code = outcome.exit_code
+    if outcome.result is not None:
+        try:
+            report = write_report(outcome.result, out)
+            pictures = write_plots(outcome.result, report, out)
+        except OSError as exc:
+            print(f"{prog}: cannot write the results to {out}: {exc.strerror or exc}",
+                  file=sys.stderr)  # fmt: skip
+            return 3
+        _summary(report, out, pictures, summary)
+    print(f"tlog:     {summary.tlog_path}  ({summary.packets_in} packets in, "
+          f"{summary.packets_out} out)")  # fmt: skip
+    if outcome.status == "complete":
+        print("mission complete: the chain reaches the destination")
+    else:
+        print(f"mission {outcome.status}: {outcome.reason}")
+    lost = [v for v in summary.vehicles if v.lost]
+    for v in lost:
+        print(f"lost: {v.label}: {v.lost_reason}")
+    if summary.tlog_error is not None:
+        print(f"{prog}: mission.tlog is incomplete: {summary.tlog_error}", file=sys.stderr)
+        return 3
+    return code
+
+
+def _summary(report: dict[str, Any], out: Path, pictures: list[Path], run: RunSummary) -> None:
+    t, c = report["totals"], report["constraints"]
+    mean = t["mean_link_length_m"]
+    clear = c["min_obstacle_clearance_m"]
+    print(f"report:   {out / 'report.json'}  ({out / 'report.md'})")
+    print(f"pictures: {'  '.join(str(p) for p in pictures)}")
+    links = " ".join(f"{link['length_m']:.1f}" for link in report["links"])
+    print(
+        f"{report['mission']} (seed {report['seed']}): {report['uav_count']} UAVs dispatched, "
+        f"links [{links}] m, mean {'-' if mean is None else f'{mean:.1f}'} m (last excluded), "
+        f"all within R_C: {'yes' if c['all_links_within_range'] else 'NO'}, min obstacle "
+        f"clearance {'-' if clear is None else f'{clear:.1f}'} m"
+    )
+    if report["reached_target"]:
+        print(f"destination reached in {t['deployment_time_s']:.1f} s of mission time")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
