@@ -1,0 +1,350 @@
+"""``skyrelay sil MISSION``: the simulated fleet and the ground station, in one command.
+
+    skyrelay sil MISSION [--out DIR] [--speedup S] [--flavor px4|ardupilot] [--seed N]
+                 [--mqtt URL] [--base-port P] [--control-port C] [--heartbeat-timeout S]
+
+Starts ``skyrelay sim`` (the mission's ``uav.count`` vehicles, homes at its base
+station, vehicle i sending to 127.0.0.1:P+i-1 like PX4 SITL) and ``skyrelay gcs`` (one
+``udpin`` endpoint per vehicle) as two separate processes that talk real UDP, shows the
+ground station's progress (per-UAV state, the chain so far) on a terminal, and exits
+with the ground station's code: 0 the destination is reached, 1 the mission failed, 2
+bad input, 3 a runtime fault (a child that cannot start or dies). The fleet's log goes
+to ``DIR/fleet.log``, next to the report and ``mission.tlog``.
+
+No process is left behind: each child runs in its own process group (so the terminal's
+Ctrl-C reaches only us), dies with us on Linux (PR_SET_PDEATHSIG), and is stopped with
+SIGTERM then SIGKILL, each with a deadline. Ctrl-C is passed to the ground station,
+which brings the fleet home first; a second Ctrl-C stops everything at once.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes
+import json
+import math
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any, NoReturn
+
+from planner import MissionError, load_mission
+
+PROG = "skyrelay sil"
+FLEET_READY_S = 20.0  # wall seconds for the fleet's control port to answer
+STOP_GRACE_S = 5.0  # SIGTERM -> SIGKILL
+POLL_S = 0.05
+_PORTS = (20000, 32000)  # below the ephemeral range, like the tests' free ports
+PR_SET_PDEATHSIG = 1
+
+
+class BadInputError(Exception):
+    pass
+
+
+class SilError(Exception):
+    """A runtime fault (exit 3)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInputError(message)
+
+
+def _number(name: str, *, low: float, high: float, integer: bool = False) -> Callable[[str], Any]:
+    def parse(text: str) -> float | int:
+        try:
+            value: float | int = int(text) if integer else float(text)
+        except ValueError:
+            kind = "a whole number" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"must be within {low:g}..{high:g}, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog=PROG,
+        description="Software in the loop: the simulated fleet (skyrelay sim) and the ground "
+        "station (skyrelay gcs) as two processes over real UDP; exits with the mission's code.",
+    )
+    p.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/demo.toml")
+    p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
+    p.add_argument("--speedup", type=_number("speedup", low=1e-3, high=1000), default=1.0,
+                   help="simulated seconds per wall second (default 1)")  # fmt: skip
+    p.add_argument("--flavor", "--flavour", choices=["px4", "ardupilot"], default="px4")
+    p.add_argument("--seed", type=_number("seed", low=0, high=2**63 - 1, integer=True),
+                   help="overrides the mission's [mission] seed")  # fmt: skip
+    p.add_argument("--mqtt", metavar="URL", help="mqtt://[user:pass@]host:port")
+    p.add_argument("--base-port", type=_number("port", low=1, high=65535, integer=True),
+                   help="vehicle i uses UDP port P+i-1 (default: a free block)")  # fmt: skip
+    p.add_argument("--control-port", type=_number("port", low=1, high=65535, integer=True),
+                   help="the fleet's fault-injection port (default: free, printed)")  # fmt: skip
+    p.add_argument("--heartbeat-timeout", type=_number("timeout", low=0.01, high=3600),
+                   metavar="S", help="passed to skyrelay gcs")  # fmt: skip
+    p.add_argument("--log-level", default="warning",
+                   choices=["debug", "info", "warning", "error"])  # fmt: skip
+    return p
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen[bytes]
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def signal(self, sig: int) -> None:
+        """``sig`` to the child's whole process group (it leads its own)."""
+        if self.alive():
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.process.pid, sig)
+
+    def stop(self, grace_s: float = STOP_GRACE_S) -> int:
+        """SIGTERM, then SIGKILL after ``grace_s``; returns the exit code."""
+        if self.alive():
+            self.signal(signal.SIGTERM)
+            try:
+                self.process.wait(grace_s)
+            except subprocess.TimeoutExpired:
+                self.signal(signal.SIGKILL)
+                self.process.wait(grace_s)
+        # the group may hold grandchildren of its own: make sure none is left
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.process.pid, signal.SIGKILL)
+        return self.process.returncode
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the parent dies (Linux)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+
+
+def spawn(name: str, cmd: list[str], *, log: Path | None) -> Child:
+    out: Any = None
+    if log is not None:
+        out = log.open("ab")
+    try:
+        process = subprocess.Popen(
+            cmd,
+            stdin=subprocess.DEVNULL,
+            stdout=out,
+            stderr=subprocess.STDOUT if out is not None else None,
+            start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None,  # noqa: PLW1509
+        )
+    except OSError as exc:
+        raise SilError(f"cannot start the {name}: {exc.strerror or exc}") from None
+    finally:
+        if out is not None:
+            out.close()
+    return Child(name, process)
+
+
+def _free(port: int, kind: int) -> bool:
+    with socket.socket(socket.AF_INET, kind) as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_ports(count: int, avoid: frozenset[int] | set[int] = frozenset()) -> int:
+    """The first of ``count`` consecutive free loopback UDP ports."""
+    rnd = random.Random()
+    for _ in range(500):
+        port = rnd.randrange(_PORTS[0], _PORTS[1] - count)
+        block = range(port, port + count)
+        if not set(block) & avoid and all(_free(p, socket.SOCK_DGRAM) for p in block):
+            return port
+    raise SilError("no block of free UDP ports found on 127.0.0.1")
+
+
+def fleet_status(control_port: int, timeout_s: float = 0.3) -> dict[str, Any] | None:
+    """The fleet's status reply, or None if it does not answer (yet)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(timeout_s)
+        try:
+            sock.sendto(b'{"cmd": "status"}', ("127.0.0.1", control_port))
+            data, _ = sock.recvfrom(1 << 20)
+            reply: dict[str, Any] = json.loads(data)
+        except (OSError, ValueError):
+            return None
+    return reply
+
+
+def _tail(path: Path, lines: int = 5) -> str:
+    try:
+        text = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return " | ".join(text[-lines:])
+
+
+class Supervisor:
+    """Runs the two children; Ctrl-C handling; always stops both."""
+
+    def __init__(self) -> None:
+        self.fleet: Child | None = None
+        self.gcs: Child | None = None
+        self.interrupts = 0
+
+    def on_signal(self, signum: int, frame: FrameType | None) -> None:
+        self.interrupts += 1 if signum == signal.SIGINT else 2
+        if self.gcs is not None and self.interrupts == 1:
+            print(f"{PROG}: interrupted: the ground station brings the fleet home "
+                  "(Ctrl-C again to stop at once)", file=sys.stderr)  # fmt: skip
+            self.gcs.signal(signal.SIGINT)
+
+    def stop_all(self) -> None:
+        for child in (self.gcs, self.fleet):
+            if child is not None:
+                child.stop()
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission, seed=args.seed)  # bad input: before anything starts
+    if args.mqtt is not None:
+        from ground_station.mqtt import MqttUrlError, parse_mqtt_url  # noqa: PLC0415
+
+        try:
+            parse_mqtt_url(args.mqtt)
+        except MqttUrlError as exc:
+            raise BadInputError(f"--mqtt: {exc}") from None
+    out: Path = args.out if args.out is not None else Path("out") / mission.name
+    if out.exists() and not out.is_dir():
+        raise BadInputError(f"--out: {out} exists and is not a folder")
+    count = mission.uav.count
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SilError(f"cannot create {out}: {exc.strerror or exc}") from None
+    base = args.base_port if args.base_port is not None else free_ports(count)
+    if base + count - 1 > 65535:
+        raise BadInputError(f"--base-port: ports {base}..{base + count - 1} do not fit")
+    control = args.control_port
+    if control is None:
+        control = free_ports(1, avoid=set(range(base, base + count)))
+    fleet_log = out / "fleet.log"
+    fleet_log.write_bytes(b"")
+    py = sys.executable
+    fleet_cmd = [
+        py, "-m", "vehicle_sim", "--count", str(count), "--mission", str(args.mission),
+        "--flavor", args.flavor, "--base-port", str(base), "--speedup", f"{args.speedup:g}",
+        "--control-port", str(control), "--no-status", "--log-level", args.log_level,
+    ]  # fmt: skip
+    gcs_cmd = [py, "-m", "ground_station.cli", "gcs", str(args.mission), "--out", str(out),
+               "--speedup", f"{args.speedup:g}", "--log-level", args.log_level]  # fmt: skip
+    for i in range(count):
+        gcs_cmd += ["--vehicle", f"udpin://127.0.0.1:{base + i}"]
+    if args.seed is not None:
+        gcs_cmd += ["--seed", str(args.seed)]
+    if args.mqtt is not None:
+        gcs_cmd += ["--mqtt", args.mqtt]
+    if args.heartbeat_timeout is not None:
+        gcs_cmd += ["--heartbeat-timeout", f"{args.heartbeat_timeout:g}"]
+    sup = Supervisor()
+    previous = {s: signal.signal(s, sup.on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return _supervise(
+            sup,
+            fleet_cmd=fleet_cmd,
+            gcs_cmd=gcs_cmd,
+            fleet_log=fleet_log,
+            control=control,
+            base=base,
+            count=count,
+            args=args,
+        )
+    finally:
+        sup.stop_all()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def _supervise(  # noqa: PLR0913 - the run's pieces, named at the one call
+    sup: Supervisor,
+    *,
+    fleet_cmd: list[str],
+    gcs_cmd: list[str],
+    fleet_log: Path,
+    control: int,
+    base: int,
+    count: int,
+    args: argparse.Namespace,
+) -> int:
+    fleet = sup.fleet = spawn("fleet", fleet_cmd, log=fleet_log)
+    deadline = time.monotonic() + FLEET_READY_S
+    while (reply := fleet_status(control)) is None or not reply.get("ok"):
+        if not fleet.alive():
+            raise SilError(f"the fleet exited with code {fleet.process.returncode} before it "
+                           f"was ready: {_tail(fleet_log)}")  # fmt: skip
+        if time.monotonic() > deadline:
+            raise SilError(f"the fleet did not answer on its control port {control} within "
+                           f"{FLEET_READY_S:g} s: {_tail(fleet_log)}")  # fmt: skip
+        if sup.interrupts:
+            return 1
+    print(f"{PROG}: fleet of {count} {args.flavor} vehicles on UDP 127.0.0.1:{base}.."
+          f"{base + count - 1} at {args.speedup:g}x (fault injection: UDP 127.0.0.1:{control}, "
+          f"log {fleet_log})", file=sys.stderr, flush=True)  # fmt: skip
+    gcs = sup.gcs = spawn("ground station", gcs_cmd, log=None)
+    forced = False
+    while True:
+        code = gcs.process.poll()
+        if code is not None:
+            break
+        if not fleet.alive():
+            gcs.stop()
+            raise SilError(f"the fleet exited with code {fleet.process.returncode} during the "
+                           f"mission: {_tail(fleet_log)}")  # fmt: skip
+        if sup.interrupts >= 2 and not forced:
+            forced = True
+            gcs.signal(signal.SIGINT)  # the ground station's "second Ctrl-C": quit now
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                gcs.process.wait(STOP_GRACE_S)
+            gcs.stop()
+        time.sleep(POLL_S)
+    fleet.stop()
+    if code < 0:
+        print(f"{PROG}: the ground station was killed by signal {-code}", file=sys.stderr)
+        return 3
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        return run(args)
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    except BadInputError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except SilError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())
