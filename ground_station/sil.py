@@ -279,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(s, handler)
 
 
-def _supervise(  # noqa: PLR0913 - the run's pieces, named at the one call
+def _supervise(
     sup: Supervisor,
     *,
     fleet_cmd: list[str],
