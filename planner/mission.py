@@ -25,6 +25,7 @@ from planner.params import (
     ObstacleSpec,
     PositionSpec,
     PsoParams,
+    RadioParams,
     SimulationParams,
     TerrainSpec,
     UavParams,
@@ -47,6 +48,7 @@ class MissionFile(BaseModel):
     obstacles: list[ObstacleSpec] = []
     uav: UavParams = UavParams()
     pso: PsoParams = PsoParams()
+    radio: RadioParams = RadioParams()
     behavior: BehaviorParams = BehaviorParams()
     deployment: DeploymentParams = DeploymentParams()
     simulation: SimulationParams = SimulationParams()
@@ -84,6 +86,11 @@ class Mission:
     def _absolute(self, point: tuple[float, float, float]) -> FloatArray:
         x, y, agl = point
         return np.array([x, y, agl + self.terrain.height_at_point(x, y)])
+
+    @property
+    def radio(self) -> RadioParams:
+        """The ``[radio]`` table (planner.link_model); the paper's pure-range model by default."""
+        return self.spec.radio
 
     def with_seed(self, seed: int) -> Mission:
         fields = {name: getattr(self, name) for name in self.__dataclass_fields__}

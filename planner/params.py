@@ -103,6 +103,29 @@ class PsoParams(_Section):
     obstacle_offset: NonNegative = 10.0  # reference: F1 adds 10 m to every radius
     max_reinit: Annotated[int, Field(ge=0, le=1000)] = 50  # reference: unbounded
     velocity_clamp: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] = 0.5  # x box size
+    # not in the paper: a candidate hidden from the previous node (terrain or an obstacle
+    # in the way, planner.sight) costs inf; sampling step and clearance are [radio]'s
+    line_of_sight: bool = False
+
+
+class RadioParams(_Section):
+    """The radio between two nodes (planner.link_model); defaults = the paper's model.
+
+    The paper's model is pure range: two nodes talk iff they are within R_C
+    (``uav.comm_range``), losslessly, whatever lies between them. ``line_of_sight`` adds
+    the terrain and the obstacle cylinders; ``model = "log_distance"`` adds a packet loss
+    that rises towards R_C (log-distance path loss with log-normal fading of
+    ``fading_sigma_db``, ``edge_margin_db`` of mean margin left at R_C).
+    """
+
+    model: Literal["range", "log_distance"] = "range"
+    line_of_sight: bool = False
+    los_step_m: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 5.0
+    los_clearance_m: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)] = 0.0
+    path_loss_exponent: Annotated[float, Field(ge=1, le=6, allow_inf_nan=False)] = 2.7
+    fading_sigma_db: Annotated[float, Field(gt=0, le=30, allow_inf_nan=False)] = 4.0
+    edge_margin_db: Annotated[float, Field(ge=-30, le=60, allow_inf_nan=False)] = 3.0
+    hop_latency_ms: Annotated[float, Field(ge=0, le=10_000, allow_inf_nan=False)] = 0.0
 
 
 class BehaviorParams(_Section):

@@ -120,6 +120,11 @@ MALFORMED: list[tuple[str, str | None, str, str]] = [
     ),
     ("behavior-nan", GOOD + "\n[behavior]\nb_ath = nan\n", "behavior.b_ath", "finite"),
     ("sim-dt", GOOD + "\n[simulation]\ndt = 0\n", "simulation.dt", "greater than 0"),
+    ("radio-model", GOOD + '\n[radio]\nmodel = "friis"\n', "radio.model", "log_distance"),
+    ("radio-step", GOOD + "\n[radio]\nlos_step_m = 0.0\n", "radio.los_step_m", "greater than 0"),
+    ("radio-key", GOOD + "\n[radio]\nrange_m = 300.0\n", "radio.range_m", "unknown key"),
+    ("radio-los-type", GOOD + '\n[radio]\nline_of_sight = "yes"\n', "radio.line_of_sight", "bool"),
+    ("pso-los-type", GOOD + "\n[pso]\nline_of_sight = 1\n", "pso.line_of_sight", "bool"),
     (
         "same-point",
         _edit("[17250.0, 4150.0, 100.0]", "[16400.0, 3300.0, 100.0]"),
