@@ -26,13 +26,15 @@ class LinkConfig:
     heartbeat_period_s: float = 1.0
     # COMMAND_LONG: wait this long for COMMAND_ACK, then resend (confirmation + 1).
     command_timeout_s: float = 1.0
-    command_retries: int = 3
+    # Retries are cheap and radios lose packets: at 10 % loss each way a request fails
+    # 19 % of the time, and 5 attempts all fail 0.03 % of the time.
+    command_retries: int = 4
     # A command answered IN_PROGRESS may take this long before it is given up.
     in_progress_timeout_s: float = 30.0
     # After an ACCEPTED mode/arm ack, the HEARTBEAT must show the change within this.
     confirm_timeout_s: float = 3.0
     param_timeout_s: float = 1.0
-    param_retries: int = 3
+    param_retries: int = 4
     mission_timeout_s: float = 1.5
     mission_retries: int = 5
     # The latest setpoint is re-sent this often: 20 Hz, so that a rate check of ">= 10 Hz"

@@ -100,6 +100,8 @@ class Vehicle:
     read_only: set[str] = field(default_factory=set)
     missions: dict[int, list[Any]] = field(default_factory=dict)
     mission_result: dict[int, int] = field(default_factory=dict)  # mission_type -> MAV_MISSION_*
+    cancel_on_busy_count: bool = False  # a COUNT mid-transfer: ACK OPERATION_CANCELLED (PX4)
+    error_on_stray_item: bool = False  # an item outside any transfer: ACK ERROR
     commands: list[tuple[int, int]] = field(default_factory=list)  # (command, confirmation)
     setpoints: list[Any] = field(default_factory=list)
     events: list[str] = field(default_factory=list)  # "cmd 176", "sp", in arrival order
@@ -329,6 +331,10 @@ class ScriptedPeer:
         if mt in v.mission_result:
             self.send(v, v.mav.mission_ack_encode(src, 0, v.mission_result[mt], mt))
             return
+        if v.cancel_on_busy_count and mt in v._upload:
+            del v._upload[mt]
+            self.send(v, v.mav.mission_ack_encode(src, 0, 15, mt))  # OPERATION_CANCELLED
+            return
         v._upload[mt] = (msg.count, [None] * msg.count)
         if msg.count == 0:
             v.missions[mt] = []
@@ -340,6 +346,8 @@ class ScriptedPeer:
         mt = msg.mission_type
         src = msg.get_srcSystem()
         if mt not in v._upload:
+            if v.error_on_stray_item:
+                self.send(v, v.mav.mission_ack_encode(src, 0, 1, mt))  # MAV_MISSION_ERROR
             return
         count, items = v._upload[mt]
         if msg.seq >= count:

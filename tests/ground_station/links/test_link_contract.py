@@ -11,6 +11,7 @@ import asyncio
 import math
 from collections.abc import Callable, Iterator
 from contextlib import AbstractAsyncContextManager, AsyncExitStack
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -79,9 +80,7 @@ def fleets(tmp_path: Path) -> Iterator[Callable[..., SimFleet]]:
 
 
 def _config() -> LinkConfig:
-    return LinkConfig(command_timeout_s=0.5, command_retries=3, confirm_timeout_s=3.0).for_speedup(
-        SPEEDUP
-    )
+    return LinkConfig(command_timeout_s=0.5, confirm_timeout_s=3.0).for_speedup(SPEEDUP)
 
 
 def _url(port: int) -> str:
@@ -209,9 +208,12 @@ def test_fly_over_a_lossy_delayed_radio(
 
     async def body() -> None:
         radio = RadioMux([fleet.base_port], udp_port, loss=0.2, delay_s=0.05, seed=11)
+        # 36 % of round trips fail here: give requests enough attempts that all failing
+        # (0.36 ** 9, about 1e-4) does not happen in a test run.
+        config = replace(_config(), command_retries=8, param_retries=8, mission_retries=8)
         await radio.start()
         try:
-            async with open_connection(_url(udp_port), _config()) as conn:
+            async with open_connection(_url(udp_port), config) as conn:
                 await _vehicles(conn, 1, fleet)
                 async with conn.link(1) as link:
                     await link.param_set(SYSID_PARAM[flavor], 1)

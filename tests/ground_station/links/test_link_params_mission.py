@@ -202,6 +202,68 @@ def test_mission_upload_over_a_lossy_link(make_peer: Callable[..., Any], udp_por
     run(body(), timeout_s=60)
 
 
+@pytest.mark.parametrize("px4_style", [False, True])
+def test_a_lost_item_is_resent_not_restarted(
+    make_peer: Callable[..., Any], udp_port: int, px4_style: bool
+) -> None:
+    """Restarting mid-transfer would make PX4 cancel: the missing item goes out again."""
+
+    async def body() -> None:
+        async with (
+            MavlinkConnection(_url(udp_port), config=FAST) as conn,
+            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            v.cancel_on_busy_count = px4_style
+            peer.inbound.drop_next["MISSION_ITEM_INT"] = 1  # the only item is lost once
+            await conn.link(1).upload_mission(WAYPOINTS[:1])
+            assert len(v.missions[0]) == 1
+            assert v.received["MISSION_COUNT"] == 1
+
+    run(body())
+
+
+@pytest.mark.parametrize("stray_item_error", [False, True])
+def test_a_lost_final_ack_restarts_the_upload(
+    make_peer: Callable[..., Any], udp_port: int, stray_item_error: bool
+) -> None:
+    async def body() -> None:
+        async with (
+            MavlinkConnection(_url(udp_port), config=FAST) as conn,
+            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            v.error_on_stray_item = stray_item_error
+            peer.outbound.drop_next["MISSION_ACK"] = 1
+            fence = [MissionItem.fence_circle(47.3977, 8.5456, 250.0)]
+            await conn.link(1).upload_mission(fence, mission_type=MissionType.FENCE)
+            assert [it.param1 for it in v.missions[1]] == [250.0]
+            assert v.received["MISSION_COUNT"] == 2  # the second upload got the ACK through
+
+    run(body())
+
+
+def test_content_refusals_are_final_even_after_a_resend(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    async def body() -> None:
+        async with (
+            MavlinkConnection(_url(udp_port), config=FAST) as conn,
+            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            peer.inbound.drop_next["MISSION_COUNT"] = 1  # forces one resend first
+            v.mission_result[0] = 4  # MAV_MISSION_NO_SPACE
+            with pytest.raises(MissionRejectedError) as info:
+                await conn.link(1).upload_mission(WAYPOINTS)
+            assert info.value.result == "NO_SPACE"
+
+    run(body())
+
+
 def test_mission_upload_to_a_silent_vehicle_times_out(
     make_peer: Callable[..., Any], udp_port: int
 ) -> None:
