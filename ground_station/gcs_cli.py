@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import signal
@@ -107,9 +108,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="simulated seconds per wall second of the fleet (default 1: real "
                    "vehicles)")  # fmt: skip
     p.add_argument("--seed", type=_seed, help="overrides the mission's [mission] seed")
-    p.add_argument("--heartbeat-timeout", type=_positive("heartbeat timeout"), default=3.0,
+    p.add_argument("--heartbeat-timeout", type=_positive("heartbeat timeout"), default=5.0,
                    metavar="S", help="seconds of mission time without a HEARTBEAT before a "
-                   "vehicle is lost (default 3)")  # fmt: skip
+                   "vehicle is lost (default 5)")  # fmt: skip
     p.add_argument("--discovery-timeout", type=_positive("discovery timeout"), default=30.0,
                    metavar="S", help="wall seconds to hear every vehicle (default 30)")  # fmt: skip
     progress = p.add_mutually_exclusive_group()
@@ -194,6 +195,10 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     # the planner's step runs in a worker thread: hand the GIL back to the event loop
     # (setpoints, heartbeats) more often than the default 5 ms
     sys.setswitchinterval(0.001)
+    # the mission, terrain and imports are here for good: keep them out of the collector's
+    # full passes, which would otherwise stall the loop for 100+ ms mid-flight
+    gc.collect()
+    gc.freeze()
     app = GcsApp(config)
     try:
         summary = asyncio.run(run_app(app))

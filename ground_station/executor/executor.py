@@ -68,6 +68,23 @@ from planner.offline import SimulationResult
 TAKEOFF_M = 3.0
 MIN_TAKEOFF_M = 2.0  # a vehicle whose home is at the base altitude still leaves the ground
 CLIMB_TOLERANCE_M = 1.0  # at the base altitude: within this of its station
+# What the executor needs, in simulated Hz (0 stops a stream): positions at 10 Hz, the
+# rest slowly, and nothing it never reads. Less telemetry is less radio time in the field
+# and less work per second at a high speedup.
+STREAM_RATES_HZ: dict[str, float] = {
+    "GLOBAL_POSITION_INT": 10.0,
+    "SYS_STATUS": 1.0,
+    "GPS_RAW_INT": 1.0,
+    "EXTENDED_SYS_STATE": 2.0,
+    "ATTITUDE": 1.0,
+    "VFR_HUD": 1.0,
+    "BATTERY_STATUS": 0.5,
+    "LOCAL_POSITION_NED": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
+    "POSITION_TARGET_GLOBAL_INT": 0.0,
+    "MISSION_CURRENT": 0.0,
+}
+MAX_MODE_RECOVERIES = 5  # per vehicle: asked back into its setpoint mode at most this often
 
 
 class Control(StrEnum):
@@ -87,8 +104,8 @@ class ExecutorParams:
     """Timings in simulated seconds (mission time)."""
 
     control_period_s: float = 0.08
-    heartbeat_timeout_s: float = 3.0
-    mode_grace_s: float = 2.0
+    heartbeat_timeout_s: float = 5.0
+    mode_grace_s: float = 5.0
     settle_s: float = 30.0  # at most, after the chain is complete (see _settled)
     settle_tolerance_m: float = 0.5
     ready_timeout_s: float = 60.0  # position and home known
@@ -147,11 +164,19 @@ def origin_for(mission: Mission, home: HomePosition | None) -> GeoOrigin:
         return mission.origin
     if home is None:
         raise ExecutorError("the mission has no geodetic origin and no vehicle reported a home")
-    at_home = GeoOrigin(home.lat_deg, home.lon_deg, 0.0)
     bx, by = float(mission.base_m[0]), float(mission.base_m[1])
-    lat, lon, _ = mission_to_geodetic(-bx, -by, 0.0, at_home)
-    ground_m = mission.terrain.height_at_point(bx, by)
-    return GeoOrigin(float(lat), float(lon), home.alt_amsl_m - ground_m)
+    alt_m = home.alt_amsl_m - mission.terrain.height_at_point(bx, by)
+    origin = GeoOrigin(home.lat_deg, home.lon_deg, alt_m)
+    # the origin is where (-bx, -by) from home lands, but tangent planes at two points
+    # kilometres apart disagree by metres: move the guess until home maps onto the base
+    for _ in range(6):
+        x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
+        ex, ey = bx - float(x), by - float(y)
+        if math.hypot(ex, ey) < 1e-4:
+            break
+        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
+        origin = GeoOrigin(float(lat), float(lon), alt_m)
+    return origin
 
 
 @dataclass(slots=True)
@@ -193,6 +218,7 @@ class MissionExecutor:
         self._observe = ObserveParams(
             heartbeat_timeout_s=self.params.heartbeat_timeout_s,
             mode_grace_s=self.params.mode_grace_s,
+            speedup=clock.speedup,
         )
         self._controls: deque[Control] = deque()
         self._stop_requested = asyncio.Event()
@@ -280,7 +306,10 @@ class MissionExecutor:
         # the first PSO search loads the compiled kernel (a few hundred ms): do it now,
         # on the ground, not in flight where it would hold up the setpoint stream
         base = self.config.base_m
-        await asyncio.to_thread(run_search, self.config, 0, 0, base, base)
+        await asyncio.gather(
+            asyncio.to_thread(run_search, self.config, 0, 0, base, base),
+            *(self._configure_streams(v) for v in self.vehicles if not v.lost),
+        )
         await self._take_off([v for v in self.vehicles if not v.lost])
         if not any(v.airborne for v in self.vehicles):
             raise ExecutorError("no vehicle got airborne: " + "; ".join(
@@ -296,6 +325,7 @@ class MissionExecutor:
             _, losses = observe(self.vehicles, self.origin, self.clock.now(), self._observe)
             for loss in losses:
                 self._lost_event(loss.vehicle, loss.reason)
+            self._recover_modes()
             climbing = [v for v in self._flying() if not self._at_station(v)]
             if not climbing:
                 return
@@ -313,6 +343,14 @@ class MissionExecutor:
         if here is None or station is None:
             return False
         return bool(np.all(np.abs(here - station) <= CLIMB_TOLERANCE_M))
+
+    async def _configure_streams(self, v: FleetVehicle) -> None:
+        """STREAM_RATES_HZ on one vehicle; a stream it refuses stays as it was."""
+        for name, rate_hz in STREAM_RATES_HZ.items():
+            try:
+                await v.link.set_message_interval(name, rate_hz)
+            except (LinkError, ValueError) as exc:
+                self.log.info("%s: stream %s left as it is: %s", v.label, name, exc)
 
     async def _take_off(self, vehicles: list[FleetVehicle]) -> None:
         base_z = float(self.config.base_m[2])
@@ -366,6 +404,7 @@ class MissionExecutor:
         observations, losses = observe(self.vehicles, self.origin, self.clock.now(), self._observe)
         for loss in losses:
             self._lost_event(loss.vehicle, loss.reason)
+        self._recover_modes()
         dt = 0.0 if first else max(0.0, t - run.state.time_s)
         state, commands, events = await asyncio.to_thread(step, run.state, observations, dt)
         run.state = state
@@ -557,7 +596,32 @@ class MissionExecutor:
         else:
             self._emit("vehicle_command", sysid=v.sysid, uav_id=v.uav_id, command=what)
 
-    # --- losses ---------------------------------------------------------------------------------
+    # --- mode slips and losses ----------------------------------------------------------------
+    def _recover_modes(self) -> None:
+        """Ask each slipped vehicle back into its setpoint mode (one request at a time)."""
+        for v in self.vehicles:
+            if v.lost or not v.extra.get("slipped") or v.extra.get("recovering"):
+                continue
+            attempts = v.extra.get("recoveries", 0)
+            if attempts >= MAX_MODE_RECOVERIES:
+                continue
+            v.extra["recoveries"] = attempts + 1
+            v.extra["recovering"] = True
+            self._spawn(self._recover(v))
+
+    async def _recover(self, v: FleetVehicle) -> None:
+        mode = v.extra["control_mode"]
+        slipped_to = v.latest().mode
+        try:
+            await v.link.set_mode(mode)
+        except (LinkError, ValueError) as exc:
+            self.log.warning("%s: back to %s failed: %s", v.label, mode, exc)
+        else:
+            self._emit("mode_recovered", sysid=v.sysid, uav_id=v.uav_id, mode=mode,
+                       slipped_to=slipped_to)  # fmt: skip
+        finally:
+            v.extra["recovering"] = False
+
     def _lose(self, v: FleetVehicle, reason: str, *, send_home: bool) -> None:
         v.lost, v.lost_reason = True, reason
         self._lost_event(v, reason, send_home=send_home)

@@ -7,10 +7,15 @@ A vehicle is observed at its latest GLOBAL_POSITION_INT, converted to the missio
 * its HEARTBEAT has been silent longer than the heartbeat timeout (a dead radio),
 * no new position fix has come for that long while it still sends heartbeats,
 * it disarmed in flight (a crash, a kill switch), or
-* it left the mode that takes our setpoints (OFFBOARD, GUIDED) and stayed out for the
-  mode grace time: a failsafe (battery, geofence) has taken it away from the mission.
+* it left the mode that takes our setpoints (OFFBOARD, GUIDED) for a return or a landing
+  (a failsafe: battery, geofence, data link), or for any other mode and did not come back
+  within the mode grace time. A vehicle that merely dropped into a hold mode (PX4 holds
+  when the setpoint stream pauses for a second) is *slipped*: the executor asks it back.
 
-Ages are in simulated seconds: the links run on the mission clock.
+Ages are in simulated seconds: the links run on the mission clock. At a speedup S, a
+scheduling hiccup of d wall seconds in the fleet's process looks like S d seconds of
+radio silence, so a silence also has to last ``min_silence_wall_s`` of wall time (0.25 s:
+nothing in the field, 5 s of mission time at 20x) before it counts.
 """
 
 from __future__ import annotations
@@ -26,7 +31,9 @@ from ground_station.links import Telemetry
 from planner import GeoOrigin, geodetic_to_mission
 from planner.deployment_types import Observation
 
-MODE_GRACE_S = 2.0  # a vehicle may be out of its setpoint mode this long (sim s)
+MODE_GRACE_S = 5.0  # a vehicle may be out of its setpoint mode this long (sim s)
+# Modes a failsafe picks to end a flight: a vehicle in one of them has left the mission.
+_HOMING = ("RTL", "LAND", "RETURN")
 
 
 @dataclass(frozen=True, slots=True)
@@ -39,8 +46,10 @@ class Loss:
 
 @dataclass(frozen=True, slots=True)
 class ObserveParams:
-    heartbeat_timeout_s: float = 3.0
+    heartbeat_timeout_s: float = 5.0
     mode_grace_s: float = MODE_GRACE_S
+    speedup: float = 1.0
+    min_silence_wall_s: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("heartbeat_timeout_s", "mode_grace_s"):
@@ -52,23 +61,30 @@ class ObserveParams:
 def loss_reason(
     v: FleetVehicle, snap: Telemetry, now_s: float, params: ObserveParams
 ) -> str | None:
-    """Why ``v`` must be given up now, or None while it is fine."""
+    """Why ``v`` must be given up now, or None while it is fine (``v.extra["slipped"]``
+    says whether it is out of its setpoint mode, to be asked back)."""
     age = snap.heartbeat_age_s
     limit = params.heartbeat_timeout_s
-    if age is None or age > limit:
+    if age is None or (age > limit and age >= params.min_silence_wall_s * params.speedup):
         return f"no HEARTBEAT for {'ever' if age is None else f'{age:.1f} s'} (timeout {limit:g} s)"
     if snap.time_boot_ms is not None and snap.time_boot_ms != v.last_boot_ms:
         v.last_boot_ms = snap.time_boot_ms
         v.last_fix_s = now_s
-    if v.airborne and now_s - v.last_fix_s > limit:
-        return f"no position for {now_s - v.last_fix_s:.1f} s (timeout {limit:g} s)"
+    silent = now_s - v.last_fix_s
+    if v.airborne and silent > limit and silent >= params.min_silence_wall_s * params.speedup:
+        return f"no position for {silent:.1f} s (timeout {limit:g} s)"
     if v.airborne and not snap.armed:
         return "disarmed in flight"
     control_mode = v.extra.get("control_mode")
+    v.extra["slipped"] = False
     if v.airborne and control_mode and snap.mode != control_mode:
+        mode = snap.mode or "?"
+        if any(word in mode for word in _HOMING):
+            return f"switched from {control_mode} to {mode} (a failsafe)"
         since = v.extra.setdefault("out_of_mode_s", now_s)
         if now_s - since > params.mode_grace_s:
-            return f"left {control_mode} for {snap.mode or '?'} (a failsafe?)"
+            return f"left {control_mode} for {mode} and did not come back"
+        v.extra["slipped"] = True
     else:
         v.extra.pop("out_of_mode_s", None)
     return None

@@ -97,9 +97,13 @@ class MqttGlue:
         loop = asyncio.get_running_loop()
         sysid = v.sysid
         self._states.setdefault(sysid, VehicleState(sysid=sysid))
+        me = asyncio.current_task()
         with conn.channel(sysid).subscribe(_PUMP_TYPES, lambda m: True) as sub:
             while True:
                 msg = await sub.get(loop.time() + 3600.0)
+                if me is not None and me.cancelling():
+                    # Python 3.11's wait_for can swallow a cancel that races a wake-up
+                    raise asyncio.CancelledError
                 if msg is None:
                     continue
                 now = time.time()
