@@ -17,7 +17,9 @@ iterations. The peers, each given the same seeds:
   velocity mirroring (positions clamp to the box, "nearest").
 
 It prints the median milliseconds per search of each, the ratios, and the median best
-costs. It asserts nothing about time.
+costs. Then the price of the line-of-sight term (``pso.line_of_sight``): a search from
+250 m out along the base-to-destination line, the base as P_{i-1}, with the term off and
+on, in both backends. It asserts nothing about time.
 
     .venv/bin/python bench/pso.py [--searches 40]
 """
@@ -61,6 +63,56 @@ def paper_first_search() -> SearchProblem:
         uav=mission.uav,
         pso=mission.pso.model_copy(update={"population": 100, "iterations": 100}),
     )
+
+
+def paper_later_search(*, line_of_sight: bool) -> SearchProblem:
+    """UAV 1 230 m out towards its Table I node, linked to the base: long sight lines.
+
+    (Not along the straight base-destination line: the cylinder at (300, 200), as tall
+    as the sky, hides that whole line from the base.)
+    """
+    mission = load_mission(REPO / "missions" / "paper_scenario1.toml")
+    base, target = mission.base_m, mission.target_m
+    node = np.array([430.38, 280.78])  # Table I, scenario 1, UAV 1 actual position
+    u = (node - base[:2]) / np.linalg.norm(node - base[:2])
+    x, y = base[:2] + 230.0 * u
+    current = np.array([x, y, mission.terrain.height_at_point(x, y) + 150.0])
+    return SearchProblem(
+        current_m=current,
+        previous_m=base,
+        target_m=target,
+        obstacles=mission.obstacles.visible_from(current[:2], mission.uav.sense_range),
+        terrain=mission.terrain,
+        uav=mission.uav,
+        pso=mission.pso.model_copy(
+            update={"population": 100, "iterations": 100, "line_of_sight": line_of_sight}
+        ),
+        sight_obstacles=mission.obstacles,
+    )
+
+
+def sight_price(searches: int) -> None:
+    """Median ms per search with the line-of-sight term off and on, per backend."""
+    runs = {
+        (backend, los): ours(paper_later_search(line_of_sight=los), backend)
+        for backend in ("compiled", "numpy")
+        for los in (False, True)
+    }
+    for run in runs.values():
+        run(10_000)  # warm-up
+    times: dict[tuple[str, bool], list[float]] = {key: [] for key in runs}
+    for seed in range(searches):
+        for key, run in runs.items():
+            start = time.perf_counter()
+            run(seed)
+            times[key].append((time.perf_counter() - start) * 1e3)
+    print(
+        "\nline-of-sight term, UAV 1 230 m out, P_{i-1} = base (sight lines up to 300 m, 5 m step)"
+    )
+    for backend in ("compiled", "numpy"):
+        off = statistics.median(times[backend, False])
+        on = statistics.median(times[backend, True])
+        print(f"ours ({backend}): {off:.3f} ms off, {on:.3f} ms on: {on / off:.2f}x the time")
 
 
 # --- the reference, particle by particle ------------------------------------------------
@@ -305,6 +357,7 @@ def main() -> None:
     worst = max(abs(statistics.median(c) - ours_cost) / ours_cost for c in costs.values())
     print(f"median best costs within {100 * worst:.3f} % of ours (acceptance: within 1 %)")
     print(f"ours (compiled): {ours_ms:.3f} ms per search (goal: <= 1 ms)")
+    sight_price(args.searches)
 
 
 if __name__ == "__main__":

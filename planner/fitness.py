@@ -34,6 +34,14 @@ candidate; the reference code measures from the candidate, and so do we.)
 Weights b = [10, 1, 1, 1] (reference code; ``pso.weights``). A candidate with any
 infinite term costs inf whatever its weight: the terms encode hard constraints.
 
+Line of sight (not in the paper; ``pso.line_of_sight``, off by default): a candidate
+that P_{i-1} cannot see -- the terrain or an obstacle cylinder between them, as
+``planner.sight`` decides with ``problem.radio``'s sampling step and clearance -- costs
+inf, so that PSO never places a node hidden from its predecessor. It is a hard
+constraint like F3 and F4, with no weight. The cylinders it checks are
+``problem.sight_obstacles`` (all of the mission's, when the caller passes them), else
+the sensed ones.
+
 The formulas are written out component by component (no ``np.cross``/``np.hypot``) so
 that the compiled kernel (``planner.pso_kernel``) evaluates exactly the same
 floating-point operations in the same order.
@@ -41,18 +49,19 @@ floating-point operations in the same order.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
 from planner.obstacles import Obstacles
-from planner.params import PsoParams, UavParams
+from planner.params import PsoParams, RadioParams, UavParams
+from planner.sight import line_of_sight, obstacle_tops_m
 from planner.terrain import Terrain
 
 FloatArray = npt.NDArray[np.float64]
 
-N_TERMS = 4  # F1..F4; issue 7 may add a line-of-sight term
+N_TERMS = 4  # F1..F4; the line-of-sight constraint is apart (sight_term)
 
 
 def _point(name: str, value: npt.ArrayLike) -> FloatArray:
@@ -74,10 +83,19 @@ class SearchProblem:
     terrain: Terrain
     uav: UavParams
     pso: PsoParams
+    # line of sight (pso.line_of_sight): the radio's sampling step and clearance, and the
+    # cylinders that can hide a candidate (None: the sensed ``obstacles``)
+    radio: RadioParams = field(default_factory=RadioParams)
+    sight_obstacles: Obstacles | None = None
 
     def __post_init__(self) -> None:
         for name in ("current_m", "previous_m", "target_m"):
             object.__setattr__(self, name, _point(name, getattr(self, name)))
+
+    @property
+    def blockers(self) -> Obstacles:
+        """The cylinders the line-of-sight term checks."""
+        return self.obstacles if self.sight_obstacles is None else self.sight_obstacles
 
     @property
     def box_low(self) -> FloatArray:
@@ -178,6 +196,33 @@ def weighted_cost(terms: FloatArray, weights: npt.ArrayLike) -> FloatArray:
     return total
 
 
+def sight_term(problem: SearchProblem, x: FloatArray, y: FloatArray, z: FloatArray) -> FloatArray:
+    """0 where P_{i-1} sees the candidate (or the term is off), inf where it is hidden."""
+    if not problem.pso.line_of_sight:
+        return np.zeros_like(x)
+    candidates = np.stack([x, y, z], axis=1)
+    blockers = problem.blockers
+    visible = line_of_sight(
+        problem.terrain,
+        blockers,
+        np.broadcast_to(problem.previous_m, candidates.shape),
+        candidates,
+        step_m=problem.radio.los_step_m,
+        clearance_m=problem.radio.los_clearance_m,
+        tops_m=obstacle_tops_m(problem.terrain, blockers),
+    )
+    term: FloatArray = np.where(visible, 0.0, np.inf)
+    return term
+
+
 def fitness(problem: SearchProblem, particles: npt.ArrayLike) -> FloatArray:
-    """(n, 3) particles -> (n,) cost F = sum_k b_k F_k."""
-    return weighted_cost(fitness_terms(problem, particles), problem.pso.weights)
+    """(n, 3) particles -> (n,) cost F = sum_k b_k F_k (inf also where hidden, if checked)."""
+    p = _particles(particles)
+    cost = weighted_cost(fitness_terms(problem, p), problem.pso.weights)
+    if problem.pso.line_of_sight:
+        # only where the rest is finite (inf is inf either way): the term is the dearest
+        ask = np.flatnonzero(np.isfinite(cost))
+        x, y = p[ask, 0], p[ask, 1]
+        z = p[ask, 2] + problem.terrain.height_at(x, y)
+        cost[ask[np.isinf(sight_term(problem, x, y, z))]] = np.inf
+    return cost

@@ -27,6 +27,9 @@ here the whole swarm moves with the same gbest, which is updated once per iterat
 after the swarm (synchronous PSO, so that the swarm is one vectorised step). The best
 costs are the same (``bench/pso.py`` runs a particle-by-particle port beside it).
 
+With ``pso.line_of_sight`` the cost also refuses candidates hidden from P_{i-1}
+(``planner.fitness``); both backends apply it.
+
 Two backends compute the same thing: ``"numpy"`` (the readable one below) and
 ``"compiled"`` (``planner.pso_kernel``, numba, imported and compiled on first use and
 cached per install). Both draw their random numbers from the injected Generator in the
@@ -117,11 +120,12 @@ def initial_swarm(
         if np.isfinite(costs).any():
             return x, costs, redraws
     px, py, pz = problem.current_m
+    hidden = ", hidden from the previous node" if problem.pso.line_of_sight else ""
     raise InfeasiblePlanError(
         f"no feasible point near ({px:.1f}, {py:.1f}, {pz:.1f}): every one of "
         f"{problem.pso.max_reinit + 1} swarms of {n} particles had infinite cost "
         f"(inside an obstacle margin, beyond R_S = {problem.uav.sense_range:g} m or "
-        f"R_C = {problem.uav.comm_range:g} m); raise pso.max_reinit or move the UAV"
+        f"R_C = {problem.uav.comm_range:g} m{hidden}); raise pso.max_reinit or move the UAV"
     )
 
 

@@ -16,9 +16,10 @@ importing ``planner`` does not import numba.
 
 Kernel inputs (``pack``): ``heights`` (rows, cols) and ``grid`` = [x0, y0, dx, dy] for the
 terrain; ``points`` (3, 3) = [P_i, P_{i-1}, E]; ``obstacles`` (k, 3) = [cx, cy, R + offset];
-``limits`` = [D, S, R_S, R_C, reach_S^2, reach_C^2] (the last two: see ``_cost``);
-``weights`` = [b1..b4]. Another cost term (e.g. issue 7's line of sight) is one more
-helper, one more slot in ``_terms`` and ``_cost``, and one more weight.
+``limits`` = [D, S, R_S, R_C, reach_S^2, reach_C^2, sight, step, clearance] (reach: see
+``_cost``; sight 1.0 when the line-of-sight constraint is on, with the radio's sampling
+step and clearance); ``weights`` = [b1..b4]; ``blockers`` (k', 4) = [cx, cy, R, top_amsl],
+the cylinders that can hide a candidate from P_{i-1} (``planner.sight``, step for step).
 
 Paper scenario 1's first search (population 100, 100 iterations) takes about 0.6 ms
 here, against about 11 ms for the numpy backend (``bench/pso.py``).
@@ -37,6 +38,7 @@ import numpy.typing as npt
 from numba import njit
 
 from planner.fitness import SearchProblem
+from planner.sight import obstacle_tops_m
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -51,6 +53,7 @@ class KernelInputs(NamedTuple):
     obstacles: FloatArray
     limits: FloatArray
     weights: FloatArray
+    blockers: FloatArray
 
 
 def pack(problem: SearchProblem) -> KernelInputs:
@@ -59,6 +62,11 @@ def pack(problem: SearchProblem) -> KernelInputs:
     obstacles = np.empty((len(problem.obstacles), 3))
     obstacles[:, :2] = problem.obstacles.centers_m
     obstacles[:, 2] = problem.obstacle_radii_m
+    seen = problem.blockers
+    blockers = np.empty((len(seen), 4))
+    blockers[:, :2] = seen.centers_m
+    blockers[:, 2] = seen.radii_m
+    blockers[:, 3] = obstacle_tops_m(t, seen)
     return KernelInputs(
         heights=t.heights_m,  # read-only, C-contiguous: passed as is, never copied
         grid=np.array([t.x0_m, t.y0_m, t.dx_m, t.dy_m]),
@@ -72,9 +80,13 @@ def pack(problem: SearchProblem) -> KernelInputs:
                 uav.comm_range,
                 (uav.sense_range * (1.0 + _REACH_MARGIN)) ** 2,
                 (uav.comm_range * (1.0 + _REACH_MARGIN)) ** 2,
+                1.0 if problem.pso.line_of_sight else 0.0,
+                problem.radio.los_step_m,
+                problem.radio.los_clearance_m,
             ]
         ),
         weights=np.array(problem.pso.weights, dtype=np.float64),
+        blockers=blockers,
     )
 
 
@@ -146,6 +158,49 @@ def _angle_term(points, x, y, z):  # type: ignore[no-untyped-def]
 
 
 @_helper
+def _visible(heights, grid, blockers, px, py, pz, qx, qy, qz, step, clearance):  # type: ignore[no-untyped-def]
+    """Does p see q? ``planner.sight.line_of_sight``, the same operations in order."""
+    if px > qx or (px == qx and (py > qy or (py == qy and pz > qz))):  # canonical order
+        ax, ay, az, bx, by, bz = qx, qy, qz, px, py, pz
+    else:
+        ax, ay, az, bx, by, bz = px, py, pz, qx, qy, qz
+    dx = bx - ax
+    dy = by - ay
+    dz = bz - az
+    A = dx * dx + dy * dy
+    for k in range(blockers.shape[0]):
+        fx = ax - blockers[k, 0]
+        fy = ay - blockers[k, 1]
+        B = 2.0 * (dx * fx + dy * fy)
+        C = fx * fx + fy * fy - blockers[k, 2] * blockers[k, 2]
+        if A > 0.0:
+            disc = B * B - 4.0 * A * C
+            if not disc > 0.0:
+                continue
+            root = math.sqrt(disc)
+            lo = max((-B - root) / (2.0 * A), 0.0)
+            hi = min((-B + root) / (2.0 * A), 1.0)
+            if not lo < hi:
+                continue
+        else:  # vertical: inside the circle or not, all along
+            if not C < 0.0:
+                continue
+            lo = 0.0
+            hi = 1.0
+        if min(az + dz * lo, az + dz * hi) < blockers[k, 3]:
+            return False
+    m = max(math.ceil(math.sqrt(A) / step), 1.0)
+    for k in range(1, int(m)):
+        t = k / m
+        x = ax + dx * t
+        y = ay + dy * t
+        z = az + dz * t
+        if z - _height_at(heights, grid, x, y) < clearance:
+            return False
+    return True
+
+
+@_helper
 def _terms(x, y, z_agl, heights, grid, points, obstacles, limits):  # type: ignore[no-untyped-def]
     """(F1, F2, F3, F4) of one candidate ``[x, y, z_agl]`` (see planner.fitness)."""
     z = z_agl + _height_at(heights, grid, x, y)
@@ -163,7 +218,7 @@ def _surely_beyond(reach2, dx, dy):  # type: ignore[no-untyped-def]
 
 
 @_helper
-def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights):  # type: ignore[no-untyped-def]
+def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights, blockers):  # type: ignore[no-untyped-def]
     """sum_k b_k F_k, summed in order; inf as soon as one term is.
 
     The terms are the ones ``_terms`` computes, but the cheap verdicts come first. A
@@ -188,6 +243,12 @@ def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights):  # ty
     if math.isinf(f1):
         return math.inf
     f2 = _angle_term(points, x, y, z)
+    # line of sight last: the dearest test, and only for candidates that pass the others
+    if limits[6] > 0.0 and not _visible(
+        heights, grid, blockers, points[1, 0], points[1, 1], points[1, 2], x, y, z,
+        limits[7], limits[8],
+    ):  # fmt: skip
+        return math.inf
     # summed from 0 in this order, as planner.fitness.weighted_cost does
     return 0.0 + weights[0] * f1 + weights[1] * f2 + weights[2] * f3 + weights[3] * f4
 
@@ -213,7 +274,7 @@ def evaluate_terms(particles, heights, grid, points, obstacles, limits, out):  #
 
 
 @_entry
-def evaluate(particles, heights, grid, points, obstacles, limits, weights, out):  # type: ignore[no-untyped-def]
+def evaluate(particles, heights, grid, points, obstacles, limits, weights, blockers, out):  # type: ignore[no-untyped-def]
     """(n, 3) particles -> ``out`` (n,): cost F = sum b_k F_k (inf when any term is)."""
     for i in range(particles.shape[0]):
         out[i] = _cost(
@@ -226,7 +287,18 @@ def evaluate(particles, heights, grid, points, obstacles, limits, weights, out):
             obstacles,
             limits,
             weights,
+            blockers,
         )
+
+
+@_entry
+def visible_pairs(heights, grid, blockers, a, b, step, clearance, out):  # type: ignore[no-untyped-def]
+    """(n, 3) ``a``, ``b`` -> ``out`` (n,) booleans: ``planner.sight.line_of_sight``."""
+    for i in range(a.shape[0]):
+        out[i] = _visible(
+            heights, grid, blockers, a[i, 0], a[i, 1], a[i, 2], b[i, 0], b[i, 1], b[i, 2],
+            step, clearance,
+        )  # fmt: skip
 
 
 @_helper
@@ -255,6 +327,7 @@ def run_swarm(  # type: ignore[no-untyped-def]
     obstacles,
     limits,
     weights,
+    blockers,
     convergence,
     history,
 ):
@@ -302,6 +375,7 @@ def run_swarm(  # type: ignore[no-untyped-def]
                 obstacles,
                 limits,
                 weights,
+                blockers,
             )
             if cost < pbest_cost[i]:
                 pbest_cost[i] = cost

@@ -16,9 +16,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from planner import pso_kernel
-from planner.fitness import SearchProblem, fitness, fitness_terms
+from planner.fitness import SearchProblem, fitness, fitness_terms, sight_term
+from planner.link_model import LinkModel
 from planner.obstacles import Obstacles
-from planner.params import PsoParams, UavParams
+from planner.params import PsoParams, RadioParams, UavParams
 from planner.terrain import Terrain
 
 INF = math.inf
@@ -131,8 +132,10 @@ def problems(draw: st.DrawFn) -> SearchProblem:
 
 
 @st.composite
-def problem_and_particles(draw: st.DrawFn) -> tuple[SearchProblem, np.ndarray]:
+def problem_and_particles(draw: st.DrawFn, sight: bool = False) -> tuple[SearchProblem, np.ndarray]:
     problem = draw(problems())
+    if sight:
+        problem = with_sight(problem, draw)
     reach = 1.5 * problem.uav.sense_range
     cx, cy, _ = problem.current_m
     near = st.tuples(
@@ -146,6 +149,30 @@ def problem_and_particles(draw: st.DrawFn) -> tuple[SearchProblem, np.ndarray]:
     z_agl = z - problem.terrain.height_at_point(x, y)
     particles += [(x, y, z_agl), (x, y, z_agl + draw(st.floats(1.0, 10.0)))]
     return problem, np.array(particles)
+
+
+def with_sight(problem: SearchProblem, draw: st.DrawFn) -> SearchProblem:
+    """The same problem with the line-of-sight constraint on, and cylinders of all heights."""
+    n = draw(st.integers(0, 4))
+    blockers = Obstacles(
+        np.array([[draw(coord), draw(coord)] for _ in range(n)]).reshape(-1, 2),
+        np.array([draw(st.floats(1.0, 60.0)) for _ in range(n)]),
+        np.array([draw(st.sampled_from([np.inf, 20.0, 150.0, 400.0])) for _ in range(n)]),
+    )
+    return SearchProblem(
+        current_m=problem.current_m,
+        previous_m=problem.previous_m,
+        target_m=problem.target_m,
+        obstacles=problem.obstacles,
+        terrain=problem.terrain,
+        uav=problem.uav,
+        pso=problem.pso.model_copy(update={"line_of_sight": True}),
+        radio=RadioParams(
+            los_step_m=draw(st.sampled_from([0.9, 5.0, 25.0])),
+            los_clearance_m=draw(st.sampled_from([0.0, 10.0])),
+        ),
+        sight_obstacles=draw(st.sampled_from([None, blockers])),
+    )
 
 
 TERM_NAMES = ["F1 obstacles", "F2 target angle", "F3 sensing range", "F4 comm range"]
@@ -171,11 +198,74 @@ def test_compiled_kernel_computes_the_same_terms_and_cost(
     problem, particles = case
     inputs = pso_kernel.pack(problem)
     terms = np.empty((len(particles), 4))
-    pso_kernel.evaluate_terms(particles, *inputs[:-1], terms)
+    pso_kernel.evaluate_terms(particles, *inputs[:5], terms)
     costs = np.empty(len(particles))
     pso_kernel.evaluate(particles, *inputs, costs)
     np.testing.assert_allclose(terms, fitness_terms(problem, particles), rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(costs, fitness(problem, particles), rtol=1e-12, atol=1e-12)
+
+
+@settings(max_examples=150, deadline=None)
+@given(case=problem_and_particles(sight=True))
+def test_line_of_sight_is_the_same_in_numpy_the_kernel_and_the_link_model(
+    case: tuple[SearchProblem, np.ndarray],
+) -> None:
+    problem, particles = case
+    z = particles[:, 2] + problem.terrain.height_at(particles[:, 0], particles[:, 1])
+    candidates = np.stack([particles[:, 0], particles[:, 1], z], axis=1)
+    previous = np.broadcast_to(problem.previous_m, candidates.shape)
+    model = LinkModel(
+        1e9, problem.radio.model_copy(update={"line_of_sight": True}), problem.terrain,
+        problem.blockers,
+    )  # fmt: skip
+    seen = model.links(previous, candidates).line_of_sight
+    f5 = sight_term(problem, particles[:, 0], particles[:, 1], z)
+    np.testing.assert_array_equal(np.isinf(f5), ~seen)
+    inputs = pso_kernel.pack(problem)
+    compiled = np.empty(len(particles), dtype=bool)
+    pso_kernel.visible_pairs(
+        inputs.heights, inputs.grid, inputs.blockers, np.ascontiguousarray(previous), candidates,
+        problem.radio.los_step_m, problem.radio.los_clearance_m, compiled,
+    )  # fmt: skip
+    np.testing.assert_array_equal(compiled, seen)
+    costs = np.empty(len(particles))
+    pso_kernel.evaluate(particles, *inputs, costs)
+    numpy_costs = fitness(problem, particles)
+    np.testing.assert_array_equal(costs, numpy_costs)  # bit for bit, not just close
+    off = SearchProblem(**{**_fields(problem), "pso": problem.pso.model_copy(
+        update={"line_of_sight": False})})  # fmt: skip
+    plain = fitness(off, particles)
+    np.testing.assert_array_equal(numpy_costs, np.where(seen, plain, np.inf))
+
+
+def _fields(problem: SearchProblem) -> dict[str, object]:
+    return {name: getattr(problem, name) for name in problem.__dataclass_fields__}
+
+
+def test_a_candidate_behind_a_ridge_costs_inf_only_with_the_sight_term() -> None:
+    heights = np.zeros((21, 21))
+    heights[:, 10] = 500.0  # a ridge along x = 100 m
+    terrain = Terrain(heights, dx_m=10.0, dy_m=10.0)
+    previous = np.array([60.0, 100.0, 100.0])
+    kw = {
+        "current_m": previous,
+        "previous_m": previous,
+        "target_m": np.array([200.0, 100.0, 100.0]),
+        "obstacles": Obstacles.none(),
+        "terrain": terrain,
+        "uav": UavParams(sense_range=60.0, comm_range=300.0),
+    }
+    behind = np.array([[110.0, 100.0, 100.0]])  # 50 m away, on the far side
+    before = np.array([[90.0, 100.0, 100.0]])
+    blind = SearchProblem(**kw, pso=PsoParams())
+    sighted = SearchProblem(**kw, pso=PsoParams(line_of_sight=True))
+    assert np.isfinite(fitness(blind, behind)[0])
+    assert fitness(sighted, behind)[0] == INF
+    assert fitness(sighted, before)[0] == fitness(blind, before)[0]
+    for problem in (blind, sighted):
+        costs = np.empty(2)
+        pso_kernel.evaluate(np.vstack([behind, before]), *pso_kernel.pack(problem), costs)
+        np.testing.assert_array_equal(costs, fitness(problem, np.vstack([behind, before])))
 
 
 @settings(max_examples=100, deadline=None)

@@ -149,7 +149,7 @@ def test_same_seed_same_result_other_seed_differs(backend: str) -> None:
     assert not np.array_equal(first.best_agl, other.best_agl)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=30, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     current=st.tuples(st.floats(0.0, x_max), st.floats(0.0, y_max)),
@@ -157,6 +157,7 @@ def test_same_seed_same_result_other_seed_differs(backend: str) -> None:
     n_obstacles=st.integers(0, 6),
     population=st.integers(5, 40),
     iterations=st.integers(1, 40),
+    line_of_sight=st.booleans(),
 )
 def test_numpy_and_compiled_backends_agree(
     *,
@@ -166,15 +167,18 @@ def test_numpy_and_compiled_backends_agree(
     n_obstacles: int,
     population: int,
     iterations: int,
+    line_of_sight: bool,
 ) -> None:
     rng = np.random.default_rng(seed)
     obstacles = Obstacles(
         rng.uniform([0.0, 0.0], [x_max, y_max], size=(n_obstacles, 2)),
         rng.uniform(3.0, 30.0, size=n_obstacles),
-        np.full(n_obstacles, np.inf),
+        rng.choice([np.inf, 60.0, 140.0], size=n_obstacles),
     )
     uav = UavParams(sense_range=60.0, comm_range=400.0)
-    pso = PsoParams(population=population, iterations=iterations, max_reinit=200)
+    pso = PsoParams(
+        population=population, iterations=iterations, max_reinit=200, line_of_sight=line_of_sight
+    )
     problem = make_problem(
         current,
         previous_xy=previous,
