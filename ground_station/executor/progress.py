@@ -27,6 +27,8 @@ _NOTABLE = frozenset(
     {
         "state",
         "vehicle_lost",
+        "dispatched",
+        "mode_recovered",
         "airborne",
         "command",
         "paused",
