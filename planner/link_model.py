@@ -4,6 +4,8 @@ The paper's model (the defaults of ``[radio]``) is pure range: nodes ``d`` metre
 (3-D) talk iff ``d <= R_C`` (``uav.comm_range``), without loss or delay. Not in the paper,
 each switched on in the mission's ``[radio]`` table:
 
+* **range margin** (``range_margin_m``): the radio reaches ``R = R_C + margin``; the
+  planner still keeps its links within R_C (below, R_C stands for R);
 * **line of sight** (``line_of_sight``): the segment must clear the DEM and the obstacle
   cylinders (``planner.sight``, sampled every ``los_step_m`` or closer);
 * **packet loss** (``model = "log_distance"``): log-distance path loss with log-normal
@@ -114,6 +116,11 @@ class LinkModel:
         )
 
     @property
+    def reach_m(self) -> float:
+        """Where the radio's range ends: R_C plus ``radio.range_margin_m``."""
+        return self.comm_range_m + self.radio.range_margin_m
+
+    @property
     def hop_latency_s(self) -> float:
         return self.radio.hop_latency_ms / 1000.0
 
@@ -124,7 +131,7 @@ class LinkModel:
         pa, pb = np.broadcast_arrays(pa, pb)
         delta = pb - pa
         distance = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-        in_range = distance <= self.comm_range_m
+        in_range = distance <= self.reach_m
         sight = np.ones(len(pa), dtype=bool)
         if self.radio.line_of_sight and self.terrain is not None:
             near = np.flatnonzero(in_range)  # beyond R_C the answer is no anyway
@@ -137,7 +144,7 @@ class LinkModel:
                 clearance_m=self.radio.los_clearance_m,
                 tops_m=self._tops_m,
             )
-        loss = loss_probability(distance, self.comm_range_m, self.radio)
+        loss = loss_probability(distance, self.reach_m, self.radio)
         loss = np.where(in_range & sight, loss, 1.0)
         return Links(distance, in_range, sight, loss, self.hop_latency_s)
 

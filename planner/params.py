@@ -112,13 +112,17 @@ class RadioParams(_Section):
     """The radio between two nodes (planner.link_model); defaults = the paper's model.
 
     The paper's model is pure range: two nodes talk iff they are within R_C
-    (``uav.comm_range``), losslessly, whatever lies between them. ``line_of_sight`` adds
+    (``uav.comm_range``; plus ``range_margin_m``), losslessly, whatever lies between
+    them. ``line_of_sight`` adds
     the terrain and the obstacle cylinders; ``model = "log_distance"`` adds a packet loss
     that rises towards R_C (log-distance path loss with log-normal fading of
     ``fading_sigma_db``, ``edge_margin_db`` of mean margin left at R_C).
     """
 
     model: Literal["range", "log_distance"] = "range"
+    # how far beyond R_C the radio still reaches: the planner keeps its links within R_C,
+    # the margin absorbs hover error and GPS quantisation of nodes planned at R_C exactly
+    range_margin_m: Annotated[float, Field(ge=0, le=10_000, allow_inf_nan=False)] = 0.0
     line_of_sight: bool = False
     los_step_m: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 5.0
     los_clearance_m: Annotated[float, Field(ge=0, le=1000, allow_inf_nan=False)] = 0.0

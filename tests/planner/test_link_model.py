@@ -159,6 +159,13 @@ def test_the_paper_model_is_pure_range() -> None:
     assert links.hop_latency_s == 0.0
 
 
+def test_the_range_margin_widens_the_radio_not_the_plan() -> None:
+    model = LinkModel(300.0, RadioParams(range_margin_m=10.0))
+    assert model.reach_m == 310.0
+    links = model.links([[0.0, 0.0, 0.0]] * 3, [[300.0, 0.0, 0.0], [310.0, 0, 0], [310.5, 0, 0]])
+    assert links.in_range.tolist() == [True, True, False]
+
+
 def test_log_distance_loss_rises_to_its_edge_value() -> None:
     radio = RadioParams(model="log_distance", edge_margin_db=3.0, fading_sigma_db=4.0)
     p = loss_probability([0.0, 75.0, 150.0, 299.0, 300.0, 300.5], 300.0, radio)
