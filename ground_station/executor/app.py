@@ -156,13 +156,18 @@ class GcsApp:
         async with contextlib.AsyncExitStack() as stack:
             mqtt = None
             if cfg.mqtt is not None:
+                mqtt_log = log.getChild("mqtt")
                 mqtt = await stack.enter_async_context(
-                    MqttPublisher(cfg.mqtt, mission=mission.name)
+                    MqttPublisher(cfg.mqtt, mission=mission.name, logger=mqtt_log)
                 )
+                # at the start a broker that does not answer is one clear error, not retries
+                mqtt_log.setLevel(logging.ERROR)
                 try:
                     await mqtt.wait_connected(MQTT_CONNECT_TIMEOUT_S)
                 except TelemetryError as exc:
                     raise GcsRuntimeError(str(exc)) from None
+                finally:
+                    mqtt_log.setLevel(logging.NOTSET)
             conns = []
             for ep in cfg.endpoints:
                 conn = MavlinkConnection(
