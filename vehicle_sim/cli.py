@@ -102,9 +102,13 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--base-port", type=int, default=14540,
                    help="vehicle i talks to HOST:(P + i - 1) (default 14540)")  # fmt: skip
     p.add_argument("--host", default="127.0.0.1", help="where vehicles send (default 127.0.0.1)")
-    p.add_argument("--bind", default="127.0.0.1", help="local address of the vehicles' sockets")
+    p.add_argument("--bind", help="local address of the vehicles' sockets (default 127.0.0.1, "
+                   "or 0.0.0.0 when HOST is not this machine)")  # fmt: skip
     p.add_argument("--listen", action="store_true",
                    help="vehicle i listens on --bind:(P + i - 1) instead")  # fmt: skip
+    p.add_argument("--shared-port", action="store_true",
+                   help="every vehicle sends to HOST:P (one endpoint, many system ids, as "
+                   "behind a MAVProxy multiplexer)")  # fmt: skip
     p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
     p.add_argument("--stream-cap-hz", type=float, default=200.0,
                    help="max frames per wall second per stream (0 = no cap)")  # fmt: skip
@@ -165,6 +169,7 @@ def config_from_args(argv: list[str]) -> FleetConfig:
         target_host=a.host,
         bind_host=a.bind,
         listen=a.listen,
+        shared_port=a.shared_port,
         speedup=a.speedup,
         stream_cap_hz=a.stream_cap_hz,
         sim_tick_hz=a.tick_hz,

@@ -35,8 +35,9 @@ class FleetConfig:
     flavour: Flavour = PX4
     base_port: int = 14540
     target_host: str = "127.0.0.1"
-    bind_host: str = "127.0.0.1"
+    bind_host: str | None = None  # None: loopback for a loopback target, else 0.0.0.0
     listen: bool = False
+    shared_port: bool = False  # every vehicle sends to target_host:base_port
     speedup: float = 1.0
     stream_cap_hz: float = 200.0  # wall-clock frames per second per stream; 0 = no cap
     sim_tick_hz: float = 20.0  # vehicle steps per simulated second
@@ -60,8 +61,13 @@ class FleetConfig:
             raise SimConfigError(
                 "--count", f"must be 1..250 (MAVLink system ids), got {self.count}"
             )
-        if not 1 <= self.base_port <= 65535 - self.count + 1:
+        last_port = self.base_port if self.shared_port else self.base_port + self.count - 1
+        if self.base_port < 1 or last_port > 65535:
             raise SimConfigError("--base-port", f"ports {self.base_port}.. do not fit in 1..65535")
+        if self.shared_port and self.listen:
+            raise SimConfigError(
+                "--shared-port", "cannot be combined with --listen (one port, one socket)"
+            )
         if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
             raise SimConfigError("--speedup", f"must be in (0, 1000], got {self.speedup}")
         if not (math.isfinite(self.stream_cap_hz) and self.stream_cap_hz >= 0):
@@ -75,6 +81,10 @@ class FleetConfig:
         for sysid in self.faults:
             if not 0 <= sysid <= self.count:
                 raise SimConfigError("--fault", f"@{sysid} is not a vehicle of this fleet")
+
+    def port_of(self, sysid: int) -> int:
+        """The UDP port vehicle ``sysid`` sends to (or listens on, with ``listen``)."""
+        return self.base_port if self.shared_port else self.base_port + sysid - 1
 
     def faults_of(self, sysid: int) -> Faults:
         mine = self.faults.get(sysid, Faults())

@@ -1,8 +1,10 @@
 """The fleet over UDP: the only module with sockets and clocks (asyncio).
 
 One UDP socket per vehicle, as PX4 SITL instances have: vehicle ``i`` sends to
-``target_host:(base_port + i - 1)`` and replies to whoever talks to it (``--listen``
-binds that port instead, for clients that connect out). One tick task steps every
+``target_host:(base_port + i - 1)`` (every vehicle to ``base_port`` with
+``shared_port``, one endpoint carrying many system ids) and replies to whoever talks to
+it (``--listen`` binds that port instead, for clients that connect out). The target's
+name is resolved once, at start. One tick task steps every
 vehicle: simulated time is ``speedup * (monotonic() - start)``, each vehicle advances
 to it in steps of at most ``1 / sim_tick_hz`` simulated seconds, and the frames each
 step produced leave bundled in datagrams of at most 1400 bytes, the way PX4 packs its
@@ -12,9 +14,11 @@ UDP link.
 from __future__ import annotations
 
 import asyncio
+import ipaddress
 import json
 import logging
 import math
+import socket
 import sys
 import time
 from typing import Any, cast
@@ -29,6 +33,7 @@ from vehicle_sim.world import obstacle_hits, vehicle_hits
 log = logging.getLogger(__name__)
 MTU_BYTES = 1400
 PEER_EXPIRY_S = 30.0  # wall seconds a replying peer keeps receiving after it falls silent
+RESOLVE_WAIT_S = 15.0  # wall seconds a --host name may take to appear (a container starting)
 
 
 class VehicleLink(asyncio.DatagramProtocol):
@@ -123,10 +128,13 @@ class Fleet:
         """Bind every socket (raises OSError naming the port on failure)."""
         loop = asyncio.get_running_loop()
         cfg = self.cfg
+        # resolved once: sendto with a host name would look it up for every datagram
+        address = None if cfg.listen else await resolve_ipv4(cfg.target_host, RESOLVE_WAIT_S)
+        bind = cfg.bind_host or default_bind(address)
         for sysid, handle in self.handles.items():
-            port = cfg.base_port + sysid - 1
-            local = (cfg.bind_host, port) if cfg.listen else (cfg.bind_host, 0)
-            target = None if cfg.listen else (cfg.target_host, port)
+            port = cfg.port_of(sysid)
+            local = (bind, port) if cfg.listen else (bind, 0)
+            target = None if address is None else (address, port)
             try:
                 _, proto = await loop.create_datagram_endpoint(
                     lambda h=handle, t=target: VehicleLink(self, h, t), local_addr=local
@@ -239,6 +247,31 @@ class Fleet:
             await asyncio.sleep(delay if delay > 0 else 0)
         if status is not None:
             status.finish()
+
+
+async def resolve_ipv4(host: str, wait_s: float) -> str:
+    """The IPv4 address of ``host``, retried for ``wait_s`` while the name does not resolve
+    (a compose service's name appears once its container starts); OSError after that."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + wait_s
+    while True:
+        try:
+            infos = await loop.getaddrinfo(host, None, family=socket.AF_INET,
+                                           type=socket.SOCK_DGRAM)  # fmt: skip
+            return str(infos[0][4][0])
+        except (socket.gaierror, UnicodeError) as exc:
+            if loop.time() >= deadline:
+                reason = getattr(exc, "strerror", None) or str(exc)
+                raise OSError(0, f"--host {host}: cannot resolve it: {reason}") from None
+        await asyncio.sleep(0.25)
+
+
+def default_bind(target: str | None) -> str:
+    """Loopback when talking to this machine (or listening), every interface otherwise:
+    a socket bound to 127.0.0.1 cannot reach another host."""
+    if target is None or ipaddress.ip_address(target).is_loopback:
+        return "127.0.0.1"
+    return "0.0.0.0"
 
 
 def _want_status(cfg: FleetConfig) -> bool:
