@@ -11,7 +11,10 @@ import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from planner.link_model import LinkModel
 
 COMMANDS = frozenset({"abort", "pause", "resume", "rtl"})
 _MAX_COMMAND_BYTES = 1024
@@ -72,32 +75,106 @@ def chain_links(chain: Sequence[NetworkNode], comm_range_m: float) -> list[dict[
     ]
 
 
+@dataclass(frozen=True, slots=True)
+class NetworkRoute:
+    """How the base station reaches one node: the node ids in hop order, base first."""
+
+    to: str
+    path: tuple[str, ...]
+    quality: float  # end-to-end delivery probability of one packet
+    latency_s: float  # simulated seconds
+
+    @property
+    def hops(self) -> int:
+        return len(self.path) - 1
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "to": self.to,
+            "path": list(self.path),
+            "hops": self.hops,
+            "quality": self.quality,
+            "latency_s": self.latency_s,
+        }
+
+
+def network_routes(
+    nodes: Sequence[NetworkNode], model: LinkModel
+) -> tuple[list[NetworkRoute], dict[tuple[str, str], float]]:
+    """Routes from ``nodes[0]`` (the base) to every node it reaches, and every link's quality.
+
+    The link model is the mission's (``planner.LinkModel.from_mission``): range, line of
+    sight and loss as its ``[radio]`` says. Qualities are keyed by (id, id) in node order.
+    """
+    from planner.routing import topology  # noqa: PLC0415 - numpy/scipy only when asked
+
+    if not nodes:
+        return [], {}
+    ids = [n.id for n in nodes]
+    top = topology(model, [(n.x_m, n.y_m, n.z_m) for n in nodes])
+    routes = [
+        NetworkRoute(ids[k], tuple(ids[i] for i in r.path), r.quality, r.latency_s)
+        for k, r in sorted(top.routes().items())
+    ]
+    quality = {
+        (ids[i], ids[j]): float(top.quality[i, j])
+        for i, j in itertools.combinations(range(len(ids)), 2)
+        if top.usable[i, j]
+    }
+    return routes, quality
+
+
 def network_payload(
     chain: Sequence[NetworkNode],
     *,
     comm_range_m: float,
     time_s: float,
     others: Sequence[NetworkNode] = (),
+    routes: Sequence[NetworkRoute] | None = None,
+    link_quality: Mapping[tuple[str, str], float] | None = None,
+    emulator: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The relay network: ``chain`` is base first, then the relays in hop order.
 
-    ``connected`` is true when every hop of the chain is within ``comm_range_m``;
-    ``others`` are nodes not (yet) in the chain, e.g. UAVs still exploring.
+    ``connected`` is true when every hop of the chain is within ``comm_range_m`` (and,
+    when ``link_quality`` is given, usable: a link missing from it has no radio link, e.g.
+    out of sight); ``others`` are nodes not (yet) in the chain, e.g. UAVs still exploring.
+    Optional parts, present only when given: ``routes`` (how the base reaches each node,
+    :func:`network_routes`) with ``hop_counts`` and the ``unreachable`` nodes;
+    ``link_quality`` puts each chain link's delivery probability in it; ``emulator`` is
+    the network emulator's snapshot (``ground_station.netem``: packet counters per
+    vehicle and why packets were dropped).
     """
     if not comm_range_m > 0:
         raise ValueError(f"comm_range_m must be positive, got {comm_range_m}")
     links = chain_links(chain, comm_range_m)
+    if link_quality is not None:
+        for link in links:
+            q = link_quality.get(
+                (link["from"], link["to"]), link_quality.get((link["to"], link["from"]))
+            )
+            link["quality"] = q
+            link["usable"] = q is not None and q > 0.0
     lengths = [link["length_m"] for link in links]
-    return {
+    payload: dict[str, Any] = {
         "time_s": time_s,
         "comm_range_m": comm_range_m,
         "nodes": [asdict(n) for n in (*chain, *others)],
         "chain": [n.id for n in chain],
         "links": links,
-        "connected": bool(chain) and all(link["within_range"] for link in links),
+        "connected": bool(chain)
+        and all(link["within_range"] and link.get("usable", True) for link in links),
         "mean_link_length_m": sum(lengths) / len(lengths) if lengths else None,
         "max_link_length_m": max(lengths) if lengths else None,
     }
+    if routes is not None:
+        reached = {r.to for r in routes}
+        payload["routes"] = [r.as_dict() for r in routes]
+        payload["hop_counts"] = {r.to: r.hops for r in routes}
+        payload["unreachable"] = [n.id for n in (*chain[1:], *others) if n.id not in reached]
+    if emulator is not None:
+        payload["emulator"] = dict(emulator)
+    return payload
 
 
 def parse_command(payload: bytes) -> str:

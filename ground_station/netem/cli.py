@@ -1,0 +1,221 @@
+"""``python -m ground_station.netem MISSION``: the multihop radio between ground station and fleet.
+
+    python -m ground_station.netem MISSION --count N
+        [--vehicles udpin://127.0.0.1:14540] [--gcs udpout://127.0.0.1:14640]
+        [--speedup S] [--seed N] [--origin LAT,LON[,ALT]] [--stale-after S]
+        [--stats FILE] [--stats-interval S] [--control-port P] [--duration S]
+
+Vehicle k talks to the vehicle-side port P+k-1, the ground station to the GCS-side port
+G+k-1; a packet gets through only while the mission's radio (``[radio]``, ``uav.comm_range``)
+has a route from the base station to vehicle k, as the vehicles' own positions say.
+``--stats FILE`` is rewritten (atomically) every ``--stats-interval`` wall seconds and at
+exit with the counters; ``--control-port`` answers ``{"cmd": "status"}`` with the same
+JSON on loopback UDP. Exit codes: 0 stopped (SIGINT, SIGTERM, --duration), 2 bad input,
+3 runtime fault (a port that cannot be bound).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import os
+import signal
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, NoReturn, cast
+
+from ground_station.links import Endpoint, parse_endpoint
+from ground_station.netem.forwarder import Emulator, NetemConfig
+from planner import GeoOrigin, MissionError, load_mission
+
+PROG = "python -m ground_station.netem"
+log = logging.getLogger(__name__)
+
+
+class BadInputError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInputError(message)
+
+
+def _number(name: str, *, low: float, high: float, integer: bool = False) -> Callable[[str], Any]:
+    def parse(text: str) -> float | int:
+        try:
+            value: float | int = int(text) if integer else float(text)
+        except ValueError:
+            kind = "a whole number" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"must be within {low:g}..{high:g}, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def _endpoint(text: str) -> Endpoint:
+    try:
+        return parse_endpoint(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _origin(text: str) -> GeoOrigin:
+    try:
+        values = [float(v) for v in text.split(",")]
+        if len(values) not in (2, 3):
+            raise ValueError("expected LAT,LON or LAT,LON,ALT")
+        return GeoOrigin(*values)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, description="Emulate the relay chain's multihop radio between a "
+                "ground station and a fleet: a UDP forwarder that delivers a packet to or "
+                "from UAV k only while a route reaches k from the base station.")  # fmt: skip
+    p.add_argument("mission", type=Path, help="mission file: base station, terrain, [radio]")
+    p.add_argument("--count", type=_number("count", low=1, high=250, integer=True),
+                   required=True, help="vehicles, one port pair each")  # fmt: skip
+    p.add_argument("--vehicles", type=_endpoint, default=parse_endpoint("udpin://127.0.0.1:14540"),
+                   metavar="URL", help="vehicle side, port of vehicle 1 (default "
+                   "udpin://127.0.0.1:14540: vehicle k sends to 14540+k-1; udpout:// if the "
+                   "vehicles listen)")  # fmt: skip
+    p.add_argument("--gcs", type=_endpoint, default=parse_endpoint("udpout://127.0.0.1:14640"),
+                   metavar="URL", help="ground-station side, port of vehicle 1 (default "
+                   "udpout://127.0.0.1:14640: the ground station listens on 14640+k-1; "
+                   "udpin:// if it connects out)")  # fmt: skip
+    p.add_argument("--speedup", type=_number("speedup", low=1e-3, high=1000), default=1.0,
+                   help="simulated seconds per wall second, the fleet's (default 1)")  # fmt: skip
+    p.add_argument("--seed", type=_number("seed", low=0, high=2**63 - 1, integer=True),
+                   help="seed of the loss draws (default: the mission's)")  # fmt: skip
+    p.add_argument("--origin", type=_origin, metavar="LAT,LON[,ALT]",
+                   help="geodetic anchor of a mission frame that has none (default: the "
+                   "first home of vehicle 1 is the base station)")  # fmt: skip
+    p.add_argument("--stale-after", type=_number("stale", low=0.01, high=3600), default=3.0,
+                   metavar="S", help="simulated seconds without a position before a vehicle "
+                   "leaves the network (default 3)")  # fmt: skip
+    p.add_argument("--stats", type=Path, metavar="FILE", help="write the counters (JSON) here")
+    p.add_argument("--stats-interval", type=_number("interval", low=0.05, high=3600),
+                   default=1.0, metavar="S", help="wall seconds between writes")  # fmt: skip
+    p.add_argument("--control-port", type=_number("port", low=1, high=65535, integer=True),
+                   help="loopback UDP port answering {\"cmd\": \"status\"}")  # fmt: skip
+    p.add_argument("--duration", type=_number("duration", low=0.01, high=1e7), metavar="S",
+                   help="stop after this many wall seconds")  # fmt: skip
+    p.add_argument("--log-level", default="warning",
+                   choices=["debug", "info", "warning", "error"])  # fmt: skip
+    return p
+
+
+def write_stats(path: Path, snapshot: dict[str, Any]) -> None:
+    """Atomically replace ``path`` with the snapshot (a reader never sees half a file)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(snapshot, indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+
+
+class _Control(asyncio.DatagramProtocol):
+    def __init__(self, emulator: Emulator) -> None:
+        self.emulator = emulator
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = cast(asyncio.DatagramTransport, transport)
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            request = json.loads(data)
+            cmd = request.get("cmd") if isinstance(request, dict) else None
+        except ValueError:
+            cmd = None
+        if cmd == "status":
+            reply: dict[str, Any] = {"ok": True, **self.emulator.snapshot()}
+        else:
+            reply = {"ok": False, "error": 'expected {"cmd": "status"}'}
+        if self.transport is not None:
+            self.transport.sendto(json.dumps(reply).encode(), addr)
+
+
+async def run(config: NetemConfig, args: argparse.Namespace) -> None:
+    loop = asyncio.get_running_loop()
+    stop = asyncio.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    if args.duration is not None:
+        loop.call_later(args.duration, stop.set)
+    control: asyncio.DatagramTransport | None = None
+    try:
+        async with Emulator(config) as emulator:
+            if args.control_port is not None:
+                try:
+                    control, _ = await loop.create_datagram_endpoint(
+                        lambda: _Control(emulator), local_addr=("127.0.0.1", args.control_port)
+                    )
+                except OSError as exc:
+                    where = f"127.0.0.1:{args.control_port}"
+                    why = exc.strerror or exc
+                    raise OSError(exc.errno, f"cannot bind control port {where}: {why}") from None
+            v, g = config.vehicles, config.gcs
+            print(f"{PROG}: {config.count} vehicles: {v.mode.value} {v.host}:{v.port}.."
+                  f"{v.port + config.count - 1} <-> {g.mode.value} {g.host}:{g.port}.."
+                  f"{g.port + config.count - 1}, speedup {config.speedup:g}",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            while not stop.is_set():
+                if args.stats is not None:
+                    write_stats(args.stats, emulator.snapshot())
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(stop.wait(), args.stats_interval)
+            if args.stats is not None:
+                write_stats(args.stats, emulator.snapshot())
+    finally:
+        if control is not None:
+            control.close()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.remove_signal_handler(sig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
+        logging.basicConfig(level=args.log_level.upper(),
+                            format="%(levelname)s %(name)s: %(message)s")  # fmt: skip
+        mission = load_mission(args.mission)
+        if args.stats is not None and not args.stats.parent.is_dir():
+            raise BadInputError(f"--stats: folder {args.stats.parent} does not exist")
+        try:
+            config = NetemConfig(
+                mission=mission,
+                count=args.count,
+                vehicles=args.vehicles,
+                gcs=args.gcs,
+                speedup=args.speedup,
+                seed=args.seed,
+                origin=args.origin,
+                stale_after_s=args.stale_after,
+            )
+        except ValueError as exc:
+            raise BadInputError(str(exc)) from None
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    except BadInputError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 2
+    except MissionError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    try:
+        asyncio.run(run(config, args))
+    except OSError as exc:
+        print(f"{PROG}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        return 0
+    return 0
