@@ -8,13 +8,12 @@ The link model (``[radio] line_of_sight = true``) judges the planned chains.
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rasterio
-from rasterio.errors import NotGeoreferencedWarning
+from rasterio.transform import from_origin
 
 from planner.link_model import LinkModel
 from planner.mission import Mission, load_mission
@@ -67,27 +66,25 @@ def ridge_heights() -> np.ndarray:
 def ridge_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("ridge")
     heights = ridge_heights()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NotGeoreferencedWarning)  # a pixel-frame DEM
-        with rasterio.open(
-            folder / "ridge.tif",
-            "w",
-            driver="GTiff",
-            height=heights.shape[0],
-            width=heights.shape[1],
-            count=1,
-            dtype="float32",
-        ) as dem:
-            dem.write(heights, 1)
+    rows, cols = heights.shape
+    with rasterio.open(
+        folder / "ridge.tif",
+        "w",
+        driver="GTiff",
+        height=rows,
+        width=cols,
+        count=1,
+        dtype="float32",
+        transform=from_origin(0, rows, 1, 1),  # a pixel grid; keeps rasterio from warning
+    ) as dem:
+        dem.write(heights, 1)
     return folder
 
 
 def ridge_mission(folder: Path, *, los: bool, seed: int) -> Mission:
     path = folder / f"ridge_{los}_{seed}.toml"
     path.write_text(MISSION.format(los=str(los).lower(), seed=seed))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", NotGeoreferencedWarning)
-        return load_mission(path)
+    return load_mission(path)
 
 
 def planned_chain(mission: Mission) -> np.ndarray:
