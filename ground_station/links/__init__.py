@@ -22,6 +22,8 @@ from ground_station.links.errors import (
     ParamRejectedError,
 )
 from ground_station.links.flavours import Flavour
+from ground_station.links.mavsdk_connection import MavsdkConnection
+from ground_station.links.mavsdk_link import MavsdkLink
 from ground_station.links.protocol import LinkConnection, VehicleLink
 from ground_station.links.pymavlink_link import PymavlinkLink
 from ground_station.links.transport import MavlinkConnection, PacketDirection, PacketSink
@@ -71,6 +73,8 @@ __all__ = [
     "LinkStats",
     "LinkTimeoutError",
     "MavlinkConnection",
+    "MavsdkConnection",
+    "MavsdkLink",
     "MissionItem",
     "MissionRejectedError",
     "MissionType",

@@ -30,6 +30,7 @@ __all__ = [
     "message_id",
     "patch_payload",
     "raw_payload",
+    "restamp",
 ]
 
 # pymavlink ships no py.typed, so its classes are Any to a type checker; the alias names intent.
@@ -90,6 +91,18 @@ class MavlinkCodec:
         self._seq_by_dest[dest] = (seq + 1) % 256
         return data
 
+    def restamp(self, packet: bytes, dest: object = None) -> bytes:
+        """Another sender's packet under our sequence numbering towards ``dest``.
+
+        For packets a library (MAVSDK) built in our name: one counter per link, as if we
+        had packed them ourselves. Signed or unknown packets go out unchanged.
+        """
+        seq = self._seq_by_dest.get(dest, 0)
+        out = restamp(packet, seq)
+        if out is not packet:
+            self._seq_by_dest[dest] = (seq + 1) % 256
+        return out
+
     def decode(self, datagram: bytes) -> list[MAVLinkMessage]:
         """Every valid MAVLink 1/2 packet in one datagram; bad bytes are counted and skipped."""
         parser = self._decoder
@@ -144,6 +157,31 @@ def patch_payload(packet: bytes, offset: int, data: bytes) -> bytes:
     body[start : start + len(data)] = data
     crc = mavlink.x25crc(bytes(body[1:]))
     crc.accumulate(bytes([mavlink.mavlink_map[msg_id].crc_extra]))
+    return bytes(body) + struct.pack("<H", crc.crc)
+
+
+def restamp(packet: bytes, seq: int) -> bytes:
+    """``packet`` (one whole MAVLink 1 or 2 frame) with sequence number ``seq`` and its CRC
+    recomputed; the same object back if it cannot be (signed, truncated, unknown id)."""
+    if len(packet) < _V1_HEADER_LEN + 2:
+        return packet
+    if packet[0] == mavlink.PROTOCOL_MARKER_V2:
+        if packet[2] & mavlink.MAVLINK_IFLAG_SIGNED:
+            return packet
+        header, seq_at = _V2_HEADER_LEN, 4
+        msg_id = packet[7] | (packet[8] << 8) | (packet[9] << 16)
+    elif packet[0] == mavlink.PROTOCOL_MARKER_V1:
+        header, seq_at, msg_id = _V1_HEADER_LEN, 2, packet[5]
+    else:
+        return packet
+    end = header + packet[1]
+    cls = mavlink.mavlink_map.get(msg_id)
+    if cls is None or len(packet) != end + 2:
+        return packet
+    body = bytearray(packet[:end])
+    body[seq_at] = seq & 0xFF
+    crc = mavlink.x25crc(bytes(body[1:]))
+    crc.accumulate(bytes([cls.crc_extra]))
     return bytes(body) + struct.pack("<H", crc.crc)
 
 

@@ -70,7 +70,7 @@ def command_long(
     )
 
 
-def _lat_lon_int(lat_deg: float, lon_deg: float) -> tuple[int, int]:
+def lat_lon_int(lat_deg: float, lon_deg: float) -> tuple[int, int]:
     if not (math.isfinite(lat_deg) and -90.0 <= lat_deg <= 90.0):
         raise ValueError(f"lat_deg must be within [-90, 90], got {lat_deg}")
     if not (math.isfinite(lon_deg) and -180.0 <= lon_deg <= 180.0):
@@ -97,7 +97,7 @@ def position_target_global(
     time_boot_ms: int = 0,
 ) -> Message:
     """SET_POSITION_TARGET_GLOBAL_INT: a position, with optional velocity feed-forward and yaw."""
-    lat_int, lon_int = _lat_lon_int(lat_deg, lon_deg)
+    lat_int, lon_int = lat_lon_int(lat_deg, lon_deg)
     if not math.isfinite(alt_m):
         raise ValueError(f"alt_m must be finite, got {alt_m}")
     mask = IGNORE_ACCEL | IGNORE_YAW_RATE
@@ -215,7 +215,7 @@ def mission_item_int(
     current: bool = False,
 ) -> Message:
     # Items without a position (DO_JUMP, ...) simply leave lat/lon at 0.
-    x, y = _lat_lon_int(item.lat_deg, item.lon_deg)
+    x, y = lat_lon_int(item.lat_deg, item.lon_deg)
     return mavlink.MAVLink_mission_item_int_message(
         target_system,
         target_component,

@@ -12,6 +12,10 @@ once to a new one (for udpout at once, so that the far end learns ours).
 Every packet in and out is handed to ``packet_sink(direction, unix_time_s, raw)`` if one
 is given (a tlog writer). It runs on the event loop, so it must not block; an exception
 in it is logged once and never breaks the link.
+
+A second MAVLink stack riding this socket (the MAVSDK backend) reads every accepted
+packet through ``raw_tap`` and sends through ``send_raw``, which routes its packets by
+target system and puts them under our sequence numbering.
 """
 
 from __future__ import annotations
@@ -195,6 +199,9 @@ class MavlinkConnection:
         self._links: dict[int, PymavlinkLink] = {}
         self._start_s = clock()
         self.datagrams_in = self.packets_out = self.own_echoes = 0
+        # Every accepted packet (not duplicates, not our own echoes), for another stack.
+        self.raw_tap: Callable[[bytes], None] | None = None
+        self._tap_failed = False
 
     # --- lifetime ---------------------------------------------------------------------------
     async def __aenter__(self) -> MavlinkConnection:
@@ -309,6 +316,20 @@ class MavlinkConnection:
             self._transport.sendto(data, addr)
             self.packets_out += 1
 
+    def send_raw(self, packet: bytes) -> None:
+        """Send a packet another stack built in our name: to the system it targets (to every
+        known address if it targets none), re-stamped with our sequence numbers."""
+        if self._transport is None:
+            raise RuntimeError(f"{self.endpoint} is not open")
+        decoded = self.codec.decode(packet)
+        target = getattr(decoded[0], "target_system", 0) if decoded else 0
+        sysid = target if target and target in self._channels else None
+        for addr in self._destinations(sysid):
+            data = self.codec.restamp(packet, addr)
+            self._emit(PacketDirection.OUT, data)
+            self._transport.sendto(data, addr)
+            self.packets_out += 1
+
     def _destinations(self, sysid: int | None) -> list[Address]:
         if self._remote is not None:
             return [self._remote]
@@ -359,9 +380,20 @@ class MavlinkConnection:
             ch.address = addr
             self._greet(addr)
         ch.dispatch(msg, late=verdict.late)
+        if self.raw_tap is not None:
+            self._tap(bytes(raw))
         if ch.became_vehicle:
             self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
             self._vehicle_found.set()
+
+    def _tap(self, raw: bytes) -> None:
+        assert self.raw_tap is not None
+        try:
+            self.raw_tap(raw)
+        except Exception:
+            if not self._tap_failed:
+                self._tap_failed = True
+                self.logger.exception("%s: raw tap failed (reported once)", self.endpoint)
 
     def _greet(self, addr: Address) -> None:
         """Our HEARTBEAT at once to a new address, so a vehicle knows its GCS without delay."""

@@ -28,6 +28,7 @@ from ground_station.links import (
     LinkConnection,
     LinkTimeoutError,
     MavlinkConnection,
+    MavsdkConnection,
     MissionItem,
     MissionRejectedError,
     MissionType,
@@ -45,7 +46,11 @@ def _pymavlink(url: str, config: LinkConfig) -> AbstractAsyncContextManager[Link
     return MavlinkConnection(url, config=config)
 
 
-BACKENDS: dict[str, Opener] = {"pymavlink": _pymavlink}
+def _mavsdk(url: str, config: LinkConfig) -> AbstractAsyncContextManager[LinkConnection]:
+    return MavsdkConnection(url, config=config)
+
+
+BACKENDS: dict[str, Opener] = {"pymavlink": _pymavlink, "mavsdk": _mavsdk}
 FLAVOURS = {"px4": Flavour.PX4, "ardupilot": Flavour.ARDUPILOT}
 SYSID_PARAM = {"px4": "MAV_SYS_ID", "ardupilot": "SYSID_THISMAV"}
 
