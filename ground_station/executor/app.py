@@ -152,7 +152,9 @@ class GcsApp:
     async def _run(self, sink: TlogSink) -> tuple[Outcome, list[FleetVehicle]]:
         cfg = self.config
         mission = cfg.mission
-        link_config = LinkConfig().for_speedup(cfg.speedup)
+        # the links re-send the latest setpoint when a step is late (the 10 Hz floor)
+        resend = cfg.params.resend_period_s
+        link_config = LinkConfig(setpoint_period_s=resend).for_speedup(cfg.speedup)
         async with contextlib.AsyncExitStack() as stack:
             mqtt = None
             if cfg.mqtt is not None:

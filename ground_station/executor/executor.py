@@ -49,7 +49,7 @@ from ground_station.executor.observe import ObserveParams, observe
 from ground_station.executor.setpoints import GlobalSetpoint, Target, carrot, stations, to_global
 from ground_station.links import AltitudeFrame, HomePosition, LandedState, LinkError
 from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
-from planner.deployment import config_from_mission, initial_state, step
+from planner.deployment import WATCHDOG_WINDOW_S, config_from_mission, initial_state, step
 from planner.deployment_config import run_search
 from planner.deployment_types import (
     Command,
@@ -57,10 +57,13 @@ from planner.deployment_types import (
     DeploymentState,
     Event,
     EventKind,
+    Leg,
+    Observation,
     Phase,
     SearchFn,
     Status,
 )
+from planner.geo import LocalFrame
 from planner.offline import SimulationResult
 
 # Take-off goes to this height above home (or less), the climb to the base station's
@@ -104,6 +107,9 @@ class ExecutorParams:
     """Timings in simulated seconds (mission time)."""
 
     control_period_s: float = 0.08
+    # the links re-send the latest setpoint this long after the last one: only when a step
+    # is late (the 10 Hz floor), never on top of steps that come on time
+    resend_period_s: float = 0.1
     heartbeat_timeout_s: float = 5.0
     mode_grace_s: float = 5.0
     settle_s: float = 30.0  # at most, after the chain is complete (see _settled)
@@ -215,6 +221,7 @@ class MissionExecutor:
         self.log = logger or logging.getLogger(__name__)
         self.config: DeploymentConfig = config_from_mission(mission, search=search)
         self.origin: GeoOrigin | None = None
+        self.frame: LocalFrame | None = None
         self._observe = ObserveParams(
             heartbeat_timeout_s=self.params.heartbeat_timeout_s,
             mode_grace_s=self.params.mode_grace_s,
@@ -227,6 +234,7 @@ class MissionExecutor:
         self._background: set[asyncio.Task[None]] = set()
         self._by_uav: dict[int, FleetVehicle] = {}
         self._stations: dict[int, np.ndarray] = {}
+        self._stations_key: tuple[object, ...] = ()
 
     # --- the operator's side ------------------------------------------------------------------
     def control(self, command: Control | str) -> None:
@@ -287,6 +295,7 @@ class MissionExecutor:
         homes = {v.sysid: v.latest().home for v in self.vehicles if not v.lost}
         first = next((homes[s] for s in sorted(homes) if homes[s] is not None), None)
         self.origin = origin_for(self.mission, first)
+        self.frame = LocalFrame(self.origin)
         for v in self.vehicles:
             home = homes.get(v.sysid)
             if home is not None:
@@ -318,11 +327,11 @@ class MissionExecutor:
 
     async def _climb(self) -> None:
         """Station setpoints at the control rate until every vehicle is at its station."""
-        assert self.origin is not None
+        assert self.frame is not None
         p = self.params
         deadline = self.clock.now() + p.takeoff_timeout_s
         while True:
-            _, losses = observe(self.vehicles, self.origin, self.clock.now(), self._observe)
+            _, losses = observe(self.vehicles, self.frame, self.clock.now(), self._observe)
             for loss in losses:
                 self._lost_event(loss.vehicle, loss.reason)
             self._recover_modes()
@@ -399,14 +408,18 @@ class MissionExecutor:
             await self.clock.sleep_until(next_tick)
 
     async def _step(self, run: _Run, *, first: bool) -> Outcome | None:
-        assert self.origin is not None
+        assert self.frame is not None
         t = self.mission_time()
-        observations, losses = observe(self.vehicles, self.origin, self.clock.now(), self._observe)
+        observations, losses = observe(self.vehicles, self.frame, self.clock.now(), self._observe)
         for loss in losses:
             self._lost_event(loss.vehicle, loss.reason)
         self._recover_modes()
         dt = 0.0 if first else max(0.0, t - run.state.time_s)
-        state, commands, events = await asyncio.to_thread(step, run.state, observations, dt)
+        if first or losses or self._may_search(run.state, observations):
+            # a PSO search or path planning: off the loop, so setpoints keep streaming
+            state, commands, events = await asyncio.to_thread(step, run.state, observations, dt)
+        else:  # a plain step (~0.1 ms): a thread hand-off would cost twice that
+            state, commands, events = step(run.state, observations, dt)
         run.state = state
         for e in events:
             self.listener.on_event(planner_event(e, self.sysid_of))
@@ -435,6 +448,28 @@ class MissionExecutor:
             return await self._finish(run, "failed", reason, 1)
         return None
 
+    def _may_search(self, state: DeploymentState, observations: list[Observation]) -> bool:
+        """Whether this step may search or plan (slow): a UAV near the end of its leg, a
+        watchdog about to trip, nobody flying while the chain is unfinished."""
+        cfg = self.config
+        reach = 3.0 * cfg.uav.max_speed * self.params.control_period_s + 1.0
+        near = max(cfg.deployment.node_tolerance, cfg.deployment.waypoint_tolerance) + reach
+        seen = {o.uav_id: o.position_m for o in observations if o.available}
+        window = WATCHDOG_WINDOW_S - 3.0 * self.params.control_period_s
+        flying = False
+        for u in state.uavs:
+            if not u.flying:
+                continue
+            flying = True
+            if u.goal_m is None or u.leg is Leg.HOLD:
+                return True
+            here = seen.get(u.uav_id, u.position_m)
+            if float(np.linalg.norm(here - u.goal_m)) < near:
+                return True
+            if state.time_s - u.watchdog.since_s > window:
+                return True
+        return not flying and state.status is Status.RUNNING
+
     def _settled(self, state: DeploymentState) -> bool:
         """Every relay still flying is at its station, nearly still (the report measures it)."""
         tol = self.params.settle_tolerance_m
@@ -453,14 +488,17 @@ class MissionExecutor:
     def _targets(self, state: DeploymentState, commands: tuple[Command, ...]) -> list[Target]:
         lead = self.params.carrot_lead_s
         cfg = self.config
-        self._stations = stations(
-            cfg.base_m,
-            state.nodes_m,
-            state.node_owner,
-            comm_range_m=cfg.uav.comm_range,
-            agl_band_m=(cfg.uav.min_agl_m, cfg.uav.max_agl_m),
-            ground_m=cfg.terrain.height_at_point,
-        )
+        key = (len(state.nodes_m), state.node_owner)
+        if key != self._stations_key:  # the chain changed: work its stations out again
+            self._stations_key = key
+            self._stations = stations(
+                cfg.base_m,
+                state.nodes_m,
+                state.node_owner,
+                comm_range_m=cfg.uav.comm_range,
+                agl_band_m=(cfg.uav.min_agl_m, cfg.uav.max_agl_m),
+                ground_m=cfg.terrain.height_at_point,
+            )
         stale_after = 5 * self.params.control_period_s + 0.5
         now = self.clock.now()
         targets: list[Target] = []
@@ -483,9 +521,12 @@ class MissionExecutor:
         return targets
 
     async def _send(self, targets: list[Target]) -> None:
-        assert self.origin is not None
+        """Setpoints to the links, holds included: the executor's schedule is absolute
+        (``next_tick += period``), a link's re-send timer starts from its last send, so
+        under load only the executor keeps the 12.5 Hz."""
+        assert self.frame is not None
         by_sysid = {v.sysid: v for v in self.vehicles}
-        for sp in to_global(targets, self.origin):
+        for sp in to_global(targets, self.frame):
             v = by_sysid[sp.sysid]
             try:
                 await self._goto(v, sp)

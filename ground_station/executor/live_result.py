@@ -28,6 +28,7 @@ from planner.offline import SimulationResult
 
 FloatArray = npt.NDArray[np.float64]
 _AIRBORNE = (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)
+SEGMENT_BATCH = 600  # segments measured together (about 8 s of a 6-vehicle fleet)
 
 
 class LiveRecorder:
@@ -44,6 +45,7 @@ class LiveRecorder:
         self.events: list[Event] = []
         self.steps = 0
         self._last: dict[int, FloatArray] = {}
+        self._segments: list[tuple[int, FloatArray, FloatArray]] = []  # not measured yet
         self._was_flying: dict[int, bool] = {}
         self._next_sample_s = 0.0
 
@@ -80,22 +82,35 @@ class LiveRecorder:
             self.min_separation_m = min(self.min_separation_m, float(d.min()))
 
     def _clearance(self, positions_m: dict[int, FloatArray]) -> None:
-        ids = [i for i in positions_m if i in self._last]
-        if ids and len(self._walls):
-            starts = np.array([self._last[i][:2] for i in ids])
-            ends = np.array([positions_m[i][:2] for i in ids])
-            gaps = (segment_distances(starts, ends, self._centers) - self._walls).min(axis=1)
-            for uav_id, gap in zip(ids, gaps, strict=True):
-                if gap < self.clearance.get(uav_id, math.inf):
-                    self.clearance[uav_id] = float(gap)
+        if len(self._walls):
+            for i, p in positions_m.items():
+                last = self._last.get(i)
+                if last is not None:
+                    self._segments.append((i, last[:2], p[:2]))
+            if len(self._segments) >= SEGMENT_BATCH:
+                self._measure()
         for i, p in positions_m.items():
             self._last[i] = np.array(p, dtype=np.float64)
+
+    def _measure(self) -> None:
+        """The queued segments' smallest gaps to the obstacles' walls, in one numpy call."""
+        if not self._segments:
+            return
+        ids = [i for i, _, _ in self._segments]
+        starts = np.array([a for _, a, _ in self._segments])
+        ends = np.array([b for _, _, b in self._segments])
+        self._segments.clear()
+        gaps = (segment_distances(starts, ends, self._centers) - self._walls).min(axis=1)
+        for uav_id, gap in zip(ids, gaps.tolist(), strict=True):
+            if gap < self.clearance.get(uav_id, math.inf):
+                self.clearance[uav_id] = float(gap)
 
     def result(
         self, state: DeploymentState, actual_m: dict[int, FloatArray] | None = None
     ) -> SimulationResult:
         """The run as a SimulationResult; ``actual_m`` (uav id -> point) replaces the
         planned node of each UAV holding one."""
+        self._measure()
         final = state
         if actual_m:
             nodes = tuple(

@@ -28,8 +28,8 @@ import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.links import Telemetry
-from planner import GeoOrigin, geodetic_to_mission
 from planner.deployment_types import Observation
+from planner.geo import LocalFrame
 
 MODE_GRACE_S = 5.0  # a vehicle may be out of its setpoint mode this long (sim s)
 # Modes a failsafe picks to end a flight: a vehicle in one of them has left the mission.
@@ -91,7 +91,7 @@ def loss_reason(
 
 
 def observe(
-    vehicles: Sequence[FleetVehicle], origin: GeoOrigin, now_s: float, params: ObserveParams
+    vehicles: Sequence[FleetVehicle], frame: LocalFrame, now_s: float, params: ObserveParams
 ) -> tuple[list[Observation], list[Loss]]:
     """Observations of every vehicle (lost ones as unavailable), and the new losses."""
     observations: list[Observation] = []
@@ -112,13 +112,10 @@ def observe(
         if v.lost:
             zero = np.zeros(3)
             observations.append(Observation(v.uav_id, _last_position(v), zero, available=False))
-    if fixes:
-        lat = np.array([s.position.lat_deg for _, s in fixes if s.position is not None])
-        lon = np.array([s.position.lon_deg for _, s in fixes if s.position is not None])
-        alt = np.array([s.position.alt_amsl_m for _, s in fixes if s.position is not None])
-        x, y, z = geodetic_to_mission(lat, lon, alt, origin)
-        for i, (v, snap) in enumerate(fixes):
-            position = np.array([x[i], y[i], z[i]])
+    for v, snap in fixes:
+        pos = snap.position
+        if pos is not None:
+            position = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
             vn, ve, vd = snap.velocity_ned_mps or (0.0, 0.0, 0.0)
             velocity = np.array([ve, vn, -vd])
             v.extra["position_m"] = position

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planner import GeoOrigin, mission_to_geodetic
+from planner.geo import LocalFrame
 
 FloatArray = npt.NDArray[np.float64]
 CARROT_LEAD_S = 0.1  # about the age of a 10 Hz position fix plus half a control period
@@ -56,22 +56,20 @@ def carrot(position_m: FloatArray, velocity_mps: FloatArray, lead_s: float) -> T
     return Target(0, position_m + velocity_mps * lead_s, velocity_mps)
 
 
-def to_global(targets: Sequence[Target], origin: GeoOrigin) -> list[GlobalSetpoint]:
-    """Mission-frame targets -> global setpoints, converted in one vectorised call."""
-    if not targets:
-        return []
-    p = np.array([t.position_m for t in targets], dtype=np.float64)
-    if not np.all(np.isfinite(p)):
-        bad = next(t for t in targets if not np.all(np.isfinite(t.position_m)))
-        raise ValueError(f"setpoint of sysid {bad.sysid} is not finite: {bad.position_m}")
-    lat, lon, alt = mission_to_geodetic(p[:, 0], p[:, 1], p[:, 2], origin)
+def to_global(targets: Sequence[Target], frame: LocalFrame) -> list[GlobalSetpoint]:
+    """Mission-frame targets -> global setpoints (planner.geo's scalar frame: a few
+    microseconds a point, where the array path costs tens per call)."""
     out = []
-    for i, t in enumerate(targets):
+    for t in targets:
+        x, y, z = (float(c) for c in t.position_m)
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise ValueError(f"setpoint of sysid {t.sysid} is not finite: {t.position_m}")
+        lat, lon, alt = frame.to_geodetic(x, y, z)
         vel = None
         if t.velocity_mps is not None:
             ve, vn, vu = (float(c) for c in t.velocity_mps)
             vel = (vn, ve, -vu) if all(map(math.isfinite, (ve, vn, vu))) else None
-        out.append(GlobalSetpoint(t.sysid, float(lat[i]), float(lon[i]), float(alt[i]), vel))
+        out.append(GlobalSetpoint(t.sysid, lat, lon, alt, vel))
     return out
 
 

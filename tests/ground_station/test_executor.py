@@ -95,6 +95,7 @@ class FakeLink:
     intervals: dict[str, float] = field(default_factory=dict)
     last_hb_s: float = 0.0
     boot_ms: int = 0
+    resend_s: float = 0.1  # like the real links: the latest setpoint again after this
 
     def __post_init__(self) -> None:
         self.p = np.array(self.home_m, dtype=np.float64)
@@ -110,6 +111,8 @@ class FakeLink:
             if math.floor(now) != math.floor(now - dt):
                 self.last_hb_s = now
             self.boot_ms = round(now * 1000)
+            if self.sp is not None and self.setpoints and now - self.setpoints[-1] >= self.resend_s:
+                self.setpoints.append(now)
         if not self.armed:
             return
         if self.mode == self.control_mode and self.sp is not None:

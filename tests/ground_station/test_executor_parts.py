@@ -39,9 +39,11 @@ from ground_station.tlog import TlogWriter
 from planner import GeoOrigin, Mission, geodetic_to_mission, load_mission, mission_to_geodetic
 from planner.deployment import config_from_mission, initial_state
 from planner.deployment_types import Event, EventKind
+from planner.geo import LocalFrame
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 ORIGIN = GeoOrigin(36.4462, -84.4137, 12.5)
+FRAME = LocalFrame(ORIGIN)
 
 
 @pytest.fixture(scope="module")
@@ -80,7 +82,7 @@ def test_carrot_setpoints_are_amsl_with_ned_feed_forward(  # noqa: PLR0917 (hypo
     x: float, y: float, z: float, ve: float, vn: float, vu: float
 ) -> None:
     c = carrot(np.array([x, y, z]), np.array([ve, vn, vu]), 0.1)
-    sp = to_global([dataclasses.replace(c, sysid=7)], ORIGIN)[0]
+    sp = to_global([dataclasses.replace(c, sysid=7)], FRAME)[0]
     assert sp.sysid == 7
     assert sp.alt_amsl_m == pytest.approx(z + 0.1 * vu + ORIGIN.alt_m)
     assert sp.velocity_ned_mps == pytest.approx((vn, ve, -vu))
@@ -90,7 +92,7 @@ def test_carrot_setpoints_are_amsl_with_ned_feed_forward(  # noqa: PLR0917 (hypo
 
 
 def test_a_hold_target_has_no_feed_forward() -> None:
-    sp = to_global([Target(3, np.array([10.0, 20.0, 300.0]))], ORIGIN)[0]
+    sp = to_global([Target(3, np.array([10.0, 20.0, 300.0]))], FRAME)[0]
     assert sp.velocity_ned_mps is None
     lat, lon, alt = mission_to_geodetic(10.0, 20.0, 300.0, ORIGIN)
     assert (sp.lat_deg, sp.lon_deg, sp.alt_amsl_m) == pytest.approx(
@@ -100,7 +102,7 @@ def test_a_hold_target_has_no_feed_forward() -> None:
 
 def test_a_non_finite_target_is_refused_by_name() -> None:
     with pytest.raises(ValueError, match="sysid 4"):
-        to_global([Target(4, np.array([math.nan, 0.0, 0.0]))], ORIGIN)
+        to_global([Target(4, np.array([math.nan, 0.0, 0.0]))], FRAME)
 
 
 def test_stations_stay_inside_the_range_and_the_band() -> None:
@@ -171,7 +173,7 @@ def vehicle(**changes: object) -> tuple[FleetVehicle, _Snap]:
 
 def test_an_observation_is_the_telemetry_in_the_mission_frame() -> None:
     v, _ = vehicle()
-    obs, losses = observe([v], ORIGIN, 10.0, ObserveParams())
+    obs, losses = observe([v], FRAME, 10.0, ObserveParams())
     assert not losses
     assert obs[0].available
     assert obs[0].position_m == pytest.approx([0.0, 0.0, 500.0 - ORIGIN.alt_m], abs=1e-6)
@@ -189,36 +191,36 @@ def test_an_observation_is_the_telemetry_in_the_mission_frame() -> None:
 )
 def test_losses_say_why(changes: dict[str, object], reason: str) -> None:
     v, _ = vehicle(**changes)
-    obs, losses = observe([v], ORIGIN, 10.0, ObserveParams())
+    obs, losses = observe([v], FRAME, 10.0, ObserveParams())
     assert [loss.reason[: len(reason)] for loss in losses] == [reason]
     assert v.lost
     assert obs[0].available is False
     # once lost, always unavailable, and the loss is reported once
-    obs, losses = observe([v], ORIGIN, 11.0, ObserveParams())
+    obs, losses = observe([v], FRAME, 11.0, ObserveParams())
     assert not losses
     assert [o.available for o in obs] == [False]
 
 
 def test_a_silence_must_also_last_in_wall_time_at_a_high_speedup() -> None:
     v, _ = vehicle(heartbeat_age_s=6.0)  # 6 s of mission time = 60 ms at 100x
-    _, losses = observe([v], ORIGIN, 10.0, ObserveParams(speedup=100.0))
+    _, losses = observe([v], FRAME, 10.0, ObserveParams(speedup=100.0))
     assert not losses
     v, _ = vehicle(heartbeat_age_s=26.0)  # 0.26 s of wall time
-    _, losses = observe([v], ORIGIN, 10.0, ObserveParams(speedup=100.0))
+    _, losses = observe([v], FRAME, 10.0, ObserveParams(speedup=100.0))
     assert len(losses) == 1
 
 
 def test_a_hold_mode_is_a_slip_until_the_grace_runs_out() -> None:
     v, link = vehicle(mode="AUTO.LOITER")
     params = ObserveParams(mode_grace_s=5.0)
-    _, losses = observe([v], ORIGIN, 10.0, params)
+    _, losses = observe([v], FRAME, 10.0, params)
     assert not losses
     assert v.extra["slipped"]
     link.snap = dataclasses.replace(link.snap, time_boot_ms=4000)
-    _, losses = observe([v], ORIGIN, 14.0, params)
+    _, losses = observe([v], FRAME, 14.0, params)
     assert not losses
     link.snap = dataclasses.replace(link.snap, time_boot_ms=6000)
-    _, losses = observe([v], ORIGIN, 15.5, params)
+    _, losses = observe([v], FRAME, 15.5, params)
     assert [loss.reason for loss in losses] == [
         "left OFFBOARD for AUTO.LOITER and did not come back"
     ]
@@ -226,8 +228,8 @@ def test_a_hold_mode_is_a_slip_until_the_grace_runs_out() -> None:
 
 def test_a_position_that_stops_changing_is_a_loss() -> None:
     v, _ = vehicle()
-    observe([v], ORIGIN, 10.0, ObserveParams())
-    _, losses = observe([v], ORIGIN, 16.0, ObserveParams())  # same time_boot_ms for 6 s
+    observe([v], FRAME, 10.0, ObserveParams())
+    _, losses = observe([v], FRAME, 16.0, ObserveParams())  # same time_boot_ms for 6 s
     assert [loss.reason[:11] for loss in losses] == ["no position"]
 
 
