@@ -474,7 +474,9 @@ class MissionExecutor:
         """Every relay still flying is at its station, nearly still (the report measures it)."""
         tol = self.params.settle_tolerance_m
         for owner in state.node_owner:
-            v = self._by_uav.get(owner) if owner is not None else None
+            if owner is None:
+                continue
+            v = self._by_uav.get(owner)
             if v is None or v.lost:
                 continue
             here, station = v.extra.get("position_m"), self._stations.get(owner)

@@ -36,6 +36,7 @@ _NOTABLE = frozenset(
         "aborted",
         "fleet_rtl",
         "mission_start",
+        "takeoff",
         "mission_end",
         "mission_failed",
         "command_failed",
@@ -52,7 +53,8 @@ class Progress:
         self._next_wall = 0.0
 
     def on_event(self, payload: dict[str, Any]) -> None:
-        if self.tty or payload.get("kind") not in _NOTABLE:
+        # on a terminal, events show until the redrawn block takes over (take-off, climb)
+        if payload.get("kind") not in _NOTABLE or (self.tty and self._lines):
             return
         self.out.write(_event_line(payload) + "\n")
         self.out.flush()
@@ -100,12 +102,12 @@ def render(name: str, view: StepView) -> list[str]:
         snap = v.latest() if v is not None else None
         vel = snap.velocity_ned_mps if snap is not None else None
         speed = math.hypot(vel[0], vel[1]) if vel else 0.0
-        node = f"node {u.chain_index}" if u.phase.value == "occupied" else ""
-        sysid = f"sysid {v.sysid:3d}" if v is not None else "sysid   ?"
+        at = f"node {u.chain_index}" if u.phase.value == "occupied" else ""
+        who = f"sysid {v.sysid:3d}" if v is not None else "sysid   ?"
         mode = snap.mode if snap is not None else ""
         lost = f"  LOST: {v.lost_reason}" if v is not None and v.lost else ""
         rows.append(
-            f"  UAV {u.uav_id:2d}  {sysid}  {u.phase.value:<10} {node:<8} "
+            f"  UAV {u.uav_id:2d}  {who}  {u.phase.value:<10} {at:<8} "
             f"({p[0]:.0f}, {p[1]:.0f}, {p[2]:.0f})  {speed:5.1f} m/s  {mode}{lost}"
         )
     return rows
