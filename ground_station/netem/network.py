@@ -80,7 +80,8 @@ class Counters:
 
 @dataclass(slots=True)
 class _Node:
-    position_m: FloatArray | None = None
+    position_m: FloatArray | None = None  # mission frame, as of the last conversion
+    fix: tuple[float, float, float] | None = None  # lat, lon, alt AMSL not converted yet
     heard_s: float = -math.inf  # simulated time of the last position
     sysid: int | None = None
     counters: dict[Direction, Counters] = field(
@@ -130,9 +131,11 @@ class Network:
         self.stale_after_s = stale_after_s
         self.refresh_s = refresh_s
         self.nodes = [_Node() for _ in range(count)]
-        self._dirty = True
+        self._dirty = True  # positions moved since the graph was computed
+        self._recount = True  # a vehicle outside the graph reported a position
+        self._expiry_s = math.inf  # before then, no member of the graph can go stale
         self._computed_s = -math.inf
-        self._routes: dict[int, Route] = {}
+        self._routes: dict[int, tuple[Route, FloatArray]] = {}  # with its hops' losses
         self._why: dict[int, Outcome] = {}
         self._topology: Topology | None = None
         self._members: list[int] = []  # vehicle index (0-based) of graph node 1, 2, ...
@@ -153,33 +156,55 @@ class Network:
                 continue
             if self.origin is None:
                 continue
-            x, y, z = geodetic_to_mission(fix.lat_deg, fix.lon_deg, fix.alt_amsl_m, self.origin)
-            node.position_m = np.array([float(x), float(y), float(z)])
-            node.heard_s = now_s
-            self._dirty = True
+            # converted when the graph needs it: most reports are superseded before that
+            node.fix = (fix.lat_deg, fix.lon_deg, fix.alt_amsl_m)
+            self._heard(k - 1, node, now_s)
 
     def place(self, k: int, position_m: npt.ArrayLike, now_s: float) -> None:
         """Put vehicle ``k`` at ``position_m`` (mission frame), as a position report would."""
         node = self.nodes[k - 1]
         node.position_m = np.asarray(position_m, dtype=np.float64).reshape(3).copy()
+        node.fix = None
+        self._heard(k - 1, node, now_s)
+
+    def _heard(self, index: int, node: _Node, now_s: float) -> None:
         node.heard_s = now_s
         self._dirty = True
+        if index not in self._members:
+            self._recount = True
 
     def _fresh(self, node: _Node, now_s: float) -> bool:
-        return node.position_m is not None and now_s - node.heard_s <= self.stale_after_s
+        placed = node.position_m is not None or node.fix is not None
+        return placed and now_s - node.heard_s <= self.stale_after_s
+
+    def _position(self, node: _Node) -> FloatArray | None:
+        if node.fix is not None and self.origin is not None:
+            x, y, z = geodetic_to_mission(*node.fix, self.origin)
+            node.position_m = np.array([float(x), float(y), float(z)])
+            node.fix = None
+        return node.position_m
 
     def _refresh(self, now_s: float) -> None:
-        members = [i for i, n in enumerate(self.nodes) if self._fresh(n, now_s)]
+        members = self._members
+        if self._recount or now_s > self._expiry_s:
+            members = [i for i, n in enumerate(self.nodes) if self._fresh(n, now_s)]
+            self._recount = False
+            heard = [self.nodes[i].heard_s for i in members]
+            self._expiry_s = min(heard) + self.stale_after_s if heard else math.inf
         if members == self._members and not (
             self._dirty and now_s - self._computed_s >= self.refresh_s
         ):
             return
-        positions = [self.base_m, *(self.nodes[i].position_m for i in members)]
+        positions = [self.base_m, *(self._position(self.nodes[i]) for i in members)]
         top = topology(self.model, np.array(positions))
         routes = top.routes()
         why = top.unreachable()
         self._topology, self._members = top, members
-        self._routes = {members[g - 1]: r for g, r in routes.items() if g > 0}
+        self._routes = {}
+        for g, r in routes.items():
+            if g > 0:
+                path = np.asarray(r.path)
+                self._routes[members[g - 1]] = (r, 1.0 - top.quality[path[:-1], path[1:]])
         self._why = {
             members[g - 1]: (
                 Outcome.LINE_OF_SIGHT if reason is Unreachable.LINE_OF_SIGHT else Outcome.RANGE
@@ -195,13 +220,13 @@ class Network:
         index = k - 1
         node = self.nodes[index]
         self._refresh(now_s)
-        route = self._routes.get(index)
-        if route is None:
+        known = self._routes.get(index)
+        if known is None:
             verdict = Verdict(self._reason(index, now_s))
-        elif delivered(self.rng, self._hop_losses(route)):
-            verdict = Verdict(Outcome.DELIVERED, route.latency_s, route.hops)
+        elif delivered(self.rng, known[1]):
+            verdict = Verdict(Outcome.DELIVERED, known[0].latency_s, known[0].hops)
         else:
-            verdict = Verdict(Outcome.LOSS, 0.0, route.hops)
+            verdict = Verdict(Outcome.LOSS, 0.0, known[0].hops)
         node.counters[direction].add(verdict.outcome, size)
         return verdict
 
@@ -210,13 +235,6 @@ class Network:
         if not self._fresh(self.nodes[index], now_s):
             return Outcome.NO_POSITION
         return self._why.get(index, Outcome.NO_POSITION)
-
-    def _hop_losses(self, route: Route) -> FloatArray:
-        top = self._topology
-        assert top is not None
-        path = np.asarray(route.path)
-        losses: FloatArray = 1.0 - top.quality[path[:-1], path[1:]]
-        return losses
 
     # --- reporting -----------------------------------------------------------------------
     def node_id(self, index: int) -> str:
@@ -236,12 +254,13 @@ class Network:
         vehicles = []
         totals = {d: Counters() for d in Direction}
         for i, node in enumerate(self.nodes):
-            route = self._routes.get(i)
+            known = self._routes.get(i)
+            route = None if known is None else known[0]
             for d in Direction:
                 for outcome, n in node.counters[d].packets.items():
                     totals[d].packets[outcome] += n
                 totals[d].bytes_delivered += node.counters[d].bytes_delivered
-            p = node.position_m
+            p = self._position(node)
             vehicles.append(
                 {
                     "port": i + 1,
