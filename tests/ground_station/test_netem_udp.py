@@ -4,8 +4,8 @@ station played with plain sockets and pymavlink bytes.
 The world: flat ground at 100 m (a GeoTIFF written here, pixel frame with a geodetic
 origin); the fleet's homes are 250 m apart, vehicle 1 at 240 m from the emulator's base
 station, vehicle 2 another 250 m on. With R_C = 245 m vehicle 2 is out of range of every
-relay; with R_C = 260 m it is reached in two hops through vehicle 1, until vehicle 1's
-radio goes silent.
+relay; with R_C = 260 m (and 40 ms of latency a hop) it is reached in two hops through
+vehicle 1, until vehicle 1's radio goes silent.
 """
 
 from __future__ import annotations
@@ -55,6 +55,8 @@ position = [1500.0, 1000.0, 50.0]
 [uav]
 count = 2
 comm_range = {rc}
+[radio]
+hop_latency_ms = {latency}
 """
 
 
@@ -85,10 +87,11 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> Path:
                        count=1, dtype="float32", transform=grid) as dem:  # fmt: skip
         dem.write(heights, 1)
     # the fleet's homes are centred on its base: (875, 875) and (1125, 875)
-    fleet = MISSION.format(name="fleet", origin=ORIGIN, bx=1000.0, by=1000.0, rc=300.0)
+    fleet = MISSION.format(name="fleet", origin=ORIGIN, bx=1000.0, by=1000.0, rc=300.0, latency=0)
     (folder / "fleet.toml").write_text(fleet)
-    for rc in (245.0, 260.0):
-        text = MISSION.format(name=f"rc{rc:g}", origin=ORIGIN, bx=635.0, by=875.0, rc=rc)
+    for rc, latency in ((245.0, 0.0), (260.0, 40.0)):  # 260: delayed sends (10 ms wall a hop)
+        text = MISSION.format(name=f"rc{rc:g}", origin=ORIGIN, bx=635.0, by=875.0, rc=rc,
+                              latency=latency)  # fmt: skip
         (folder / f"emu_{rc:g}.toml").write_text(text)
     return folder
 
@@ -344,6 +347,7 @@ async def _two_hops(
         await until(lambda: v(2)["up"]["delivered"] >= 20, "vehicle 2 through vehicle 1")
         assert v(2)["route"] == ["base", "uav1", "uav2"]
         assert v(2)["hops"] == 2
+        assert v(2)["latency_s"] == pytest.approx(0.080)  # simulated: 20 ms on the wall
         assert v(1)["hops"] == 1
         assert any(m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == 2
                    for m in gcs.messages(2))  # fmt: skip
