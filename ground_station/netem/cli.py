@@ -1,6 +1,6 @@
 """``python -m ground_station.netem MISSION``: the multihop radio between ground station and fleet.
 
-    python -m ground_station.netem MISSION --count N
+    python -m ground_station.netem MISSION [--count N]
         [--vehicles udpin://127.0.0.1:14540] [--gcs udpout://127.0.0.1:14640]
         [--speedup S] [--seed N] [--origin LAT,LON[,ALT]] [--stale-after S]
         [--stats FILE] [--stats-interval S] [--control-port P] [--duration S]
@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
                 "from UAV k only while a route reaches k from the base station.")  # fmt: skip
     p.add_argument("mission", type=Path, help="mission file: base station, terrain, [radio]")
     p.add_argument("--count", type=_number("count", low=1, high=250, integer=True),
-                   required=True, help="vehicles, one port pair each")  # fmt: skip
+                   help="vehicles, a port pair each (default: uav.count)")  # fmt: skip
     p.add_argument("--vehicles", type=_endpoint, default=parse_endpoint("udpin://127.0.0.1:14540"),
                    metavar="URL", help="vehicle side, port of vehicle 1 (default "
                    "udpin://127.0.0.1:14540: vehicle k sends to 14540+k-1; udpout:// if the "
@@ -193,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             config = NetemConfig(
                 mission=mission,
-                count=args.count,
+                count=mission.uav.count if args.count is None else args.count,
                 vehicles=args.vehicles,
                 gcs=args.gcs,
                 speedup=args.speedup,
