@@ -443,7 +443,6 @@ class MissionExecutor:
         limit = self.mission.simulation.max_time
         if t > limit:
             reason = f"mission time ran out ({limit:g} s, simulation.max_time)"
-            run.recorder.events.append(Event.make(t, EventKind.MISSION_FAILED, None, reason=reason))
             self._emit("mission_failed", reason=reason)
             return await self._finish(run, "failed", reason, 1)
         return None
@@ -572,16 +571,29 @@ class MissionExecutor:
             elif cmd in (Control.RTL, Control.INTERRUPT):
                 why = "rtl command" if cmd is Control.RTL else "interrupted (SIGINT)"
                 self._emit("fleet_rtl", reason=why)
-                result = self._result(run)
-                await self._rtl_all(self._flying(), wait_landed=cmd is Control.INTERRUPT)
                 status = "rtl" if cmd is Control.RTL else "interrupted"
-                return Outcome(status, f"{why}: the fleet returned to launch", 1, result)
+                reason = f"{why}: the fleet returned to launch"
+                landed = cmd is Control.INTERRUPT
+                return await self._finish(run, status, reason, 1, wait_landed=landed)
         return None
 
     # --- the end --------------------------------------------------------------------------------
     async def _finish(
-        self, run: _Run, status: str, reason: str, code: int, *, hold: bool = False
+        self,
+        run: _Run,
+        status: str,
+        reason: str,
+        code: int,
+        *,
+        hold: bool = False,
+        wait_landed: bool = False,
     ) -> Outcome:
+        """The result, then the fleet: a complete chain keeps station (spares go home),
+        ``hold`` keeps everyone where they are, anything else sends everyone home."""
+        if status != "complete" and run.state.status is not Status.FAILED:
+            # an end the planner did not decide: recorded like its own, for report.json
+            event = Event.make(self.mission_time(), EventKind.MISSION_FAILED, None, reason=reason)
+            run.recorder.events.append(event)
         result = self._result(run)
         self._emit("mission_end", status=status, reason=reason, exit_code=code)
         flying = self._flying()
@@ -591,7 +603,7 @@ class MissionExecutor:
             home = [v for v in flying if v not in keep]
             await asyncio.gather(self._hold_all(keep), self._rtl_all(home, wait_landed=False))
         else:
-            await self._rtl_all(flying, wait_landed=False)
+            await self._rtl_all(flying, wait_landed=wait_landed)
         return Outcome(status, reason, code, result)
 
     def _result(self, run: _Run) -> SimulationResult:
