@@ -98,6 +98,9 @@ class Autopilot(Guidance):
         self.collisions = 0
         self.now_s = 0.0
         self.gust = (0.0, 0.0)  # gust sample for the next step (east, north m/s), caller-drawn
+        self.last_demand = IDLE
+        if self.home is not None:
+            self.events.append(("home", 0))  # home set at GPS lock: announced at once
         Guidance.__init__(self)
 
     # -- inbound intents ---------------------------------------------------------------
@@ -264,6 +267,7 @@ class Autopilot(Guidance):
             self.check_failsafes(now_s)
         st = self.state
         demand = self.demand(now_s) if self.armed else IDLE
+        self.last_demand = demand  # what NAV_CONTROLLER_OUTPUT reports
         ground_m = self.ground.height_m(st.x_m, st.y_m)
         gust_e, gust_n = self.gust
         new = step(st, demand, dt_s, self.dyn, ground_m, gust_e_mps=gust_e, gust_n_mps=gust_n)

@@ -132,7 +132,9 @@ def build_world(cfg: FleetConfig) -> World:
                  mission.uav.size, mission.name)  # fmt: skip
 
 
-def make_vehicle(cfg: FleetConfig, world: World, sysid: int) -> tuple[Autopilot, MavlinkFace]:
+def make_vehicle(
+    cfg: FleetConfig, world: World, sysid: int, *, boot_unix_s: float | None = None
+) -> tuple[Autopilot, MavlinkFace]:
     x, y = world.homes_xy[sysid - 1]
     dyn = DynamicsParams(wind_e_mps=cfg.wind_en_mps[0], wind_n_mps=cfg.wind_en_mps[1])
     ap = Autopilot(
@@ -147,6 +149,10 @@ def make_vehicle(cfg: FleetConfig, world: World, sysid: int) -> tuple[Autopilot,
         collisions_fatal=cfg.collisions_fatal,
     )
     face = MavlinkFace(
-        ap, speedup=cfg.speedup, stream_cap_hz=cfg.stream_cap_hz, rates_hz=cfg.rates_hz
+        ap,
+        speedup=cfg.speedup,
+        stream_cap_hz=cfg.stream_cap_hz,
+        rates_hz=cfg.rates_hz,
+        boot_unix_s=boot_unix_s,
     )
     return ap, face

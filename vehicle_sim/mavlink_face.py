@@ -32,6 +32,7 @@ from vehicle_sim.intents import (
 from vehicle_sim.missions import MissionProtocol, item_from_float
 from vehicle_sim.params import ParamType, decode_value, encode_value
 from vehicle_sim.setpoints import position_target_echo, setpoint_from_global, setpoint_from_local
+from vehicle_sim.streams import STREAM_NAMES, STREAMS, data_stream_ids, streams_for
 from vehicle_sim.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
@@ -49,7 +50,7 @@ INBOUND = [
     "SET_POSITION_TARGET_GLOBAL_INT", "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET",
     "REQUEST_DATA_STREAM", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
     "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
-    "MISSION_SET_CURRENT", "FILE_TRANSFER_PROTOCOL", "TIMESYNC",
+    "MISSION_SET_CURRENT", "FILE_TRANSFER_PROTOCOL", "TIMESYNC", "AUTOPILOT_VERSION_REQUEST",
 ]  # fmt: skip
 _DECODER = Decoder(
     INBOUND,
@@ -62,34 +63,9 @@ _DECODER = Decoder(
 )  # fmt: skip
 # Accepted and deliberately not acted on: other systems' telemetry and acks, RC input
 # (the simulated vehicles have no RC), time and ping traffic.
+__all__ = ["STREAMS", "STREAM_NAMES", "FaceStats", "MavlinkFace"]
 IGNORED_IDS = frozenset({0x4, 0x2, 22, 33, 24, 30, 1, 47, 65, 69, 70, 77, 111, 253, 148, 245})
 
-# message id -> (Telemetry method name, default rate Hz in simulated time)
-STREAMS: dict[int, tuple[str, float]] = {
-    1: ("sys_status", 2.0),
-    24: ("gps_raw_int", 2.0),
-    33: ("global_position_int", 10.0),
-    32: ("local_position_ned", 10.0),
-    30: ("attitude", 10.0),
-    74: ("vfr_hud", 4.0),
-    245: ("extended_sys_state", 2.0),
-    147: ("battery_status", 1.0),
-    242: ("home_position", 0.5),
-    42: ("mission_current", 1.0),
-    85: ("position_target_local_ned", 4.0),
-    87: ("position_target_global_int", 4.0),
-}
-STREAM_NAMES = {
-    "SYS_STATUS": 1, "GPS_RAW_INT": 24, "GLOBAL_POSITION_INT": 33, "LOCAL_POSITION_NED": 32,
-    "ATTITUDE": 30, "VFR_HUD": 74, "EXTENDED_SYS_STATE": 245, "BATTERY_STATUS": 147,
-    "HOME_POSITION": 242, "MISSION_CURRENT": 42, "POSITION_TARGET_LOCAL_NED": 85,
-    "POSITION_TARGET_GLOBAL_INT": 87,
-}  # fmt: skip
-# REQUEST_DATA_STREAM ids -> messages, as ArduPilot groups them (SRx_ parameters)
-DATA_STREAMS = {
-    1: (), 2: (1, 24, 42, 87), 3: (), 4: (), 6: (33, 32), 10: (30,), 11: (74,),
-    12: (147, 245),
-}  # fmt: skip
 # MAV_PROTOCOL_CAPABILITY: MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT,
 # SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, FLIGHT_TERMINATION, MAVLINK2, MISSION_RALLY
 _CAPABILITIES = 1 | 2 | 4 | 8 | 128 | 256 | 2048 | 8192 | 32768
@@ -117,14 +93,18 @@ class MavlinkFace:
         speedup: float = 1.0,
         stream_cap_hz: float = 0.0,
         rates_hz: dict[int, float] | None = None,
+        boot_unix_s: float | None = None,
     ) -> None:
         self.ap = ap
         self.enc = Encoder(ap.sysid, 1)
-        self.tel = Telemetry(ap, self.enc)
+        self.tel = Telemetry(ap, self.enc, boot_unix_s=boot_unix_s)
         self.stats = FaceStats()
         self.min_interval_s = speedup / stream_cap_hz if stream_cap_hz > 0 else 0.0
-        self.defaults = {mid: rate for mid, (_, rate) in STREAMS.items()}
-        self.defaults.update(rates_hz or {})
+        self.streams = streams_for(ap.flavour)
+        self.defaults = {mid: rate for mid, (_, rate) in self.streams.items()}
+        self.defaults.update(
+            (mid, hz) for mid, hz in (rates_hz or {}).items() if mid in self.streams
+        )
         self.interval_s: dict[int, float] = {}
         self.next_due_s: dict[int, float] = {}
         for mid, rate in self.defaults.items():
@@ -132,7 +112,7 @@ class MavlinkFace:
         self._builders: dict[int, Callable[[float], bytes | None]] = {
             mid: getattr(self, name) if name.startswith("position_target") else getattr(
                 self.tel, name)
-            for mid, (name, _) in STREAMS.items()
+            for mid, (name, _) in self.streams.items()
         }  # fmt: skip
         self._next_heartbeat_s = 0.0
         self._next_any_s = 0.0
@@ -160,6 +140,8 @@ class MavlinkFace:
             45: self._mission_clear, 41: self._mission_set_current, 110: self._ftp,
             111: self._timesync,
         }  # fmt: skip
+        if not fl.is_px4:  # ArduPilot still answers the deprecated request Mission Planner sends
+            self._handlers[183] = self._autopilot_version_request
 
     # -- streams ------------------------------------------------------------------------
 
@@ -213,10 +195,10 @@ class MavlinkFace:
                 self.missions.reached(value)
             elif kind == "mission_current":
                 out.append(self.tel.mission_current(now_s))
-            elif kind == "home":
-                frame = self.tel.home_position(now_s)
-                if frame is not None:
-                    out.append(frame)
+            elif kind == "home":  # home set: HOME_POSITION and the EKF origin, as ArduPilot
+                for frame in (self.tel.home_position(now_s), self.tel.gps_global_origin(now_s)):
+                    if frame is not None:
+                        out.append(frame)
         self.ap.events.clear()
 
     def position_target_local_ned(self, now_s: float) -> bytes | None:
@@ -313,7 +295,7 @@ class MavlinkFace:
         if math.isnan(cmd.p1) or math.isnan(cmd.p2):
             return DENIED
         mid = int(cmd.p1)
-        if mid not in STREAMS:
+        if mid not in self.streams:
             return DENIED if mid != 0 else ACCEPTED  # HEARTBEAT keeps its 1 Hz
         if cmd.p2 == -1:
             self._set_rate(mid, 0.0, now_s)
@@ -334,6 +316,12 @@ class MavlinkFace:
             return ACCEPTED
         if mid == 0:
             extra.append(self.tel.heartbeat(now_s))
+            return ACCEPTED
+        if mid == 49:  # GPS_GLOBAL_ORIGIN: on request, not streamed
+            origin = self.tel.gps_global_origin(now_s)
+            if origin is None:
+                return FAILED
+            extra.append(origin)
             return ACCEPTED
         builder = self._builders.get(mid)
         if builder is None:
@@ -380,7 +368,9 @@ class MavlinkFace:
         return self.enc.frame(PARAM_VALUE, raw + tail)
 
     def _param_list(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
-        return [self._param_value(i) for i in range(len(self.ap.params))]
+        # ArduPilot answers a parameter download with its banner first (send_banner)
+        banner = [] if self.ap.px4 else [self.tel.statustext(6, t) for t in self.tel.banner()]
+        return banner + [self._param_value(i) for i in range(len(self.ap.params))]
 
     def _param_read(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         params = self.ap.params
@@ -409,11 +399,7 @@ class MavlinkFace:
         return [self._param_value(index)]
 
     def _data_stream(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
-        ids = (
-            tuple(mid for group in DATA_STREAMS.values() for mid in group)
-            if msg.req_stream_id == 0
-            else DATA_STREAMS.get(msg.req_stream_id, ())
-        )
+        ids = data_stream_ids(msg.req_stream_id, self.streams)
         rate = float(msg.req_message_rate) if msg.start_stop else 0.0
         for mid in ids:
             self._set_rate(mid, rate, now_s)
@@ -478,6 +464,11 @@ class MavlinkFace:
         header = _FTP_HEADER.pack((seq + 1) & 0xFFFF, session, reply_op, size, opcode, 0, 0,
                                   offset)  # fmt: skip
         return [self.enc.pack(FTP, 0, frame.sysid, frame.compid, header + data)]
+
+    def _autopilot_version_request(
+        self, frame: Frame, msg, now_s: float, wall_s: float
+    ) -> list[bytes]:
+        return [self.tel.autopilot_version(now_s, self.capabilities)]
 
     def _timesync(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         if msg.tc1 != 0:

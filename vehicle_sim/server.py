@@ -109,8 +109,9 @@ class Fleet:
         self.cfg = cfg
         self.world = world or build_world(cfg)
         self.handles: dict[int, VehicleHandle] = {}
+        boot_unix_s = time.time()  # SYSTEM_TIME's clock: UNIX time at simulated 0
         for sysid in range(1, cfg.count + 1):
-            ap, face = make_vehicle(cfg, self.world, sysid)
+            ap, face = make_vehicle(cfg, self.world, sysid, boot_unix_s=boot_unix_s)
             self.handles[sysid] = VehicleHandle(ap, face)
         self.links: list[VehicleLink] = []
         self.t0_wall = time.monotonic()

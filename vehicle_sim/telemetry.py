@@ -33,6 +33,10 @@ POSITION_TARGET_LOCAL_NED = message_def("POSITION_TARGET_LOCAL_NED")
 POSITION_TARGET_GLOBAL_INT = message_def("POSITION_TARGET_GLOBAL_INT")
 STATUSTEXT = message_def("STATUSTEXT")
 AUTOPILOT_VERSION = message_def("AUTOPILOT_VERSION")
+SYSTEM_TIME = message_def("SYSTEM_TIME")
+EKF_STATUS_REPORT = message_def("EKF_STATUS_REPORT")
+NAV_CONTROLLER_OUTPUT = message_def("NAV_CONTROLLER_OUTPUT")
+GPS_GLOBAL_ORIGIN = message_def("GPS_GLOBAL_ORIGIN")
 
 MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY = 3, 4, 5, 6
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
@@ -46,16 +50,21 @@ _SENSORS = 0x1 | 0x2 | 0x4 | 0x8 | _GPS | 0x400 | 0x800 | 0x1000 | 0x2000 | 0x40
 _SENSORS |= 0x200000 | _BATTERY | _PREARM
 _FENCE = 0x100000
 _UINT16_MAX = 0xFFFF
+# EKF_STATUS_REPORT flags: attitude, velocity horiz/vert, position horiz rel/abs, vert
+# abs/agl, predicted horiz rel/abs (0x37f, as a real ArduCopter with a 3D fix sends);
+# without GPS: attitude, vertical velocity and position, constant-position mode (0xe5)
+_EKF_GOOD, _EKF_NO_GPS = 0x37F, 0xE5
 
 
 class Telemetry:
     """Builds each streamed message for one vehicle, caching the per-state geodesy."""
 
-    __slots__ = ("_geo", "_geo_state", "ap", "enc")
+    __slots__ = ("_geo", "_geo_state", "ap", "boot_unix_s", "enc")
 
-    def __init__(self, ap: Autopilot, enc: Encoder) -> None:
+    def __init__(self, ap: Autopilot, enc: Encoder, *, boot_unix_s: float | None = None) -> None:
         self.ap = ap
         self.enc = enc
+        self.boot_unix_s = boot_unix_s  # UNIX time at simulated time 0 (SYSTEM_TIME), if known
         self._geo_state: object = None
         self._geo = (0.0, 0.0, 0.0)
 
@@ -70,10 +79,17 @@ class Telemetry:
         ap = self.ap
         if ap.state.crashed:
             status = MAV_STATE_EMERGENCY
-        elif ap.fs_memory.active - {"battery_low"}:
-            status = MAV_STATE_CRITICAL
+        elif ap.px4:
+            # PX4: critical on a failsafe (a low-battery warning is not one), active armed
+            if ap.fs_memory.active - {"battery_low"}:
+                status = MAV_STATE_CRITICAL
+            else:
+                status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
+        elif ap.fs_memory.active:
+            status = MAV_STATE_CRITICAL  # ArduCopter: any failsafe, the battery's included
         else:
-            status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
+            # ArduCopter: standby while landed (armed or not), active in the air
+            status = MAV_STATE_STANDBY if ap.state.on_ground else MAV_STATE_ACTIVE
         fl = ap.flavour
         return self.enc.pack(
             HEARTBEAT, fl.custom_mode(ap.mode), 2, fl.autopilot, fl.base_mode(ap.mode, ap.armed),
@@ -222,6 +238,52 @@ class Telemetry:
             state = 2
         seq = min(ap.mission_seq, max(total - 1, 0))
         return self.enc.pack(MISSION_CURRENT, seq, total, state, int(ap.mode is Mode.MISSION))
+
+    def system_time(self, now_s: float) -> bytes:
+        # UNIX time comes from GPS: 0 until there is a fix, as ArduPilot and PX4 send
+        known = self.boot_unix_s is not None and self.ap.gps_ok
+        unix_us = round((self.boot_unix_s + now_s) * 1e6) if known else 0  # type: ignore[operator]
+        return self.enc.pack(SYSTEM_TIME, unix_us, round(now_s * 1000) & 0xFFFFFFFF)
+
+    def ekf_status_report(self, now_s: float) -> bytes:
+        flags = _EKF_GOOD if self.ap.gps_ok else _EKF_NO_GPS
+        return self.enc.pack(EKF_STATUS_REPORT, 0.04, 0.02, 0.03, 0.08, 0.01, flags, 0.0)
+
+    def nav_controller_output(self, now_s: float) -> bytes:
+        """ArduCopter's navigation state: attitude target, bearing and distance to the
+        position target of the step just flown (none: 0 m, bearing of the heading)."""
+        ap = self.ap
+        st = ap.state
+        d = ap.last_demand
+        roll, pitch = attitude_rad(st, ap.dyn)
+        heading = math.degrees(st.yaw_rad if math.isnan(d.yaw_rad) else d.yaw_rad)
+        dist_m, bearing, alt_err = 0.0, heading, 0.0
+        if not (math.isnan(d.x_m) or math.isnan(d.y_m)):
+            dx, dy = d.x_m - st.x_m, d.y_m - st.y_m
+            dist_m = math.hypot(dx, dy)
+            bearing = math.degrees(math.atan2(dx, dy)) if dist_m > 0.05 else heading
+        if not math.isnan(d.z_m):
+            alt_err = d.z_m - st.z_m
+        return self.enc.pack(
+            NAV_CONTROLLER_OUTPUT, math.degrees(roll), math.degrees(pitch), alt_err, 0.0, 0.0,
+            _i16(((heading + 180) % 360) - 180), _i16(((bearing + 180) % 360) - 180),
+            min(round(dist_m), _UINT16_MAX),
+        )  # fmt: skip
+
+    def gps_global_origin(self, now_s: float) -> bytes | None:
+        """Where the EKF's local frame starts (LOCAL_POSITION_NED's origin); None without GPS."""
+        ap = self.ap
+        if not ap.gps_ok:
+            return None
+        lat, lon, alt = ap.frame.to_geodetic(*ap.origin)
+        return self.enc.pack(GPS_GLOBAL_ORIGIN, round(lat * 1e7), round(lon * 1e7),
+                             round(alt * 1000), round(now_s * 1e6))  # fmt: skip
+
+    def banner(self) -> list[str]:
+        """ArduCopter's version banner (sent at boot and before a parameter download)."""
+        sw = self.ap.flavour.flight_sw_version
+        version = f"{sw >> 24}.{(sw >> 16) & 0xFF}.{(sw >> 8) & 0xFF}"
+        return [f"ArduCopter V{version} (5eed{self.ap.sysid:04x})", "Frame: QUAD/X"]
 
     def statustext(self, severity: int, text: str) -> bytes:
         raw = text.encode("ascii", errors="replace")[:50]
