@@ -180,9 +180,31 @@ def restamp(packet: bytes, seq: int) -> bytes:
         return packet
     body = bytearray(packet[:end])
     body[seq_at] = seq & 0xFF
-    crc = mavlink.x25crc(bytes(body[1:]))
-    crc.accumulate(bytes([cls.crc_extra]))
-    return bytes(body) + struct.pack("<H", crc.crc)
+    return bytes(body) + struct.pack("<H", x25_crc(memoryview(body)[1:], cls.crc_extra))
+
+
+def _x25_table() -> tuple[int, ...]:
+    table = []
+    for byte in range(256):
+        crc, tmp = 0, byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x8408 if (crc ^ tmp) & 1 else crc >> 1
+            tmp >>= 1
+        table.append(crc)
+    return tuple(table)
+
+
+_X25 = _x25_table()
+
+
+def x25_crc(data: bytes | bytearray | memoryview, crc_extra: int) -> int:
+    """MAVLink's checksum (CRC-16/MCRF4XX) of ``data`` then ``crc_extra``, table-driven
+    (pymavlink's ``x25crc`` works bit by bit: too slow for every packet of a stream)."""
+    table = _X25
+    crc = 0xFFFF
+    for b in data:
+        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
+    return (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
 
 
 @dataclass(frozen=True, slots=True)

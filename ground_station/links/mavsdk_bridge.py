@@ -30,12 +30,31 @@ from mavsdk.component_type import ComponentType  # type: ignore[import-untyped]
 from mavsdk.logging import LogLevel, log_subscribe  # type: ignore[import-untyped]
 from mavsdk.mavsdk import Configuration, Mavsdk  # type: ignore[import-untyped]
 
+from ground_station.links.codec import mavlink
 from ground_station.links.errors import EndpointError, LinkTimeoutError
 
 if TYPE_CHECKING:
     from ground_station.links.transport import MavlinkConnection
 
 System = Any  # mavsdk.system.System (the binding ships no type information)
+
+# Streamed telemetry MAVSDK has no use for here (its Telemetry plugin is not used: state
+# comes from our tracker). Parsing it is most of MAVSDK's cost -- at --speedup 20 a
+# vehicle streams ~1000 packets a second -- so it is not passed in. Protocol traffic
+# (HEARTBEAT, COMMAND_ACK, PARAM_*, MISSION_*, STATUSTEXT, AUTOPILOT_VERSION, ...) is.
+SKIPPED_MESSAGES = frozenset({
+    "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "ATTITUDE_QUATERNION",
+    "GPS_RAW_INT", "VFR_HUD", "SYS_STATUS", "BATTERY_STATUS", "POSITION_TARGET_GLOBAL_INT",
+    "POSITION_TARGET_LOCAL_NED", "SCALED_IMU", "SCALED_IMU2", "RAW_IMU", "HIGHRES_IMU",
+    "SCALED_PRESSURE", "SERVO_OUTPUT_RAW", "RC_CHANNELS", "ALTITUDE", "ESTIMATOR_STATUS",
+    "VIBRATION", "NAV_CONTROLLER_OUTPUT", "EKF_STATUS_REPORT", "AHRS", "AHRS2", "ODOMETRY",
+    "SYSTEM_TIME", "POWER_STATUS", "MEMINFO",
+})  # fmt: skip
+_SKIPPED_IDS = frozenset(
+    getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+    for name in SKIPPED_MESSAGES
+    if hasattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+)
 
 _mavsdk_log = logging.getLogger("ground_station.links.mavsdk")
 _LOG_LEVELS = {
@@ -87,7 +106,10 @@ class MavsdkBridge:
         self._closed = False
         self._systems: dict[int, System] = {}
         self._inflight: set[asyncio.Future[None]] = set()  # blocking calls' threads
-        self.packets_in = self.packets_out = 0
+        self.packets_in = self.packets_out = self.skipped_in = 0
+        self._out: list[bytes] = []
+        self._out_lock = threading.Lock()
+        self._drain_scheduled = False
 
     # --- lifetime ---------------------------------------------------------------------------
     def open(self) -> None:
@@ -139,26 +161,41 @@ class MavsdkBridge:
 
     # --- traffic ------------------------------------------------------------------------------
     def _on_in(self, raw: bytes) -> None:
-        if not self._closed:
-            self._mavsdk.pass_received_raw_bytes(raw)
-            self.packets_in += 1
+        if self._closed:
+            return
+        msg_id = raw[7] | (raw[8] << 8) | (raw[9] << 16) if raw[0] == 0xFD else raw[5]
+        if msg_id in _SKIPPED_IDS:
+            self.skipped_in += 1
+            return
+        self._mavsdk.pass_received_raw_bytes(raw)
+        self.packets_in += 1
 
     def _on_out(self, data: bytes) -> None:
-        # On a MAVSDK thread (or inside one of our calls): hand over to the loop, in order.
+        # On a MAVSDK thread (or inside one of our calls): queue for the loop, in order,
+        # waking it once per batch rather than once per packet.
         loop = self._loop
         if self._closed or loop is None:
             return
+        with self._out_lock:
+            self._out.append(data)
+            if self._drain_scheduled:
+                return
+            self._drain_scheduled = True
         with contextlib.suppress(RuntimeError):  # the loop is closed: we are shutting down
-            loop.call_soon_threadsafe(self._send, data)
+            loop.call_soon_threadsafe(self._drain)
 
-    def _send(self, data: bytes) -> None:
+    def _drain(self) -> None:
+        with self._out_lock:
+            batch, self._out = self._out, []
+            self._drain_scheduled = False
         if self._closed:
             return
-        try:
-            self._conn.send_raw(data)
-            self.packets_out += 1
-        except (OSError, RuntimeError) as exc:
-            self._log.warning("%s: MAVSDK packet not sent: %s", self._conn.endpoint, exc)
+        for data in batch:
+            try:
+                self._conn.send_raw(data)
+                self.packets_out += 1
+            except (OSError, RuntimeError) as exc:
+                self._log.warning("%s: MAVSDK packet not sent: %s", self._conn.endpoint, exc)
 
     # --- systems ------------------------------------------------------------------------------
     async def system(self, sysid: int, timeout_s: float) -> System:

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any, Self
 from mavsdk.plugins.action import Action  # type: ignore[import-untyped]
 from mavsdk.plugins.mavlink_direct import (  # type: ignore[import-untyped]
     MavlinkDirect,
+    MavlinkDirectError,
     MavlinkDirectResult,
     MavlinkMessage,
 )
@@ -101,6 +102,7 @@ class MavsdkLink(ChannelState):
         self._command_lock = asyncio.Lock()
         self._mission_lock = asyncio.Lock()
         self._plugins: _Plugins | None = None
+        self._plugin_setpoint = False  # the offboard plugin holds (and re-sends) a setpoint
         self._param_is_int: dict[str, bool] = {}
         self._stream = SetpointRepeater(
             period_s=cfg.setpoint_period_s,
@@ -148,12 +150,17 @@ class MavsdkLink(ChannelState):
         return self._plugins
 
     def _stop_offboard_stream(self) -> None:
-        """MAVSDK re-sends the last setpoint at 20 Hz until its plugin goes: a new one."""
         self._stream.stop()
+        self._leave_plugin_setpoints()
+
+    def _leave_plugin_setpoints(self) -> None:
+        """MAVSDK re-sends the plugin's last setpoint at 20 Hz until the plugin goes: so
+        when we stop, or stream setpoints the plugin does not hold, it gets a new one."""
         p = self._plugins
-        if p is not None and not self._bridge.closed:
+        if self._plugin_setpoint and p is not None and not self._bridge.closed:
             p.offboard.destroy()
             p.offboard = Offboard(p.system)
+        self._plugin_setpoint = False
 
     async def _attempts(
         self,
@@ -275,7 +282,7 @@ class MavsdkLink(ChannelState):
             return t.mode == mode
 
         if snap.mode != mode:
-            if mode == s.setpoint_mode and self._stream.active:
+            if mode == s.setpoint_mode and self._stream.active and self._plugin_setpoint:
                 await self._action(label, lambda p, cb: p.offboard.start_async(cb), done=reached)
             elif mode == s.land_mode:
                 await self._action(label, lambda p, cb: p.action.land_async(cb), done=reached)
@@ -312,8 +319,37 @@ class MavsdkLink(ChannelState):
             velocity_ned_mps=velocity_ned_mps, yaw_deg=yaw_deg,
         )  # fmt: skip
         p = await self._p("goto_global")
-        target = PositionGlobalYaw(lat_deg, lon_deg, alt_m, self._yaw(yaw_deg), _ALT_TYPE[frame])
-        self._hold("goto_global", lambda: p.offboard.set_position_global(target), velocity=False)
+        if velocity_ned_mps is None:
+            alt_type = _ALT_TYPE[frame]
+            target = PositionGlobalYaw(lat_deg, lon_deg, alt_m, self._yaw(yaw_deg), alt_type)
+            self._plugin_setpoint = True
+            self._hold("goto_global", lambda: p.offboard.set_position_global(target))
+            return
+        # The offboard plugin has no global setpoint with a velocity feed-forward (the
+        # executor's carrots need one): MAVSDK sends the same SET_POSITION_TARGET_GLOBAL_INT
+        # the pymavlink link would, through MavlinkDirect.
+        self._leave_plugin_setpoints()
+        fields = messages.position_target_global(
+            self._sysid, self._compid, lat_deg, lon_deg, alt_m, frame=frame,
+            velocity_ned_mps=velocity_ned_mps, yaw_deg=yaw_deg,
+        ).to_dict()  # fmt: skip
+        fields.pop("mavpackettype", None)
+        cfg = self._conn.config
+
+        def send() -> None:
+            fields["time_boot_ms"] = self._transport.boot_ms() & 0xFFFFFFFF
+            p.direct.send_message(
+                MavlinkMessage(
+                    "SET_POSITION_TARGET_GLOBAL_INT",
+                    cfg.gcs_sysid,
+                    cfg.gcs_compid,
+                    self._sysid,
+                    self._compid,
+                    json.dumps(fields),
+                )
+            )
+
+        self._hold("goto_global", send)
 
     async def set_velocity_ned(
         self,
@@ -336,6 +372,7 @@ class MavsdkLink(ChannelState):
             )
         p = await self._p("set_velocity_ned")
         target = VelocityNedYaw(*vel, self._yaw(yaw_deg))
+        self._plugin_setpoint = True
         self._hold("set_velocity_ned", lambda: p.offboard.set_velocity_ned(target), velocity=True)
 
     def _yaw(self, yaw_deg: float | None) -> float:
@@ -344,10 +381,10 @@ class MavsdkLink(ChannelState):
         heading = self.latest().heading_deg
         return 0.0 if heading is None else heading
 
-    def _hold(self, name: str, send: Callable[[], None], *, velocity: bool) -> None:
+    def _hold(self, name: str, send: Callable[[], None], *, velocity: bool = False) -> None:
         try:
             self._stream.hold(send, is_velocity=velocity)
-        except (OffboardError, RuntimeError) as exc:
+        except (OffboardError, MavlinkDirectError, RuntimeError) as exc:
             result = getattr(getattr(exc, "result", None), "name", "FAILED")
             raise LinkError(
                 f"{name} on vehicle {self._sysid}: MAVSDK refused the setpoint: {result}",
@@ -359,6 +396,7 @@ class MavsdkLink(ChannelState):
     def _send_hover(self) -> None:
         p = self._plugins
         if p is not None:
+            self._plugin_setpoint = True
             p.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, self._yaw(None)))
 
     async def hold(self) -> None:

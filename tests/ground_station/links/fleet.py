@@ -31,6 +31,7 @@ class SimFleet:
     workdir: Path
     speedup: float = 5.0
     extra: tuple[str, ...] = ()
+    home: tuple[float, float, float] | None = HOME  # None: the homes come from ``extra``
     process: subprocess.Popen[bytes] | None = None
     paused: bool = False
 
@@ -39,12 +40,12 @@ class SimFleet:
         return self.workdir / f"sim-{self.flavor}-{self.base_port}.log"
 
     def start(self) -> None:
-        home = ",".join(str(v) for v in HOME)
+        home = [] if self.home is None else ["--home", ",".join(str(v) for v in self.home)]
         cmd = [
             sys.executable, "-m", "ground_station.cli", "sim",
             "--count", str(self.count), "--flavor", self.flavor,
             "--base-port", str(self.base_port), "--speedup", f"{self.speedup:g}",
-            "--home", home, *self.extra,
+            *home, *self.extra,
         ]  # fmt: skip
         log = self.log_path.open("ab")
         self.process = subprocess.Popen(cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL)
