@@ -17,8 +17,8 @@
    datagram is a vehicle-like MAVLink bundle (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE,
    SYS_STATUS), so the emulator parses a real position both ways. Added latency per
    packet = (median round trip via the emulator - via the plain forwarder) / 2.
-3. The emulator's own work per packet, without sockets: ``Network.observe`` +
-   ``Network.verdict`` on the same bundle.
+3. The emulator's own work, without sockets: ``Network.observe`` + ``Network.verdict``
+   on the same bundle, and its parts.
 
 Prints figures and ratios; asserts nothing about time.
 """
@@ -46,9 +46,10 @@ from pymavlink.dialects.v20 import common as mav2
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ground_station.netem import Direction, Network  # noqa: E402
+from ground_station.netem import Direction, Network, fixes  # noqa: E402
 from planner import load_mission, mission_to_geodetic, pso_kernel  # noqa: E402
 from planner.link_model import LinkModel  # noqa: E402
+from planner.routing import topology  # noqa: E402
 from planner.sight import canonical, line_of_sight, obstacle_tops_m  # noqa: E402
 
 # --- 1. the link model ------------------------------------------------------------------
@@ -315,18 +316,30 @@ def latency_bench(pings: int) -> None:
           f"{med['emulator'] / med['plain']:.2f}x the plain forwarder")  # fmt: skip
 
     n = 20_000
-    per: dict[str, float] = {}
-    for name, refresh_s in (("per packet", 1e9), ("with graph refresh", 0.0)):
-        net = Network(mission, 1, rng=np.random.default_rng(0), refresh_s=refresh_s)
-        start = time.perf_counter()
-        for k in range(n):
-            t = k * 0.01
-            net.observe(1, payload, t)
-            net.verdict(1, Direction.UP, len(payload), t)
-        per[name] = (time.perf_counter() - start) / n * 1e6
-    print(f"emulator work without sockets (observe + verdict): {per['per packet']:.1f} us a "
-          f"packet; a graph refresh (2 nodes, at most every 0.1 simulated s) "
-          f"{per['with graph refresh'] - per['per packet']:.0f} us more")  # fmt: skip
+    net = Network(mission, 1, rng=np.random.default_rng(0))  # default refresh: 0.1 s
+    begin = time.perf_counter()
+    for k in range(n):  # 100 vehicle packets per simulated second
+        t = k * 0.01
+        net.observe(1, payload, t)
+        net.verdict(1, Direction.UP, len(payload), t)
+    average = (time.perf_counter() - begin) / n * 1e6
+    begin = time.perf_counter()
+    for _ in range(n):
+        net.verdict(1, Direction.DOWN, len(payload), t)  # graph up to date
+    verdict = (time.perf_counter() - begin) / n * 1e6
+    begin = time.perf_counter()
+    for _ in range(n // 10):
+        fixes(payload)
+    read = (time.perf_counter() - begin) / (n // 10) * 1e6
+    positions = np.array([mission.base_m, mission.base_m + np.array([100.0, 0.0, 50.0])])
+    begin = time.perf_counter()
+    for _ in range(200):
+        topology(net.model, positions).routes()
+    graph = (time.perf_counter() - begin) / 200 * 1e6
+    print(f"emulator work without sockets, 100 packets per simulated s: {average:.1f} us a "
+          f"packet on average; a verdict alone {verdict:.1f} us, a position read "
+          f"{read:.1f} us (at most every 0.05 simulated s), a graph of 2 nodes {graph:.0f} us "
+          "(at most every 0.1 simulated s)")  # fmt: skip
 
 
 def main() -> None:

@@ -8,7 +8,7 @@ position it reports, moves with every later one, and leaves the graph when it ha
 nothing for ``stale_after_s`` simulated seconds (a vehicle that is killed or silenced
 stops relaying). The graph is the mission's link model over the current positions
 (``planner.routing``), recomputed at most every ``refresh_s`` simulated seconds while
-positions move.
+positions move (so a vehicle's reports are read at most every ``refresh_s / 2``).
 
 A packet to or from vehicle k is delivered only when the graph has a route from the
 base to k, after the route's latency, and survives its loss (one seeded draw per hop);
@@ -148,6 +148,8 @@ class Network:
     def observe(self, k: int, data: bytes, now_s: float) -> None:
         """Vehicle ``k``'s (1-based) datagram: its system id and any position in it."""
         node = self.nodes[k - 1]
+        if now_s - node.heard_s < 0.5 * self.refresh_s and self.origin is not None:
+            return  # placed moments ago: the graph would not see a newer report anyway
         for fix in fixes(data):
             node.sysid = fix.sysid
             if fix.home:
