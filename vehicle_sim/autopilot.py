@@ -13,11 +13,14 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import numpy as np
+
 from planner.geo import LocalFrame
 from vehicle_sim import failsafe
 from vehicle_sim.dynamics import IDLE, Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory
 from vehicle_sim.flavours import MANUAL_MODES, POSITION_MODES, Flavour, Mode
+from vehicle_sim.gps import NO_ERROR, GpsNoiseParams, initial_error, step_error
 from vehicle_sim.guidance import Guidance
 from vehicle_sim.intents import (
     ACCEPTED,
@@ -58,6 +61,8 @@ class Autopilot(Guidance):
         faults: Faults = NO_FAULTS,
         collisions_fatal: bool = True,
         yaw_rad: float = 0.0,
+        gps_noise: GpsNoiseParams | None = None,
+        rng: np.random.Generator | None = None,
     ) -> None:
         self.sysid = sysid
         self.flavour = flavour
@@ -99,6 +104,10 @@ class Autopilot(Guidance):
         self.now_s = 0.0
         self.gust = (0.0, 0.0)  # gust sample for the next step (east, north m/s), caller-drawn
         self.last_demand = IDLE
+        # GPS error (what the vehicle reports is off by it; it flies true): None = exact
+        self.gps_noise = gps_noise
+        self.gps_rng = rng if rng is not None else np.random.default_rng(sysid)
+        self.gps_error = NO_ERROR if gps_noise is None else initial_error(gps_noise, self.gps_rng)
         if self.home is not None:
             self.events.append(("home", 0))  # home set at GPS lock: announced at once
         Guidance.__init__(self)
@@ -262,6 +271,8 @@ class Autopilot(Guidance):
     def step(self, dt_s: float, now_s: float) -> None:
         """Advance the vehicle by ``dt_s`` of simulated time ending at ``now_s``."""
         self.now_s = now_s
+        if self.gps_noise is not None:
+            self.gps_error = step_error(self.gps_error, self.gps_noise, dt_s, self.gps_rng)
         if now_s >= self._next_failsafe_s:
             self._next_failsafe_s = now_s + FAILSAFE_PERIOD_S
             self.check_failsafes(now_s)

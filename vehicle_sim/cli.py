@@ -125,7 +125,11 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--collisions", choices=["crash", "report"], default="crash")
     p.add_argument("--wind", metavar="EAST,NORTH", help="steady wind in m/s")
     p.add_argument("--gust", type=float, default=0.0, help="gust standard deviation in m/s")
-    p.add_argument("--seed", type=int, default=0, help="seed of the gust generator")
+    p.add_argument("--gps-noise", type=float, default=0.0, metavar="M",
+                   help="GPS error, 1 sigma per horizontal axis in metres (a random walk "
+                   "plus white noise; HDOP M / 2 m); 0 = exact fixes (default)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the gust and GPS noise generators")  # fmt: skip
     p.add_argument("--tick-hz", type=float, default=20.0, help="steps per simulated second")
     p.add_argument("--max-tick-hz", type=float, default=500.0, help="wall-clock tick ceiling")
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
@@ -184,6 +188,7 @@ def config_from_args(argv: list[str]) -> FleetConfig:
         collisions_fatal=a.collisions == "crash",
         wind_en_mps=wind,
         gust_mps=a.gust,
+        gps_noise_m=a.gps_noise,
         seed=a.seed,
         duration_s=a.duration,
         status=a.status,

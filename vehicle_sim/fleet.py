@@ -19,6 +19,7 @@ from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.dynamics import DynamicsParams
 from vehicle_sim.errors import SimConfigError
 from vehicle_sim.flavours import PX4, Flavour
+from vehicle_sim.gps import GpsNoiseParams
 from vehicle_sim.intents import Faults
 from vehicle_sim.mavlink_face import MavlinkFace
 from vehicle_sim.world import DemGround, FlatGround, Ground, spread_homes
@@ -52,6 +53,7 @@ class FleetConfig:
     collisions_fatal: bool = True
     wind_en_mps: tuple[float, float] = (0.0, 0.0)
     gust_mps: float = 0.0
+    gps_noise_m: float = 0.0  # 1-sigma horizontal GPS error; 0 = exact fixes
     seed: int = 0
     duration_s: float | None = None
     status: bool | None = None  # None: when stderr is a terminal
@@ -74,6 +76,8 @@ class FleetConfig:
             raise SimConfigError("--stream-cap-hz", f"must be >= 0, got {self.stream_cap_hz}")
         if self.mission is not None and self.home is not None:
             raise SimConfigError("--home", "give either --home or --mission, not both")
+        if not (math.isfinite(self.gps_noise_m) and 0 <= self.gps_noise_m <= 100):
+            raise SimConfigError("--gps-noise", f"must be 0..100 m, got {self.gps_noise_m}")
         if self.spacing_m is not None and not (
             math.isfinite(self.spacing_m) and self.spacing_m > 0
         ):
@@ -137,6 +141,9 @@ def make_vehicle(
 ) -> tuple[Autopilot, MavlinkFace]:
     x, y = world.homes_xy[sysid - 1]
     dyn = DynamicsParams(wind_e_mps=cfg.wind_en_mps[0], wind_n_mps=cfg.wind_en_mps[1])
+    noise = GpsNoiseParams(cfg.gps_noise_m) if cfg.gps_noise_m > 0 else None
+    # each vehicle its own stream, from --seed and its system id: reproducible per vehicle
+    rng = np.random.default_rng([cfg.seed, sysid])
     ap = Autopilot(
         sysid,
         cfg.flavour,
@@ -147,6 +154,8 @@ def make_vehicle(
         dynamics=dyn,
         faults=cfg.faults_of(sysid),
         collisions_fatal=cfg.collisions_fatal,
+        gps_noise=noise,
+        rng=rng,
     )
     face = MavlinkFace(
         ap,

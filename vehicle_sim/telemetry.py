@@ -59,20 +59,23 @@ _EKF_GOOD, _EKF_NO_GPS = 0x37F, 0xE5
 class Telemetry:
     """Builds each streamed message for one vehicle, caching the per-state geodesy."""
 
-    __slots__ = ("_geo", "_geo_state", "ap", "boot_unix_s", "enc")
+    __slots__ = ("_geo", "_geo_error", "_geo_state", "ap", "boot_unix_s", "enc")
 
     def __init__(self, ap: Autopilot, enc: Encoder, *, boot_unix_s: float | None = None) -> None:
         self.ap = ap
         self.enc = enc
         self.boot_unix_s = boot_unix_s  # UNIX time at simulated time 0 (SYSTEM_TIME), if known
         self._geo_state: object = None
+        self._geo_error: object = None
         self._geo = (0.0, 0.0, 0.0)
 
     def latlon(self) -> tuple[float, float, float]:
-        st = self.ap.state
-        if st is not self._geo_state:
-            self._geo = self.ap.frame.to_geodetic(st.x_m, st.y_m, st.z_m)
-            self._geo_state = st
+        """The position estimate (GLOBAL_POSITION_INT): true plus the GPS walk, if any."""
+        ap = self.ap
+        st, err = ap.state, ap.gps_error
+        if st is not self._geo_state or err is not self._geo_error:
+            self._geo = ap.frame.to_geodetic(st.x_m + err.walk_e_m, st.y_m + err.walk_n_m, st.z_m)
+            self._geo_state, self._geo_error = st, err
         return self._geo
 
     def heartbeat(self, now_s: float) -> bytes:
@@ -132,10 +135,19 @@ class Telemetry:
                 GPS_RAW_INT, usec, 0, 0, 0, _UINT16_MAX, _UINT16_MAX, 0, _UINT16_MAX, 1, 0, 0,
                 0, 0, 0, 0, 0,
             )  # fmt: skip
-        lat, lon, alt = self.latlon()
+        err = ap.gps_error
+        lat, lon, alt = ap.frame.to_geodetic(st.x_m + err.raw_e_m, st.y_m + err.raw_n_m,
+                                             st.z_m + err.raw_u_m)  # fmt: skip
+        noise = ap.gps_noise
+        if noise is None:  # an exact fix still reads like a good receiver
+            eph, epv, h_acc_mm, v_acc_mm = 80, 120, 500, 800
+        else:
+            eph, epv = round(noise.hdop * 100), round(noise.vdop * 100)
+            h_acc_mm, v_acc_mm = round(noise.sigma_h_m * 1000), round(noise.sigma_v_m * 1000)
         return self.enc.pack(
-            GPS_RAW_INT, usec, round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 80, 120,
-            round(ground * 100), cog, 3, 12, round(alt * 1000), 500, 800, 200, 0, 0,
+            GPS_RAW_INT, usec, round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+            min(eph, _UINT16_MAX - 1), min(epv, _UINT16_MAX - 1), round(ground * 100), cog, 3,
+            12, round(alt * 1000), h_acc_mm, v_acc_mm, 200, 0, 0,
         )  # fmt: skip
 
     def global_position_int(self, now_s: float) -> bytes:
@@ -154,9 +166,10 @@ class Telemetry:
         ap = self.ap
         st = ap.state
         ox, oy, oz = ap.origin
+        err = ap.gps_error  # the estimate, as GLOBAL_POSITION_INT
         return self.enc.pack(
-            LOCAL_POSITION_NED, round(now_s * 1000) & 0xFFFFFFFF, st.y_m - oy, st.x_m - ox,
-            oz - st.z_m, st.vy_mps, st.vx_mps, -st.vz_mps,
+            LOCAL_POSITION_NED, round(now_s * 1000) & 0xFFFFFFFF, st.y_m + err.walk_n_m - oy,
+            st.x_m + err.walk_e_m - ox, oz - st.z_m, st.vy_mps, st.vx_mps, -st.vz_mps,
         )  # fmt: skip
 
     def attitude(self, now_s: float) -> bytes:

@@ -12,8 +12,8 @@ Compared: HEARTBEAT type, autopilot, MAVLink version, base_mode flags and system
 per (mode, armed, on the ground or in the air), the custom_mode numbers of the modes
 both use (and of every mode we have, against pymavlink's ArduCopter table), which
 messages the vehicle sends and how often, SYS_STATUS sensor bits, AUTOPILOT_VERSION
-capability bits and the GPS accuracy. Every difference is printed; the test fails on
-any that ALLOWED does not explain.
+capability bits and the GPS accuracy (ours with ``--gps-noise 1.5``). Every difference
+is printed; the test fails on any that ALLOWED does not explain.
 """
 
 from __future__ import annotations
@@ -289,7 +289,8 @@ def fly_our_vehicle(tmp: Path, mp_requests: dict[int, int]) -> tuple[Profile, di
     gcs = GroundStation(tmp / "ours.tlog")
     cmd = [sys.executable, "-m", "vehicle_sim", "--count", "1", "--flavor", "ardupilot",
            "--speedup", f"{SPEEDUP:g}", "--base-port", str(gcs.port),
-           "--home", "49.2573,-123.2431,88", "--no-status"]  # fmt: skip
+           "--home", "49.2573,-123.2431,88", "--gps-noise", "1.5", "--seed", "1",
+           "--no-status"]  # fmt: skip
     fleet = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         gcs.run(60, lambda: gcs.peer is not None and "HEARTBEAT" in gcs.last)
@@ -434,6 +435,8 @@ def compare(
     r_eph, o_eph = median(real.eph_cm), median(ours.eph_cm)
     if not 0.5 <= o_eph / r_eph <= 2.0:
         diff("gps.eph", "median", f"real {r_eph} cm, ours {o_eph} cm")
+    else:
+        same.append(f"GPS_RAW_INT eph (HDOP x 100): real median {r_eph}, ours {o_eph}")
     return out
 
 
