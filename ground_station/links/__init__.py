@@ -10,8 +10,10 @@ Typical use (one endpoint, any number of vehicles)::
             await link.goto_global(lat, lon, 30, frame=AltitudeFrame.RELATIVE_HOME)
 """
 
+import importlib
+
 from ground_station.links.config import LinkConfig
-from ground_station.links.connect import open_link
+from ground_station.links.connect import BACKENDS, make_connection, open_link
 from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
 from ground_station.links.errors import (
     CommandRejectedError,
@@ -22,8 +24,6 @@ from ground_station.links.errors import (
     ParamRejectedError,
 )
 from ground_station.links.flavours import Flavour
-from ground_station.links.mavsdk_connection import MavsdkConnection
-from ground_station.links.mavsdk_link import MavsdkLink
 from ground_station.links.protocol import LinkConnection, VehicleLink
 from ground_station.links.pymavlink_link import PymavlinkLink
 from ground_station.links.transport import MavlinkConnection, PacketDirection, PacketSink
@@ -49,6 +49,7 @@ from ground_station.links.types import (
 )
 
 __all__ = [
+    "BACKENDS",
     "CAP_MISSION_FENCE",
     "CAP_MISSION_RALLY",
     "SENSOR_AHRS",
@@ -85,6 +86,21 @@ __all__ = [
     "SensorHealth",
     "Telemetry",
     "VehicleLink",
+    "make_connection",
     "open_link",
     "parse_endpoint",
 ]
+
+# The MAVSDK backend loads a native library (and MAVSDK registers an atexit hook) when
+# imported: only when it is asked for, not for every user of the pymavlink link.
+_LAZY = {
+    "MavsdkConnection": "ground_station.links.mavsdk_connection",
+    "MavsdkLink": "ground_station.links.mavsdk_link",
+}
+
+
+def __getattr__(name: str) -> object:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)

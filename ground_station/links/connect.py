@@ -1,15 +1,48 @@
-"""Convenience: one vehicle behind one URL, as a single async context manager."""
+"""Choosing a backend, and one vehicle behind one URL as a single async context manager.
+
+``make_connection(backend, endpoint, config=..., packet_sink=..., clock=...)`` is what a
+CLI's ``--backend pymavlink|mavsdk`` calls: both backends take the same arguments and
+give a ``LinkConnection`` (not yet opened; ``async with`` it).
+"""
 
 from __future__ import annotations
 
 import contextlib
-from collections.abc import AsyncIterator
+import time
+from collections.abc import AsyncIterator, Callable
+from typing import TYPE_CHECKING
 
 from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint
 from ground_station.links.errors import LinkTimeoutError
 from ground_station.links.pymavlink_link import PymavlinkLink
 from ground_station.links.transport import MavlinkConnection, PacketSink
+
+if TYPE_CHECKING:
+    from ground_station.links.mavsdk_connection import MavsdkConnection
+
+BACKENDS = ("pymavlink", "mavsdk")
+
+
+def make_connection(
+    backend: str,
+    endpoint: Endpoint | str,
+    *,
+    config: LinkConfig | None = None,
+    packet_sink: PacketSink | None = None,
+    clock: Callable[[], float] = time.monotonic,
+) -> MavlinkConnection | MavsdkConnection:
+    """A ``LinkConnection`` of ``backend`` ("pymavlink" or "mavsdk") on ``endpoint``.
+
+    ``ValueError`` naming the choices for any other backend name.
+    """
+    if backend == "pymavlink":
+        return MavlinkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock)
+    if backend == "mavsdk":
+        from ground_station.links.mavsdk_connection import MavsdkConnection  # noqa: PLC0415
+
+        return MavsdkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock)
+    raise ValueError(f"unknown link backend {backend!r}; choose one of {', '.join(BACKENDS)}")
 
 
 @contextlib.asynccontextmanager
