@@ -87,6 +87,7 @@ STREAM_RATES_HZ: dict[str, float] = {
     "POSITION_TARGET_GLOBAL_INT": 0.0,
     "MISSION_CURRENT": 0.0,
 }
+LATE_WALL_S = 0.05  # a control step this late (wall time) judges no vehicle lost
 MAX_MODE_RECOVERIES = 5  # per vehicle: asked back into its setpoint mode at most this often
 
 
@@ -197,6 +198,7 @@ class _Run:
     recorder: LiveRecorder
     pause: _Pause = field(default_factory=_Pause)
     settle_until_s: float | None = None
+    outage_since_s: float | None = None  # every vehicle silent: the clock stops as in a pause
 
 
 class MissionExecutor:
@@ -249,11 +251,13 @@ class MissionExecutor:
         """Simulated seconds since the deployment started (pauses excluded); 0 before."""
         if self._t0 is None:
             return 0.0
-        pause = self._run.pause if self._run is not None else _Pause()
-        paused = pause.total_s + (
-            self.clock.now() - pause.since_s if pause.since_s is not None else 0.0
-        )
-        return self.clock.now() - self._t0 - paused
+        now = self.clock.now()
+        run = self._run
+        pause = run.pause if run is not None else _Pause()
+        paused = pause.total_s + (now - pause.since_s if pause.since_s is not None else 0.0)
+        if run is not None and run.outage_since_s is not None:
+            paused += now - run.outage_since_s
+        return now - self._t0 - paused
 
     @property
     def sysid_of(self) -> dict[int, int]:
@@ -331,7 +335,7 @@ class MissionExecutor:
         p = self.params
         deadline = self.clock.now() + p.takeoff_timeout_s
         while True:
-            _, losses = observe(self.vehicles, self.frame, self.clock.now(), self._observe)
+            _, losses, _ = observe(self.vehicles, self.frame, self.clock.now(), self._observe)
             for loss in losses:
                 self._lost_event(loss.vehicle, loss.reason)
             self._recover_modes()
@@ -393,12 +397,16 @@ class MissionExecutor:
         self._emit("mission_start", uav_count=len(self.vehicles))
         first = True
         next_tick = self.clock.now()
+        late_s = 0.0
         while True:
             outcome = await self._handle_controls(run)
             if outcome is not None:
                 return outcome
             if run.pause.since_s is None:
-                outcome = await self._step(run, first=first)
+                # woken late: our own process stalled, and the news of that time may still
+                # wait unread in the sockets; judge no vehicle on it
+                judge = late_s / self.clock.speedup <= LATE_WALL_S
+                outcome = await self._step(run, first=first, judge=judge)
                 first = False
                 if outcome is not None:
                     return outcome
@@ -406,11 +414,26 @@ class MissionExecutor:
             now = self.clock.now()
             next_tick = max(next_tick, now)  # fell behind (a slow step): no burst
             await self.clock.sleep_until(next_tick)
+            late_s = self.clock.now() - next_tick
 
-    async def _step(self, run: _Run, *, first: bool) -> Outcome | None:
+    async def _step(self, run: _Run, *, first: bool, judge: bool = True) -> Outcome | None:
         assert self.frame is not None
+        now = self.clock.now()
+        observations, losses, outage = observe(
+            self.vehicles, self.frame, now, self._observe, judge=judge
+        )
+        if outage is not None:  # every vehicle silent: our link is down, not the fleet
+            if run.outage_since_s is None:
+                run.outage_since_s = now - outage
+                self.log.warning("no vehicle heard for %.1f s: link outage", outage)
+                self._emit("link_outage", silent_s=outage)
+                await self._hold_here()
+            return None
+        if run.outage_since_s is not None:
+            run.pause.total_s += now - run.outage_since_s
+            run.outage_since_s = None
+            self._emit("link_restored")
         t = self.mission_time()
-        observations, losses = observe(self.vehicles, self.frame, self.clock.now(), self._observe)
         for loss in losses:
             self._lost_event(loss.vehicle, loss.reason)
         self._recover_modes()

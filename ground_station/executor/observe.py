@@ -16,6 +16,11 @@ Ages are in simulated seconds: the links run on the mission clock. At a speedup 
 scheduling hiccup of d wall seconds in the fleet's process looks like S d seconds of
 radio silence, so a silence also has to last ``min_silence_wall_s`` of wall time (0.25 s:
 nothing in the field, 5 s of mission time at 20x) before it counts.
+
+When *every* vehicle falls silent at once, the ground station has lost its own link (a
+radio unplugged, its host stalled), not the fleet: that is an *outage*, during which no
+vehicle is given up, until it has lasted ``outage_timeout_s``. A single vehicle fleet
+has no such evidence and is judged alone.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ class ObserveParams:
     mode_grace_s: float = MODE_GRACE_S
     speedup: float = 1.0
     min_silence_wall_s: float = 0.25
+    outage_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         for name in ("heartbeat_timeout_s", "mode_grace_s"):
@@ -90,23 +96,43 @@ def loss_reason(
     return None
 
 
+def outage_s(snaps: Sequence[Telemetry], params: ObserveParams) -> float | None:
+    """How long every vehicle has been silent, if all of them (two or more) are; else None."""
+    ages = [s.heartbeat_age_s for s in snaps]
+    if len(ages) < 2 or any(a is None or a <= params.heartbeat_timeout_s for a in ages):
+        return None
+    return min(a for a in ages if a is not None)
+
+
 def observe(
-    vehicles: Sequence[FleetVehicle], frame: LocalFrame, now_s: float, params: ObserveParams
-) -> tuple[list[Observation], list[Loss]]:
-    """Observations of every vehicle (lost ones as unavailable), and the new losses."""
+    vehicles: Sequence[FleetVehicle],
+    frame: LocalFrame,
+    now_s: float,
+    params: ObserveParams,
+    *,
+    judge: bool = True,
+) -> tuple[list[Observation], list[Loss], float | None]:
+    """Observations of every vehicle (lost ones as unavailable), the new losses, and the
+    duration of an outage of the whole fleet (None: no outage). ``judge=False`` gives up
+    no vehicle this time (the caller's own loop was late: the news may be unread yet)."""
     observations: list[Observation] = []
     losses: list[Loss] = []
     fixes: list[tuple[FleetVehicle, Telemetry]] = []
-    for v in vehicles:
-        if v.lost:
-            continue
-        snap = v.latest()
+    live = [v for v in vehicles if not v.lost]
+    snaps = {v.sysid: v.latest() for v in live}
+    outage = outage_s(list(snaps.values()), params)
+    if outage is not None and outage > params.outage_timeout_s:
+        outage = None  # too long for a glitch of ours: judge every vehicle as it is
+    if outage is not None:
+        judge = False
+    for v in live:
+        snap = snaps[v.sysid]
         reason = loss_reason(v, snap, now_s, params)
-        if reason is not None:
+        if reason is not None and judge:
             v.lost, v.lost_reason = True, reason
             losses.append(Loss(v, reason))
             continue
-        if snap.position is not None:
+        if snap.position is not None and outage is None:
             fixes.append((v, snap))
     for v in vehicles:
         if v.lost:
@@ -120,7 +146,7 @@ def observe(
             velocity = np.array([ve, vn, -vd])
             v.extra["position_m"] = position
             observations.append(Observation(v.uav_id, position, velocity))
-    return observations, losses
+    return observations, losses, outage
 
 
 def _last_position(v: FleetVehicle) -> np.ndarray:

@@ -393,6 +393,43 @@ def test_a_silent_vehicle_is_lost_within_the_timeout_and_a_spare_replaces_it(
     assert outcome.exit_code == 0
 
 
+def test_a_moment_when_nobody_is_heard_is_an_outage(demo: Mission) -> None:
+    rig = make_rig(demo, heartbeat_timeout_s=2.0)
+    marks: dict[str, float] = {}
+
+    def all_silent(view: StepView) -> None:
+        marks["planner_t"] = view.time_s
+        marks["clock_t"] = rig.clock.t
+        for link in rig.links.values():
+            link.silent = True
+
+    def all_back(view: StepView) -> None:
+        for link in rig.links.values():
+            link.silent = False
+
+    rig.recorder.actions.append((lambda v: v.time_s >= 20.0, all_silent))
+    outcome_box: list[Outcome] = []
+
+    async def go() -> None:
+        task = asyncio.create_task(rig.executor.run())
+        while "clock_t" not in marks:  # noqa: ASYNC110 - yields to the executor's steps
+            await asyncio.sleep(0)
+        while rig.clock.t < marks["clock_t"] + 10.0:  # 10 s of silence, then everyone back
+            await rig.clock.sleep(0.5)
+        all_back(None)  # type: ignore[arg-type]
+        rig.recorder.actions.append((lambda v: True, lambda v: marks.update(after=v.time_s)))
+        rig.recorder.actions.append((lambda v: True, lambda v: rig.executor.control("abort")))
+        outcome_box.append(await task)
+
+    asyncio.run(go())
+    assert not rig.recorder.kinds("vehicle_lost")
+    assert len(rig.recorder.kinds("link_outage")) == 1
+    assert len(rig.recorder.kinds("link_restored")) == 1
+    # the planner's clock stood still while nobody was heard
+    assert marks["after"] - marks["planner_t"] < 3.0
+    assert outcome_box[0].status == "aborted"
+
+
 def test_losing_more_vehicles_than_the_spares_fails_with_the_reason(demo: Mission) -> None:
     rig = make_rig(demo, heartbeat_timeout_s=2.0)
 

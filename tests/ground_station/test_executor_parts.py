@@ -173,7 +173,7 @@ def vehicle(**changes: object) -> tuple[FleetVehicle, _Snap]:
 
 def test_an_observation_is_the_telemetry_in_the_mission_frame() -> None:
     v, _ = vehicle()
-    obs, losses = observe([v], FRAME, 10.0, ObserveParams())
+    obs, losses, _ = observe([v], FRAME, 10.0, ObserveParams())
     assert not losses
     assert obs[0].available
     assert obs[0].position_m == pytest.approx([0.0, 0.0, 500.0 - ORIGIN.alt_m], abs=1e-6)
@@ -191,45 +191,79 @@ def test_an_observation_is_the_telemetry_in_the_mission_frame() -> None:
 )
 def test_losses_say_why(changes: dict[str, object], reason: str) -> None:
     v, _ = vehicle(**changes)
-    obs, losses = observe([v], FRAME, 10.0, ObserveParams())
+    obs, losses, _ = observe([v], FRAME, 10.0, ObserveParams())
     assert [loss.reason[: len(reason)] for loss in losses] == [reason]
     assert v.lost
     assert obs[0].available is False
     # once lost, always unavailable, and the loss is reported once
-    obs, losses = observe([v], FRAME, 11.0, ObserveParams())
+    obs, losses, _ = observe([v], FRAME, 11.0, ObserveParams())
     assert not losses
     assert [o.available for o in obs] == [False]
 
 
 def test_a_silence_must_also_last_in_wall_time_at_a_high_speedup() -> None:
     v, _ = vehicle(heartbeat_age_s=6.0)  # 6 s of mission time = 60 ms at 100x
-    _, losses = observe([v], FRAME, 10.0, ObserveParams(speedup=100.0))
+    _, losses, _ = observe([v], FRAME, 10.0, ObserveParams(speedup=100.0))
     assert not losses
     v, _ = vehicle(heartbeat_age_s=26.0)  # 0.26 s of wall time
-    _, losses = observe([v], FRAME, 10.0, ObserveParams(speedup=100.0))
+    _, losses, _ = observe([v], FRAME, 10.0, ObserveParams(speedup=100.0))
     assert len(losses) == 1
 
 
 def test_a_hold_mode_is_a_slip_until_the_grace_runs_out() -> None:
     v, link = vehicle(mode="AUTO.LOITER")
     params = ObserveParams(mode_grace_s=5.0)
-    _, losses = observe([v], FRAME, 10.0, params)
+    _, losses, _ = observe([v], FRAME, 10.0, params)
     assert not losses
     assert v.extra["slipped"]
     link.snap = dataclasses.replace(link.snap, time_boot_ms=4000)
-    _, losses = observe([v], FRAME, 14.0, params)
+    _, losses, _ = observe([v], FRAME, 14.0, params)
     assert not losses
     link.snap = dataclasses.replace(link.snap, time_boot_ms=6000)
-    _, losses = observe([v], FRAME, 15.5, params)
+    _, losses, _ = observe([v], FRAME, 15.5, params)
     assert [loss.reason for loss in losses] == [
         "left OFFBOARD for AUTO.LOITER and did not come back"
     ]
 
 
+def test_every_vehicle_silent_at_once_is_an_outage_not_a_loss() -> None:
+    fleet = [vehicle(heartbeat_age_s=8.0) for _ in range(3)]
+    vehicles = [v for v, _ in fleet]
+    for k, v in enumerate(vehicles):
+        v.sysid = v.uav_id = k + 1
+    obs, losses, outage = observe(vehicles, FRAME, 10.0, ObserveParams(outage_timeout_s=30.0))
+    assert outage == 8.0
+    assert not losses
+    assert obs == []  # nothing new is known of anyone
+    # one of them heard again: the others are lost, each on its own
+    fleet[0][1].snap = dataclasses.replace(fleet[0][1].snap, heartbeat_age_s=0.1)
+    _, losses, outage = observe(vehicles, FRAME, 10.1, ObserveParams(outage_timeout_s=30.0))
+    assert outage is None
+    assert sorted(loss.vehicle.sysid for loss in losses) == [2, 3]
+
+
+def test_an_outage_longer_than_its_timeout_loses_everyone() -> None:
+    vehicles = []
+    for k in range(2):
+        v, _ = vehicle(heartbeat_age_s=31.0)
+        v.sysid = v.uav_id = k + 1
+        vehicles.append(v)
+    _, losses, outage = observe(vehicles, FRAME, 10.0, ObserveParams(outage_timeout_s=30.0))
+    assert outage is None
+    assert len(losses) == 2
+
+
+def test_a_late_step_judges_nobody() -> None:
+    v, _ = vehicle(heartbeat_age_s=6.0)
+    _, losses, _ = observe([v], FRAME, 10.0, ObserveParams(), judge=False)
+    assert not losses
+    assert not v.lost
+
+
 def test_a_position_that_stops_changing_is_a_loss() -> None:
     v, _ = vehicle()
-    observe([v], FRAME, 10.0, ObserveParams())
-    _, losses = observe([v], FRAME, 16.0, ObserveParams())  # same time_boot_ms for 6 s
+    observe([v], FRAME, 10.0, ObserveParams())  # the first fix
+    _, losses, _ = observe([v], FRAME, 16.0, ObserveParams())  # same time_boot_ms for 6 s
     assert [loss.reason[:11] for loss in losses] == ["no position"]
 
 

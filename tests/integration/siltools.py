@@ -176,13 +176,26 @@ class Subscriber:
         with self._lock:
             return {t for t, _, _ in self.messages}
 
-    def wait_for(self, cond: Callable[[], bool], timeout_s: float, what: str) -> None:
+    def wait_for(
+        self,
+        cond: Callable[[], bool],
+        timeout_s: float,
+        what: str,
+        *,
+        run: SilRun | None = None,
+    ) -> None:
+        """Until ``cond()``; AssertionError at the deadline or when ``run`` has exited."""
         deadline = time.monotonic() + timeout_s
         with self._lock:
             while not cond():
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise AssertionError(f"MQTT: timed out waiting for {what}")
+                if run is not None and run.process.poll() is not None:
+                    raise AssertionError(
+                        f"MQTT: sil exited ({run.process.returncode}) before {what}:\n"
+                        + "\n".join(run.lines[-30:])
+                    )
                 self._lock.wait(min(left, 0.2))
 
     def publish(self, topic: str, payload: bytes) -> None:

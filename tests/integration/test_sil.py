@@ -74,7 +74,7 @@ def test_demo_over_mqtt_with_an_abort(tmp_path: Path, mosquitto: Any) -> None:
         # let three UAVs build the chain, then abort while the fourth flies
         sub.wait_for(
             lambda: len([e for e in sub.json("/events") if e["kind"] == "node_occupied"]) >= 3,
-            RUN_S, "three nodes occupied",
+            RUN_S, "three nodes occupied", run=run,
         )  # fmt: skip
         sub.publish(f"{topic_root}/command", b"abort")
         code = run.wait(RUN_S)
@@ -131,7 +131,7 @@ def test_demo_survives_a_broker_restart(tmp_path: Path, mosquitto: Any) -> None:
         try:
             # re-published after the reconnect: every vehicle's state on the new broker
             sub.wait_for(lambda: len({t for t in sub.topics() if t.endswith("/state")}) == 6,
-                         60.0, "state of 6 vehicles after the restart")  # fmt: skip
+                         60.0, "state of 6 vehicles after the restart", run=run)  # fmt: skip
             code = run.wait(RUN_S)
             events = sub.json("/events")
         finally:
