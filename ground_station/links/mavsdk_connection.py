@@ -22,7 +22,7 @@ from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint
 from ground_station.links.mavsdk_bridge import MavsdkBridge
 from ground_station.links.mavsdk_link import MavsdkLink
-from ground_station.links.transport import MavlinkConnection, PacketSink
+from ground_station.links.transport import MavlinkConnection, PacketSink, SystemChannel
 from ground_station.links.types import Telemetry
 
 
@@ -102,6 +102,11 @@ class MavsdkConnection:
 
     def _forget_link(self, sysid: int) -> None:
         self._links.pop(sysid, None)
+
+    def channel(self, sysid: int) -> SystemChannel:
+        """The shared socket's view of one system id (message subscriptions, as the
+        executor's MQTT pump uses them)."""
+        return self.transport.channel(sysid)
 
     def telemetry_of(self, sysid: int) -> Telemetry:
         return self.transport.telemetry_of(sysid)

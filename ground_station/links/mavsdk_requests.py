@@ -169,7 +169,7 @@ class MavsdkRequests(ChannelState):
         p = await self._p(name)
         cfg = self._conn.config
         padded = [*map(float, params), *([0.0] * (7 - len(params)))]
-        fields = {"target_system": self._sysid, "target_component": self._compid,
+        fields: dict[str, float] = {"target_system": self._sysid, "target_component": self._compid,
                   "command": command, "confirmation": 0}  # fmt: skip
         fields.update({f"param{i + 1}": v for i, v in enumerate(padded)})
         msg = MavlinkMessage("COMMAND_LONG", cfg.gcs_sysid, cfg.gcs_compid, self._sysid,
@@ -222,6 +222,7 @@ class MavsdkRequests(ChannelState):
         p = await self._p(label)
         if name not in self._param_is_int:
             await self.param_get(name)  # learn its type
+        arg: float | int
         if self._param_is_int[name]:
             if not (math.isfinite(value) and value == int(value)):
                 raise ValueError(f"{name} is an integer parameter, got {value}")
