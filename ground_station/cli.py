@@ -17,6 +17,7 @@ VERBS: dict[str, tuple[str, str, str]] = {
     "sim": ("vehicle_sim.cli", "main", "a fleet of simulated multirotors over MAVLink/UDP"),
     "gcs": ("ground_station.gcs_cli", "main", "fly a mission live over MAVLink"),
     "sil": ("ground_station.sil", "main", "fleet + ground station in one go"),
+    "netem": ("ground_station.netem.cli", "main", "multihop radio emulator between gcs and fleet"),
     "replay": ("ground_station.tlog.replay_cli", "main", "re-send a tlog to UDP and/or MQTT"),
     "report": ("ground_station.tlog.report_cli", "main", "analyse a tlog"),
 }

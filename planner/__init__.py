@@ -21,6 +21,7 @@ from planner.deployment_types import (
 from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
 from planner.fitness import SearchProblem, fitness, fitness_terms
 from planner.geo import GeoOrigin, geodetic_to_mission, mission_to_geodetic
+from planner.link_model import LinkModel, Links, delivered, loss_probability
 from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
 from planner.obstacles import Obstacles
 from planner.offline import SimulationResult, simulate
@@ -28,13 +29,16 @@ from planner.params import (
     BehaviorParams,
     DeploymentParams,
     PsoParams,
+    RadioParams,
     SimulationParams,
     UavParams,
 )
 from planner.pso import PsoResult
 from planner.pso import search as pso_search
 from planner.report import build_report, write_report
+from planner.routing import Route, Topology, Unreachable, best_routes, topology
 from planner.safety import ClearanceFilter
+from planner.sight import line_of_sight
 from planner.terrain import Terrain
 from planner.terrain_io import load_terrain
 
@@ -48,6 +52,8 @@ __all__ = [
     "EventKind",
     "GeoOrigin",
     "InfeasiblePlanError",
+    "LinkModel",
+    "Links",
     "Mission",
     "MissionError",
     "MissionFile",
@@ -57,21 +63,29 @@ __all__ = [
     "PlannerError",
     "PsoParams",
     "PsoResult",
+    "RadioParams",
+    "Route",
     "SearchProblem",
     "SimulationParams",
     "SimulationResult",
     "Status",
     "Terrain",
     "TerrainError",
+    "Topology",
     "UavParams",
+    "Unreachable",
+    "best_routes",
     "build_report",
     "config_from_mission",
+    "delivered",
     "fitness",
     "fitness_terms",
     "geodetic_to_mission",
     "initial_state",
+    "line_of_sight",
     "load_mission",
     "load_terrain",
+    "loss_probability",
     "mission_to_geodetic",
     "paper_velocity",
     "parse_mission_text",
@@ -79,5 +93,6 @@ __all__ = [
     "pso_search",
     "simulate",
     "step",
+    "topology",
     "write_report",
 ]

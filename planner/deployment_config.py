@@ -70,6 +70,7 @@ def config_from_mission(mission: Mission, *, search: SearchFn | None = None) -> 
         clearance=clearance,
         walls_m=walls,
         plan_radii_m=walls + PLAN_GAP_FRACTION * S,
+        radio=mission.radio,
     )
 
 
@@ -89,7 +90,12 @@ def run_search(
         reach += cfg.uav.size + cfg.uav.safe_distance + cfg.pso.obstacle_offset
     seen = cfg.obstacles.visible_from(origin[:2], reach)
     terrain = search_window(cfg.terrain, origin, SEARCH_WINDOW_FACTOR * cfg.uav.comm_range)
-    problem = SearchProblem(origin, previous, cfg.target_m, seen, terrain, cfg.uav, cfg.pso)
+    # the line-of-sight term (pso.line_of_sight) checks every known cylinder, not only the
+    # sensed ones: a link is blocked by what stands between the nodes, seen or not
+    problem = SearchProblem(
+        origin, previous, cfg.target_m, seen, terrain, cfg.uav, cfg.pso,
+        radio=cfg.radio, sight_obstacles=cfg.obstacles,
+    )  # fmt: skip
     rng = np.random.default_rng([cfg.seed, uav_id, k])
     try:
         result = cfg.search(problem, rng)

@@ -23,7 +23,7 @@ import numpy.typing as npt
 
 from planner.clearpath import Route
 from planner.obstacles import Obstacles
-from planner.params import BehaviorParams, DeploymentParams, PsoParams, UavParams
+from planner.params import BehaviorParams, DeploymentParams, PsoParams, RadioParams, UavParams
 from planner.safety import ClearanceFilter
 from planner.terrain import Terrain
 
@@ -151,6 +151,7 @@ class DeploymentConfig:
     clearance: ClearanceFilter
     walls_m: FloatArray  # R_k + D: inside is a collision
     plan_radii_m: FloatArray  # R_k + D + the planning gap: what planned paths keep
+    radio: RadioParams = field(default_factory=RadioParams)  # line-of-sight sampling
 
     @property
     def safe(self) -> bool:
