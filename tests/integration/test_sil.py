@@ -167,7 +167,7 @@ def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: P
     finally:
         run.kill()
     # reported lost once its heartbeat had been silent for the timeout (plus one step)
-    assert 5.0 < float(lost.group(1)) <= 5.0 + 0.5
+    assert 5.0 <= float(lost.group(1)) <= 5.0 + 0.5  # printed to 0.1 s
     if code == 0:
         assert "mission complete" in run.output
         assert "task replace" in run.output  # a spare took the lost node over
