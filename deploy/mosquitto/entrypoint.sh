@@ -39,6 +39,10 @@ for user in gcs viewer replay; do
     mosquitto_passwd -b "$passwd_file" "$user" "$password"
 done
 
+# a private copy of the ACL, owned by the broker's user like the password file (Mosquitto
+# warns about, and newer versions refuse, such files when others can read them)
+cp "$here/acl" "$run/acl"
+
 conf="$run/mosquitto.conf"
 {
     echo "listener $port"
@@ -47,8 +51,8 @@ conf="$run/mosquitto.conf"
     echo "user $(id -un)"
     cat "$here/mosquitto.conf"
     echo "password_file $passwd_file"
-    echo "acl_file $here/acl"
+    echo "acl_file $run/acl"
 } > "$conf"
 
-echo "entrypoint.sh: mosquitto on port $port, users gcs, viewer, replay, ACL $here/acl" >&2
+echo "entrypoint.sh: mosquitto on port $port, users gcs, viewer, replay, ACL from $here/acl" >&2
 exec mosquitto -c "$conf"
