@@ -46,9 +46,13 @@ def live_event(kind: str, time_s: float, **details: Any) -> dict[str, Any]:
 
 
 def _plain(value: Any) -> Any:
-    """JSON types only: numpy to Python, non-finite floats to None, tuples to lists."""
+    """JSON types only: numpy to Python, non-finite floats to None, tuples to lists;
+    floats to 0.1 mm, except degrees (keys ending ``_deg``), which keep every digit."""
     if isinstance(value, Mapping):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {
+            str(k): (v if str(k).endswith("_deg") and isinstance(v, float) else _plain(v))
+            for k, v in value.items()
+        }
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     if isinstance(value, np.ndarray):
@@ -59,7 +63,7 @@ def _plain(value: Any) -> Any:
         return int(value)
     if isinstance(value, float | np.floating):
         x = float(value)
-        return round(x, 4) if math.isfinite(x) else None
+        return round(x, 4) if math.isfinite(x) else None  # metres, seconds: 0.1 mm, 0.1 ms
     if hasattr(value, "value"):  # enums
         return value.value
     return value

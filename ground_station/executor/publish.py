@@ -67,7 +67,7 @@ class MqttGlue:
     # --- ExecutorListener --------------------------------------------------------------------
     def on_event(self, payload: dict[str, Any]) -> None:
         if payload.get("kind") == "fleet" and "origin" in payload:
-            o = payload["origin"]
+            o = payload["origin"]  # full precision: state payloads convert with it
             self.origin = GeoOrigin(o["lat_deg"], o["lon_deg"], o["alt_m"])
         self.mqtt.publish_event(payload)
 
@@ -109,7 +109,9 @@ class MqttGlue:
                 now = time.time()
                 if msg.get_type() == "STATUSTEXT":
                     with contextlib.suppress(ValueError):
-                        self.mqtt.publish_event(statustext_event(msg, time_s=now))
+                        self.mqtt.publish_event(
+                            self._mission_timed(statustext_event(msg, time_s=now))
+                        )
                     continue
                 before = self._states[sysid]
                 after = update_state(before, msg, time_s=now)
@@ -118,8 +120,13 @@ class MqttGlue:
                 self._states[sysid] = after
                 news = state_events(before, after)
                 for e in news:
-                    self.mqtt.publish_event({**e, "mission_time_s": self._mission_time_s})
+                    self.mqtt.publish_event(self._mission_timed(e))
                 self._publish_state(sysid, force=bool(news))
+
+    def _mission_timed(self, event: dict[str, Any]) -> dict[str, Any]:
+        """A MAVLink-derived event on the mission clock like every other event (``time_s``),
+        with the UNIX time it was received as ``unix_time_s``."""
+        return {**event, "time_s": round(self._mission_time_s, 3), "unix_time_s": event["time_s"]}
 
     def _publish_state(self, sysid: int, *, force: bool) -> None:
         sim, wall = self._now(), time.monotonic()

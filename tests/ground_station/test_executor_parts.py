@@ -298,6 +298,9 @@ def test_planner_events_become_payloads_with_both_numbers() -> None:
     assert q["best_cost"] is None
     assert "convergence" not in q
     assert live_event("paused", 3.0) == {"kind": "paused", "time_s": 3.0, "sysid": None}
+    # degrees keep every digit (0.0001 deg is 11 m), metres are rounded to 0.1 mm
+    fleet = live_event("fleet", 0.0, origin={"lat_deg": 36.446251234, "alt_m": 1.234567})
+    assert fleet["origin"] == {"lat_deg": 36.446251234, "alt_m": 1.2346}
 
 
 # --- the tlog's setpoint check --------------------------------------------------------------
