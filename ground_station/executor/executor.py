@@ -643,24 +643,44 @@ class MissionExecutor:
     def _armed(self) -> list[FleetVehicle]:
         return [v for v in self.vehicles if not v.lost and v.latest().armed]
 
+    def _heard(self, vehicles: list[FleetVehicle], what: str) -> list[FleetVehicle]:
+        """The vehicles still heard; a command to the others could only time out (their own
+        failsafes decide), so it is not sent, and that is said."""
+        limit = self.params.heartbeat_timeout_s
+        heard = []
+        for v in vehicles:
+            age = v.latest().heartbeat_age_s
+            if age is not None and age <= limit:
+                heard.append(v)
+            else:
+                self._emit("command_failed", sysid=v.sysid, uav_id=v.uav_id, command=what,
+                           reason="not heard: its own failsafe decides")  # fmt: skip
+        return heard
+
     async def _hold_all(self, vehicles: list[FleetVehicle]) -> None:
-        await asyncio.gather(*(self._quietly(v, "hold", v.link.hold()) for v in vehicles))
+        heard = self._heard(vehicles, "hold")
+        await asyncio.gather(*(self._quietly(v, "hold", v.link.hold()) for v in heard))
 
     async def _rtl_all(self, vehicles: list[FleetVehicle], *, wait_landed: bool) -> None:
-        await asyncio.gather(*(self._quietly(v, "rtl", v.link.rtl()) for v in vehicles))
+        heard = self._heard(vehicles, "rtl")
+        await asyncio.gather(*(self._quietly(v, "rtl", v.link.rtl()) for v in heard))
         if not wait_landed:
             return
         timeout = self._wall(self.params.landing_timeout_s)
+        limit = self.params.heartbeat_timeout_s
 
-        def landed(t: Any) -> bool:
-            return not t.armed or t.landed_state is LandedState.ON_GROUND
+        def landed_or_gone(t: Any) -> bool:
+            gone = t.heartbeat_age_s is None or t.heartbeat_age_s > limit
+            return gone or not t.armed or t.landed_state is LandedState.ON_GROUND
 
         await asyncio.gather(
             *(
                 self._quietly(
-                    v, "wait landed", v.link.wait_until(landed, timeout_s=timeout, what="landed")
+                    v,
+                    "wait landed",
+                    v.link.wait_until(landed_or_gone, timeout_s=timeout, what="landed"),
                 )
-                for v in vehicles
+                for v in heard
             )
         )
 

@@ -228,6 +228,17 @@ def test_ctrl_c_brings_the_fleet_home_and_leaves_nothing(tmp_path: Path) -> None
     wait_gone(base)
 
 
+def test_a_killed_sil_takes_its_children_with_it(tmp_path: Path) -> None:
+    run, base = sil(tmp_path, "demo.toml")
+    try:
+        run.wait_line(r"UAV 1 \(sysid \d+\): assigned -> explore", RUN_S)
+        os.kill(run.process.pid, signal.SIGKILL)  # no handler runs: the kernel tells them
+        run.process.wait(10)
+        wait_gone(base, timeout_s=60.0)
+    finally:
+        run.kill()
+
+
 def test_a_fleet_that_dies_ends_the_run_with_3(tmp_path: Path) -> None:
     run, base = sil(tmp_path, "demo.toml")
     try:
