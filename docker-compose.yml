@@ -91,7 +91,7 @@ services:
     command: ["skyrelay", "replay", "/out/mission.tlog",
               "--mission", "${SKYRELAY_MISSION:-missions/demo.toml}",
               "--mqtt", "mqtt://replay:${SKYRELAY_MQTT_REPLAY_PASSWORD:-replay-demo}@mosquitto:${SKYRELAY_MQTT_PORT:-1883}",
-              "--speed", "${SKYRELAY_REPLAY_SPEED:-10}"]
+              "--speed", "${SKYRELAY_REPLAY_SPEED:-1}"]
     depends_on:
       mosquitto:
         condition: service_healthy
