@@ -13,6 +13,7 @@ from vehicle_sim.errors import SimConfigError, SimError
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory, evaluate
 from vehicle_sim.flavours import ARDUPILOT, FLAVOURS, PX4, Flavour, Mode
 from vehicle_sim.fleet import FleetConfig
+from vehicle_sim.gps import GpsError, GpsNoiseParams
 from vehicle_sim.intents import Command, Faults, MissionItem, Setpoint
 from vehicle_sim.mavlink_face import MavlinkFace
 from vehicle_sim.params import ParamDef, ParamStore, ParamType
@@ -36,6 +37,8 @@ __all__ = [
     "Flavour",
     "Fleet",
     "FleetConfig",
+    "GpsError",
+    "GpsNoiseParams",
     "Ground",
     "LocalFrame",
     "MavlinkFace",
