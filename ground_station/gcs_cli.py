@@ -34,7 +34,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
-from ground_station.executor.executor import Control, ExecutorParams
+from ground_station.executor.types import Control, ExecutorParams
 from ground_station.links import Endpoint, parse_endpoint
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, MissionError, load_mission

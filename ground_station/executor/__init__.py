@@ -6,16 +6,7 @@
 
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary, TlogSink
 from ground_station.executor.clock import Clock, ScaledClock
-from ground_station.executor.executor import (
-    Control,
-    ExecutorError,
-    ExecutorListener,
-    ExecutorParams,
-    MissionExecutor,
-    Outcome,
-    StepView,
-    origin_for,
-)
+from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import (
     Discovered,
     FleetError,
@@ -25,7 +16,16 @@ from ground_station.executor.fleet import (
 )
 from ground_station.executor.live_result import LiveRecorder
 from ground_station.executor.observe import ObserveParams, observe
+from ground_station.executor.prepare import origin_for
 from ground_station.executor.setpoints import GlobalSetpoint, Target, carrot, to_global
+from ground_station.executor.types import (
+    Control,
+    ExecutorError,
+    ExecutorListener,
+    ExecutorParams,
+    Outcome,
+    StepView,
+)
 
 __all__ = [
     "Clock",

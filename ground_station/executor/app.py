@@ -21,17 +21,17 @@ from pathlib import Path
 from typing import Any
 
 from ground_station.executor.clock import Clock, ScaledClock
-from ground_station.executor.executor import (
-    Control,
-    ExecutorError,
-    ExecutorParams,
-    MissionExecutor,
-    Outcome,
-    StepView,
-)
+from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import FleetError, FleetVehicle, discover
 from ground_station.executor.progress import Progress
 from ground_station.executor.publish import MqttGlue
+from ground_station.executor.types import (
+    Control,
+    ExecutorError,
+    ExecutorParams,
+    Outcome,
+    StepView,
+)
 from ground_station.links import (
     Endpoint,
     LinkConfig,

@@ -32,24 +32,40 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from enum import StrEnum
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from ground_station.executor.clock import Clock
+from ground_station.executor.commands import FleetCommands
 from ground_station.executor.events import live_event, planner_event
 from ground_station.executor.fleet import FleetVehicle, assign_uav_ids, wait_positions
 from ground_station.executor.live_result import LiveRecorder
 from ground_station.executor.observe import ObserveParams, observe
-from ground_station.executor.setpoints import GlobalSetpoint, Target, carrot, stations, to_global
-from ground_station.links import AltitudeFrame, HomePosition, LandedState, LinkError
-from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
-from planner.deployment import WATCHDOG_WINDOW_S, config_from_mission, initial_state, step
+from ground_station.executor.prepare import (
+    at_station,
+    configure_streams,
+    origin_for,
+    place_homes,
+    takeoff_plan,
+)
+from ground_station.executor.setpoints import GlobalSetpoint, Target, stations, to_global
+from ground_station.executor.steering import may_search, settled, targets_for
+from ground_station.executor.types import (
+    Control,
+    ExecutorError,
+    ExecutorListener,
+    ExecutorParams,
+    NoListener,
+    Outcome,
+    StepView,
+)
+from ground_station.links import AltitudeFrame, LinkError
+from planner import GeoOrigin, Mission
+from planner.deployment import config_from_mission, initial_state, step
 from planner.deployment_config import run_search
 from planner.deployment_types import (
     Command,
@@ -57,133 +73,14 @@ from planner.deployment_types import (
     DeploymentState,
     Event,
     EventKind,
-    Leg,
-    Observation,
-    Phase,
     SearchFn,
     Status,
 )
 from planner.geo import LocalFrame
 from planner.offline import SimulationResult
 
-# Take-off goes to this height above home (or less), the climb to the base station's
-# altitude is flown on setpoints: ArduPilot's NAV_TAKEOFF takes no setpoints until done.
-TAKEOFF_M = 3.0
-MIN_TAKEOFF_M = 2.0  # a vehicle whose home is at the base altitude still leaves the ground
-CLIMB_TOLERANCE_M = 1.0  # at the base altitude: within this of its station
-# What the executor needs, in simulated Hz (0 stops a stream): positions at 10 Hz, the
-# rest slowly, and nothing it never reads. Less telemetry is less radio time in the field
-# and less work per second at a high speedup.
-STREAM_RATES_HZ: dict[str, float] = {
-    "GLOBAL_POSITION_INT": 10.0,
-    "SYS_STATUS": 1.0,
-    "GPS_RAW_INT": 1.0,
-    "EXTENDED_SYS_STATE": 2.0,
-    "ATTITUDE": 1.0,
-    "VFR_HUD": 1.0,
-    "BATTERY_STATUS": 0.5,
-    "LOCAL_POSITION_NED": 0.0,
-    "POSITION_TARGET_LOCAL_NED": 0.0,
-    "POSITION_TARGET_GLOBAL_INT": 0.0,
-    "MISSION_CURRENT": 0.0,
-}
 LATE_WALL_S = 0.05  # a control step this late (wall time) judges no vehicle lost
-MAX_MODE_RECOVERIES = 5  # per vehicle: asked back into its setpoint mode at most this often
-
-
-class Control(StrEnum):
-    ABORT = "abort"
-    PAUSE = "pause"
-    RESUME = "resume"
-    RTL = "rtl"
-    INTERRUPT = "interrupt"  # SIGINT: home, then exit
-
-
-class ExecutorError(Exception):
-    """A runtime fault before or outside the mission logic (no vehicle could take off, ...)."""
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ExecutorParams:
-    """Timings in simulated seconds (mission time)."""
-
-    control_period_s: float = 0.08
-    # the links re-send the latest setpoint this long after the last one: only when a step
-    # is late (the 10 Hz floor), never on top of steps that come on time
-    resend_period_s: float = 0.1
-    heartbeat_timeout_s: float = 5.0
-    mode_grace_s: float = 5.0
-    settle_s: float = 30.0  # at most, after the chain is complete (see _settled)
-    settle_tolerance_m: float = 0.5
-    ready_timeout_s: float = 60.0  # position and home known
-    takeoff_timeout_s: float = 300.0
-    landing_timeout_s: float = 900.0  # after SIGINT's RTL
-    carrot_lead_s: float = 0.1
-
-    def __post_init__(self) -> None:
-        for name in self.__dataclass_fields__:
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number of seconds, got {value}")
-        if self.control_period_s > 0.1:
-            raise ValueError(
-                f"control_period_s must be at most 0.1 s (10 Hz), got {self.control_period_s}"
-            )
-
-
-@dataclass(frozen=True, slots=True)
-class StepView:
-    """What a progress display or the MQTT glue sees after each step."""
-
-    time_s: float
-    state: DeploymentState
-    vehicles: tuple[FleetVehicle, ...]
-    paused: bool
-
-
-@dataclass(frozen=True, slots=True)
-class Outcome:
-    """How the mission ended: ``status`` complete / failed / aborted / rtl / interrupted."""
-
-    status: str
-    reason: str
-    exit_code: int
-    result: SimulationResult | None = None
-
-
-class ExecutorListener(Protocol):
-    def on_event(self, payload: dict[str, Any]) -> None: ...
-
-    def on_step(self, view: StepView) -> None: ...
-
-
-class _NoListener:
-    def on_event(self, payload: dict[str, Any]) -> None:
-        pass
-
-    def on_step(self, view: StepView) -> None:
-        pass
-
-
-def origin_for(mission: Mission, home: HomePosition | None) -> GeoOrigin:
-    """The mission's own origin, else the one that puts ``home`` at the base station."""
-    if mission.origin is not None:
-        return mission.origin
-    if home is None:
-        raise ExecutorError("the mission has no geodetic origin and no vehicle reported a home")
-    bx, by = float(mission.base_m[0]), float(mission.base_m[1])
-    alt_m = home.alt_amsl_m - mission.terrain.height_at_point(bx, by)
-    origin = GeoOrigin(home.lat_deg, home.lon_deg, alt_m)
-    # the origin is where (-bx, -by) from home lands, but tangent planes at two points
-    # kilometres apart disagree by metres: move the guess until home maps onto the base
-    for _ in range(6):
-        x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
-        ex, ey = bx - float(x), by - float(y)
-        if math.hypot(ex, ey) < 1e-4:
-            break
-        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
-        origin = GeoOrigin(float(lat), float(lon), alt_m)
-    return origin
+__all__ = ["LATE_WALL_S", "MissionExecutor", "origin_for"]
 
 
 @dataclass(slots=True)
@@ -219,7 +116,7 @@ class MissionExecutor:
         self.vehicles = list(vehicles)
         self.clock = clock
         self.params = params or ExecutorParams()
-        self.listener: ExecutorListener = listener or _NoListener()
+        self.listener: ExecutorListener = listener or NoListener()
         self.log = logger or logging.getLogger(__name__)
         self.config: DeploymentConfig = config_from_mission(mission, search=search)
         self.origin: GeoOrigin | None = None
@@ -233,7 +130,10 @@ class MissionExecutor:
         self._stop_requested = asyncio.Event()
         self._t0: float | None = None
         self._run: _Run | None = None
-        self._background: set[asyncio.Task[None]] = set()
+        self.fleet = FleetCommands(
+            self.vehicles, clock, heartbeat_timeout_s=self.params.heartbeat_timeout_s,
+            emit=self._emit, log=self.log,
+        )  # fmt: skip
         self._by_uav: dict[int, FleetVehicle] = {}
         self._stations: dict[int, np.ndarray] = {}
         self._stations_key: tuple[object, ...] = ()
@@ -280,14 +180,12 @@ class MissionExecutor:
                 prep.cancel()
                 with contextlib.suppress(asyncio.CancelledError, ExecutorError):
                     await prep
-                await self._rtl_all(self._armed(), wait_landed=True)
+                await self.fleet.rtl_all(self._armed(), wait_landed_s=self._landing_wall_s())
                 return Outcome("interrupted", "stopped by the operator before take-off", 1)
             prep.result()
             return await self._fly()
         finally:
-            for task in list(self._background):
-                task.cancel()
-            await asyncio.gather(*self._background, return_exceptions=True)
+            await self.fleet.close()
 
     async def prepare(self) -> None:
         """Positions and homes, the origin, planner numbers, then every vehicle airborne."""
@@ -295,18 +193,12 @@ class MissionExecutor:
         failed = await wait_positions(self.vehicles, timeout_s=self._wall(p.ready_timeout_s))
         for v in self.vehicles:
             if v.sysid in failed:
-                self._lose(v, f"no position or home: {failed[v.sysid]}", send_home=False)
+                self.fleet.lose(v, f"no position or home: {failed[v.sysid]}", send_home=False)
         homes = {v.sysid: v.latest().home for v in self.vehicles if not v.lost}
         first = next((homes[s] for s in sorted(homes) if homes[s] is not None), None)
         self.origin = origin_for(self.mission, first)
         self.frame = LocalFrame(self.origin)
-        for v in self.vehicles:
-            home = homes.get(v.sysid)
-            if home is not None:
-                x, y, z = geodetic_to_mission(
-                    home.lat_deg, home.lon_deg, home.alt_amsl_m, self.origin
-                )
-                v.home_m = np.array([float(x), float(y), float(z)])
+        place_homes(self.vehicles, self.origin)
         assign_uav_ids(self.vehicles, self.config.base_m, self.config.target_m)
         self._by_uav = {v.uav_id: v for v in self.vehicles}
         self._emit(
@@ -321,7 +213,7 @@ class MissionExecutor:
         base = self.config.base_m
         await asyncio.gather(
             asyncio.to_thread(run_search, self.config, 0, 0, base, base),
-            *(self._configure_streams(v) for v in self.vehicles if not v.lost),
+            *(configure_streams(v, self.log) for v in self.vehicles if not v.lost),
         )
         await self._take_off([v for v in self.vehicles if not v.lost])
         if not any(v.airborne for v in self.vehicles):
@@ -337,42 +229,25 @@ class MissionExecutor:
         while True:
             _, losses, _ = observe(self.vehicles, self.frame, self.clock.now(), self._observe)
             for loss in losses:
-                self._lost_event(loss.vehicle, loss.reason)
-            self._recover_modes()
-            climbing = [v for v in self._flying() if not self._at_station(v)]
+                self.fleet.lose(loss.vehicle, loss.reason)
+            self.fleet.recover_modes()
+            climbing = [v for v in self._flying() if not at_station(v)]
             if not climbing:
                 return
             if self.clock.now() > deadline:
                 for v in climbing:
-                    self._lose(v, "did not reach the base station's altitude", send_home=True)
+                    self.fleet.lose(v, "did not reach the base station's altitude")
                 return
             await self._send([Target(v.sysid, v.station_m) for v in self._flying()
                               if v.station_m is not None])  # fmt: skip
             await self.clock.sleep(p.control_period_s)
-
-    @staticmethod
-    def _at_station(v: FleetVehicle) -> bool:
-        here, station = v.extra.get("position_m"), v.station_m
-        if here is None or station is None:
-            return False
-        return bool(np.all(np.abs(here - station) <= CLIMB_TOLERANCE_M))
-
-    async def _configure_streams(self, v: FleetVehicle) -> None:
-        """STREAM_RATES_HZ on one vehicle; a stream it refuses stays as it was."""
-        for name, rate_hz in STREAM_RATES_HZ.items():
-            try:
-                await v.link.set_message_interval(name, rate_hz)
-            except (LinkError, ValueError) as exc:
-                self.log.info("%s: stream %s left as it is: %s", v.label, name, exc)
 
     async def _take_off(self, vehicles: list[FleetVehicle]) -> None:
         base_z = float(self.config.base_m[2])
         timeout = self._wall(self.params.takeoff_timeout_s)
 
         async def one(v: FleetVehicle) -> None:
-            assert v.home_m is not None
-            alt_m = min(TAKEOFF_M, max(MIN_TAKEOFF_M, base_z - float(v.home_m[2])))
-            v.station_m = np.array([v.home_m[0], v.home_m[1], max(base_z, v.home_m[2] + alt_m)])
+            alt_m = takeoff_plan(v, base_z)
             self._emit("takeoff", sysid=v.sysid, uav_id=v.uav_id, alt_rel_m=alt_m,
                        station_m=v.station_m)  # fmt: skip
             snap = await v.link.start_offboard_control(alt_m, timeout_s=timeout)
@@ -384,8 +259,8 @@ class MissionExecutor:
         results = await asyncio.gather(*(one(v) for v in vehicles), return_exceptions=True)
         for v, r in zip(vehicles, results, strict=True):
             if isinstance(r, LinkError | ValueError):
-                self._lose(v, f"take-off failed: {r}", send_home=False)
-                self._spawn(self._quietly(v, "land", v.link.land()))
+                self.fleet.lose(v, f"take-off failed: {r}", send_home=False)
+                self.fleet.spawn(self.fleet.quietly(v, "land", v.link.land()))
             elif isinstance(r, BaseException):
                 raise r
 
@@ -435,10 +310,14 @@ class MissionExecutor:
             self._emit("link_restored")
         t = self.mission_time()
         for loss in losses:
-            self._lost_event(loss.vehicle, loss.reason)
-        self._recover_modes()
+            self.fleet.lose(loss.vehicle, loss.reason)
+        self.fleet.recover_modes()
         dt = 0.0 if first else max(0.0, t - run.state.time_s)
-        if first or losses or self._may_search(run.state, observations):
+        if (
+            first
+            or losses
+            or may_search(run.state, observations, self.config, self.params.control_period_s)
+        ):
             # a PSO search or path planning: off the loop, so setpoints keep streaming
             state, commands, events = await asyncio.to_thread(step, run.state, observations, dt)
         else:  # a plain step (~0.1 ms): a thread hand-off would cost twice that
@@ -457,7 +336,9 @@ class MissionExecutor:
         if state.status is Status.COMPLETE:
             if run.settle_until_s is None:
                 run.settle_until_s = t + self.params.settle_s
-            if t < run.settle_until_s and not self._settled(state):
+            if t < run.settle_until_s and not settled(
+                state, self._by_uav, self._stations, self.params.settle_tolerance_m
+            ):
                 return None
             return await self._finish(run, "complete", "the chain reaches the destination", 0)
         run.settle_until_s = None
@@ -470,47 +351,7 @@ class MissionExecutor:
             return await self._finish(run, "failed", reason, 1)
         return None
 
-    def _may_search(self, state: DeploymentState, observations: list[Observation]) -> bool:
-        """Whether this step may search or plan (slow): a UAV near the end of its leg, a
-        watchdog about to trip, nobody flying while the chain is unfinished."""
-        cfg = self.config
-        reach = 3.0 * cfg.uav.max_speed * self.params.control_period_s + 1.0
-        near = max(cfg.deployment.node_tolerance, cfg.deployment.waypoint_tolerance) + reach
-        seen = {o.uav_id: o.position_m for o in observations if o.available}
-        window = WATCHDOG_WINDOW_S - 3.0 * self.params.control_period_s
-        flying = False
-        for u in state.uavs:
-            if not u.flying:
-                continue
-            flying = True
-            if u.goal_m is None or u.leg is Leg.HOLD:
-                return True
-            here = seen.get(u.uav_id, u.position_m)
-            if float(np.linalg.norm(here - u.goal_m)) < near:
-                return True
-            if state.time_s - u.watchdog.since_s > window:
-                return True
-        return not flying and state.status is Status.RUNNING
-
-    def _settled(self, state: DeploymentState) -> bool:
-        """Every relay still flying is at its station, nearly still (the report measures it)."""
-        tol = self.params.settle_tolerance_m
-        for owner in state.node_owner:
-            if owner is None:
-                continue
-            v = self._by_uav.get(owner)
-            if v is None or v.lost:
-                continue
-            here, station = v.extra.get("position_m"), self._stations.get(owner)
-            vel = v.latest().velocity_ned_mps
-            if here is None or station is None or vel is None:
-                return False
-            if float(np.linalg.norm(here - station)) > tol or math.hypot(vel[0], vel[1]) > tol:
-                return False
-        return True
-
     def _targets(self, state: DeploymentState, commands: tuple[Command, ...]) -> list[Target]:
-        lead = self.params.carrot_lead_s
         cfg = self.config
         key = (len(state.nodes_m), state.node_owner)
         if key != self._stations_key:  # the chain changed: work its stations out again
@@ -523,26 +364,11 @@ class MissionExecutor:
                 agl_band_m=(cfg.uav.min_agl_m, cfg.uav.max_agl_m),
                 ground_m=cfg.terrain.height_at_point,
             )
-        stale_after = 5 * self.params.control_period_s + 0.5
-        now = self.clock.now()
-        targets: list[Target] = []
-        for cmd in commands:
-            v = self._by_uav.get(cmd.uav_id)
-            if v is None or v.lost or not v.airborne:
-                continue
-            u = state.uav(cmd.uav_id)
-            here = v.extra.get("position_m")
-            if u.phase is Phase.UNASSIGNED:
-                assert v.station_m is not None
-                targets.append(Target(v.sysid, v.station_m))
-            elif cmd.hold:
-                targets.append(Target(v.sysid, self._stations.get(cmd.uav_id, cmd.goal_m)))
-            elif here is None or now - v.last_fix_s > stale_after:
-                targets.append(Target(v.sysid, here if here is not None else cmd.goal_m))
-            else:
-                c = carrot(here, cmd.velocity_mps, lead)
-                targets.append(Target(v.sysid, c.position_m, c.velocity_mps))
-        return targets
+        return targets_for(
+            state, commands, self._by_uav, self._stations, now_s=self.clock.now(),
+            lead_s=self.params.carrot_lead_s,
+            stale_after_s=5 * self.params.control_period_s + 0.5,
+        )  # fmt: skip
 
     async def _send(self, targets: list[Target]) -> None:
         """Setpoints to the links, holds included: the executor's schedule is absolute
@@ -624,9 +450,10 @@ class MissionExecutor:
             relays = {o for o in run.state.node_owner if o is not None} if not hold else None
             keep = [v for v in flying if relays is None or v.uav_id in relays]
             home = [v for v in flying if v not in keep]
-            await asyncio.gather(self._hold_all(keep), self._rtl_all(home, wait_landed=False))
+            await asyncio.gather(self.fleet.hold_all(keep), self.fleet.rtl_all(home))
         else:
-            await self._rtl_all(flying, wait_landed=wait_landed)
+            wait = self._landing_wall_s() if wait_landed else None
+            await self.fleet.rtl_all(flying, wait_landed_s=wait)
         return Outcome(status, reason, code, result)
 
     def _result(self, run: _Run) -> SimulationResult:
@@ -643,98 +470,8 @@ class MissionExecutor:
     def _armed(self) -> list[FleetVehicle]:
         return [v for v in self.vehicles if not v.lost and v.latest().armed]
 
-    def _heard(self, vehicles: list[FleetVehicle], what: str) -> list[FleetVehicle]:
-        """The vehicles still heard; a command to the others could only time out (their own
-        failsafes decide), so it is not sent, and that is said."""
-        limit = self.params.heartbeat_timeout_s
-        heard = []
-        for v in vehicles:
-            age = v.latest().heartbeat_age_s
-            if age is not None and age <= limit:
-                heard.append(v)
-            else:
-                self._emit("command_failed", sysid=v.sysid, uav_id=v.uav_id, command=what,
-                           reason="not heard: its own failsafe decides")  # fmt: skip
-        return heard
-
-    async def _hold_all(self, vehicles: list[FleetVehicle]) -> None:
-        heard = self._heard(vehicles, "hold")
-        await asyncio.gather(*(self._quietly(v, "hold", v.link.hold()) for v in heard))
-
-    async def _rtl_all(self, vehicles: list[FleetVehicle], *, wait_landed: bool) -> None:
-        heard = self._heard(vehicles, "rtl")
-        await asyncio.gather(*(self._quietly(v, "rtl", v.link.rtl()) for v in heard))
-        if not wait_landed:
-            return
-        timeout = self._wall(self.params.landing_timeout_s)
-        limit = self.params.heartbeat_timeout_s
-
-        def landed_or_gone(t: Any) -> bool:
-            gone = t.heartbeat_age_s is None or t.heartbeat_age_s > limit
-            return gone or not t.armed or t.landed_state is LandedState.ON_GROUND
-
-        await asyncio.gather(
-            *(
-                self._quietly(
-                    v,
-                    "wait landed",
-                    v.link.wait_until(landed_or_gone, timeout_s=timeout, what="landed"),
-                )
-                for v in heard
-            )
-        )
-
-    async def _quietly(self, v: FleetVehicle, what: str, action: Any) -> None:
-        try:
-            await action
-        except (LinkError, ValueError) as exc:
-            self.log.warning("%s: %s failed: %s", v.label, what, exc)
-            self._emit("command_failed", sysid=v.sysid, uav_id=v.uav_id, command=what,
-                       reason=str(exc))  # fmt: skip
-        else:
-            self._emit("vehicle_command", sysid=v.sysid, uav_id=v.uav_id, command=what)
-
-    # --- mode slips and losses ----------------------------------------------------------------
-    def _recover_modes(self) -> None:
-        """Ask each slipped vehicle back into its setpoint mode (one request at a time)."""
-        for v in self.vehicles:
-            if v.lost or not v.extra.get("slipped") or v.extra.get("recovering"):
-                continue
-            attempts = v.extra.get("recoveries", 0)
-            if attempts >= MAX_MODE_RECOVERIES:
-                continue
-            v.extra["recoveries"] = attempts + 1
-            v.extra["recovering"] = True
-            self._spawn(self._recover(v))
-
-    async def _recover(self, v: FleetVehicle) -> None:
-        mode = v.extra["control_mode"]
-        slipped_to = v.latest().mode
-        try:
-            await v.link.set_mode(mode)
-        except (LinkError, ValueError) as exc:
-            self.log.warning("%s: back to %s failed: %s", v.label, mode, exc)
-        else:
-            self._emit("mode_recovered", sysid=v.sysid, uav_id=v.uav_id, mode=mode,
-                       slipped_to=slipped_to)  # fmt: skip
-        finally:
-            v.extra["recovering"] = False
-
-    def _lose(self, v: FleetVehicle, reason: str, *, send_home: bool) -> None:
-        v.lost, v.lost_reason = True, reason
-        self._lost_event(v, reason, send_home=send_home)
-
-    def _lost_event(self, v: FleetVehicle, reason: str, *, send_home: bool = True) -> None:
-        self.log.warning("%s lost: %s", v.label, reason)
-        self._emit("vehicle_lost", sysid=v.sysid, uav_id=v.uav_id or None, reason=reason)
-        if send_home and v.airborne:
-            # it may still hear us (a one-way radio failure): out of the mission, go home
-            self._spawn(self._quietly(v, "rtl", v.link.rtl()))
-
-    def _spawn(self, coro: Any) -> None:
-        task = asyncio.create_task(coro)
-        self._background.add(task)
-        task.add_done_callback(self._background.discard)
-
     def _wall(self, sim_s: float) -> float:
         return sim_s / self.clock.speedup
+
+    def _landing_wall_s(self) -> float:
+        return self._wall(self.params.landing_timeout_s)

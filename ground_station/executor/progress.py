@@ -20,7 +20,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from ground_station.executor.executor import StepView
+from ground_station.executor.types import StepView
 
 REDRAW_WALL_S = 0.25
 _NOTABLE = frozenset(

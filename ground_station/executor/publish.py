@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.executor.executor import StepView
 from ground_station.executor.fleet import FleetVehicle
+from ground_station.executor.types import StepView
 from ground_station.mqtt import (
     HANDLED_TYPES,
     MqttPublisher,

@@ -1,0 +1,133 @@
+"""Commands to the fleet as a whole, each one quiet about its failures (an event, a log line,
+never an exception): hold, return to launch, wait until landed, back into the setpoint
+mode after a slip, and the background tasks that do them."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ground_station.executor.clock import Clock
+from ground_station.executor.fleet import FleetVehicle
+from ground_station.links import LandedState, LinkError
+
+MAX_MODE_RECOVERIES = 5  # per vehicle: asked back into its setpoint mode at most this often
+Emit = Callable[..., None]  # emit(kind, **details)
+
+
+class FleetCommands:
+    def __init__(
+        self,
+        vehicles: Sequence[FleetVehicle],
+        clock: Clock,
+        *,
+        heartbeat_timeout_s: float,
+        emit: Emit,
+        log: logging.Logger,
+    ) -> None:
+        self.vehicles = vehicles
+        self.clock = clock
+        self.heartbeat_timeout_s = heartbeat_timeout_s
+        self._emit = emit
+        self.log = log
+        self._background: set[asyncio.Task[None]] = set()
+
+    async def close(self) -> None:
+        """Cancel what still runs in the background (RTL retries to lost vehicles, ...)."""
+        for task in list(self._background):
+            task.cancel()
+        await asyncio.gather(*self._background, return_exceptions=True)
+
+    def spawn(self, coro: Any) -> None:
+        task = asyncio.create_task(coro)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
+
+    def heard(self, vehicles: Sequence[FleetVehicle], what: str) -> list[FleetVehicle]:
+        """The vehicles still heard; a command to the others could only time out (their own
+        failsafes decide), so it is not sent, and that is said."""
+        heard = []
+        for v in vehicles:
+            age = v.latest().heartbeat_age_s
+            if age is not None and age <= self.heartbeat_timeout_s:
+                heard.append(v)
+            else:
+                self._emit("command_failed", sysid=v.sysid, uav_id=v.uav_id, command=what,
+                           reason="not heard: its own failsafe decides")  # fmt: skip
+        return heard
+
+    async def hold_all(self, vehicles: Sequence[FleetVehicle]) -> None:
+        heard = self.heard(vehicles, "hold")
+        await asyncio.gather(*(self.quietly(v, "hold", v.link.hold()) for v in heard))
+
+    async def rtl_all(
+        self, vehicles: Sequence[FleetVehicle], *, wait_landed_s: float | None = None
+    ) -> None:
+        """RTL every vehicle still heard; with ``wait_landed_s`` (wall), until each has
+        landed, disarmed or fallen silent."""
+        heard = self.heard(vehicles, "rtl")
+        await asyncio.gather(*(self.quietly(v, "rtl", v.link.rtl()) for v in heard))
+        if wait_landed_s is None:
+            return
+        limit = self.heartbeat_timeout_s
+
+        def landed_or_gone(t: Any) -> bool:
+            gone = t.heartbeat_age_s is None or t.heartbeat_age_s > limit
+            return gone or not t.armed or t.landed_state is LandedState.ON_GROUND
+
+        await asyncio.gather(
+            *(
+                self.quietly(
+                    v,
+                    "wait landed",
+                    v.link.wait_until(landed_or_gone, timeout_s=wait_landed_s, what="landed"),
+                )
+                for v in heard
+            )
+        )
+
+    async def quietly(self, v: FleetVehicle, what: str, action: Any) -> None:
+        try:
+            await action
+        except (LinkError, ValueError) as exc:
+            self.log.warning("%s: %s failed: %s", v.label, what, exc)
+            self._emit("command_failed", sysid=v.sysid, uav_id=v.uav_id, command=what,
+                       reason=str(exc))  # fmt: skip
+        else:
+            self._emit("vehicle_command", sysid=v.sysid, uav_id=v.uav_id, command=what)
+
+    def recover_modes(self) -> None:
+        """Ask each slipped vehicle back into its setpoint mode (one request at a time)."""
+        for v in self.vehicles:
+            if v.lost or not v.extra.get("slipped") or v.extra.get("recovering"):
+                continue
+            attempts = v.extra.get("recoveries", 0)
+            if attempts >= MAX_MODE_RECOVERIES:
+                continue
+            v.extra["recoveries"] = attempts + 1
+            v.extra["recovering"] = True
+            self.spawn(self._recover(v))
+
+    async def _recover(self, v: FleetVehicle) -> None:
+        mode = v.extra["control_mode"]
+        slipped_to = v.latest().mode
+        try:
+            await v.link.set_mode(mode)
+        except (LinkError, ValueError) as exc:
+            self.log.warning("%s: back to %s failed: %s", v.label, mode, exc)
+        else:
+            self._emit("mode_recovered", sysid=v.sysid, uav_id=v.uav_id, mode=mode,
+                       slipped_to=slipped_to)  # fmt: skip
+        finally:
+            v.extra["recovering"] = False
+
+    def lose(self, v: FleetVehicle, reason: str, *, send_home: bool = True) -> None:
+        """Mark ``v`` lost (if not yet), say so, and send it home if it may still hear us."""
+        v.lost, v.lost_reason = True, reason
+        self.log.warning("%s lost: %s", v.label, reason)
+        self._emit("vehicle_lost", sysid=v.sysid, uav_id=v.uav_id or None, reason=reason)
+        if send_home and v.airborne:
+            # it may still hear us (a one-way radio failure): out of the mission, go home
+            self.spawn(self.quietly(v, "rtl", v.link.rtl()))

@@ -1,0 +1,95 @@
+"""Getting the fleet ready: the mission frame's anchor, the telemetry streams, take-off.
+
+The anchor is the mission's own geodetic origin, else the one that puts the first
+vehicle's HOME_POSITION at the base station (vehicles are set up at the base). Each
+vehicle then takes off :data:`TAKEOFF_M` above its own home in the mode that takes
+setpoints; the executor flies the rest of the climb to the base station's altitude on
+setpoints (ArduPilot's NAV_TAKEOFF takes none until it is done).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+
+import numpy as np
+
+from ground_station.executor.fleet import FleetVehicle
+from ground_station.executor.types import ExecutorError
+from ground_station.links import HomePosition, LinkError
+from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
+
+TAKEOFF_M = 3.0
+MIN_TAKEOFF_M = 2.0  # a vehicle whose home is at the base altitude still leaves the ground
+CLIMB_TOLERANCE_M = 1.0  # at the base altitude: within this of its station
+# What the executor needs, in simulated Hz (0 stops a stream): positions at 10 Hz, the
+# rest slowly, and nothing it never reads. Less telemetry is less radio time in the field
+# and less work per second at a high speedup.
+STREAM_RATES_HZ: dict[str, float] = {
+    "GLOBAL_POSITION_INT": 10.0,
+    "SYS_STATUS": 1.0,
+    "GPS_RAW_INT": 1.0,
+    "EXTENDED_SYS_STATE": 2.0,
+    "ATTITUDE": 1.0,
+    "VFR_HUD": 1.0,
+    "BATTERY_STATUS": 0.5,
+    "LOCAL_POSITION_NED": 0.0,
+    "POSITION_TARGET_LOCAL_NED": 0.0,
+    "POSITION_TARGET_GLOBAL_INT": 0.0,
+    "MISSION_CURRENT": 0.0,
+}
+
+
+def origin_for(mission: Mission, home: HomePosition | None) -> GeoOrigin:
+    """The mission's own origin, else the one that puts ``home`` at the base station."""
+    if mission.origin is not None:
+        return mission.origin
+    if home is None:
+        raise ExecutorError("the mission has no geodetic origin and no vehicle reported a home")
+    bx, by = float(mission.base_m[0]), float(mission.base_m[1])
+    alt_m = home.alt_amsl_m - mission.terrain.height_at_point(bx, by)
+    origin = GeoOrigin(home.lat_deg, home.lon_deg, alt_m)
+    # the origin is where (-bx, -by) from home lands, but tangent planes at two points
+    # kilometres apart disagree by metres: move the guess until home maps onto the base
+    for _ in range(6):
+        x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
+        ex, ey = bx - float(x), by - float(y)
+        if math.hypot(ex, ey) < 1e-4:
+            break
+        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
+        origin = GeoOrigin(float(lat), float(lon), alt_m)
+    return origin
+
+
+def place_homes(vehicles: list[FleetVehicle], origin: GeoOrigin) -> None:
+    """Each vehicle's home in the mission frame (``home_m``), from its HOME_POSITION."""
+    for v in vehicles:
+        home = v.latest().home
+        if home is not None and not v.lost:
+            x, y, z = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
+            v.home_m = np.array([float(x), float(y), float(z)])
+
+
+def takeoff_plan(v: FleetVehicle, base_z_m: float) -> float:
+    """Sets ``v.station_m`` (its home at the base station's altitude) and returns the
+    take-off height above home."""
+    assert v.home_m is not None
+    alt_m = min(TAKEOFF_M, max(MIN_TAKEOFF_M, base_z_m - float(v.home_m[2])))
+    v.station_m = np.array([v.home_m[0], v.home_m[1], max(base_z_m, v.home_m[2] + alt_m)])
+    return alt_m
+
+
+def at_station(v: FleetVehicle) -> bool:
+    here, station = v.extra.get("position_m"), v.station_m
+    if here is None or station is None:
+        return False
+    return bool(np.all(np.abs(here - station) <= CLIMB_TOLERANCE_M))
+
+
+async def configure_streams(v: FleetVehicle, log: logging.Logger) -> None:
+    """STREAM_RATES_HZ on one vehicle; a stream it refuses stays as it was."""
+    for name, rate_hz in STREAM_RATES_HZ.items():
+        try:
+            await v.link.set_message_interval(name, rate_hz)
+        except (LinkError, ValueError) as exc:
+            log.info("%s: stream %s left as it is: %s", v.label, name, exc)
