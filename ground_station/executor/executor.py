@@ -11,14 +11,17 @@ observations (MAVLink telemetry, see :mod:`observe`) and the sink of the command
    UAVs start hovering at the base. A vehicle that cannot take off is lost from the
    start; the others fly.
 2. **fly**: every ``control_period_s`` of mission time, observe -> step -> setpoints.
-   The step runs in a worker thread so that the link's setpoint re-sending, heartbeats
-   and telemetry go on while a PSO search computes. 12.5 Hz: a quarter above the 10 Hz
+   A step that may run a PSO search or plan a path (:func:`steering.may_search`) runs in
+   a worker thread, so that the links' setpoint re-sending, heartbeats and telemetry go
+   on meanwhile; a plain step (~0.1 ms) runs inline. 12.5 Hz: a quarter above the 10 Hz
    every airborne vehicle must get, and the links re-send the latest setpoint 0.1 s
-   after the last one if a step is late, so the stream never drops below 10 Hz.
-3. **finish**: chain complete -> after ``settle_s`` the relays switch to their hold mode
-   (LOITER, AUTO.LOITER) and keep station, spares return to launch; mission failed ->
-   every vehicle returns to launch. The result is a ``planner.offline.SimulationResult``
-   built from telemetry (:mod:`live_result`).
+   after the last one if a step is late. Every vehicle silent at once is an outage of
+   our own link: the mission clock stops, nobody is given up (:mod:`observe`).
+3. **finish**: chain complete -> once the relays have settled at their stations (at most
+   ``settle_s``) they switch to their hold mode (LOITER, AUTO.LOITER) and keep station,
+   spares return to launch; mission failed -> every vehicle still heard returns to
+   launch. The result is a ``planner.offline.SimulationResult`` built from telemetry
+   (:mod:`live_result`), whatever the end.
 
 Operator controls (MQTT ``command`` topic, SIGINT) arrive through :meth:`control`:
 ``pause`` holds every vehicle where it is and freezes the planner's clock, ``resume``
