@@ -16,7 +16,7 @@ import contextlib
 import logging
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,8 @@ from planner import Mission
 
 log = logging.getLogger(__name__)
 MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
+MIN_COMMAND_TIMEOUT_S = 0.1  # wall: a COMMAND_ACK's round trip does not speed up
+MIN_CONFIRM_TIMEOUT_S = 0.25  # wall: a HEARTBEAT showing the new mode
 
 
 class GcsRuntimeError(Exception):
@@ -69,6 +71,23 @@ class GcsConfig:
             raise ValueError("at least one vehicle endpoint is needed")
         if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
             raise ValueError(f"speedup must be in (0, 1000], got {self.speedup}")
+
+
+def link_config_for(speedup: float, resend_period_s: float) -> LinkConfig:
+    """The links' timings for a fleet at ``speedup``: ``for_speedup`` scales what feeds the
+    vehicles' timers (heartbeats, setpoint re-sends); the command and confirmation timeouts
+    scale too, down to a floor for the network's own round trip. Unscaled, one lost
+    COMMAND_ACK would cost 1 s of wall time, 20 s of mission time at 20x, and a vehicle
+    asked back into OFFBOARD would stay out of it for that long."""
+    base = LinkConfig(setpoint_period_s=resend_period_s)
+    scaled = base.for_speedup(speedup)
+    if speedup <= 1.0:
+        return scaled
+    return replace(
+        scaled,
+        command_timeout_s=max(MIN_COMMAND_TIMEOUT_S, base.command_timeout_s / speedup),
+        confirm_timeout_s=max(MIN_CONFIRM_TIMEOUT_S, base.confirm_timeout_s / speedup),
+    )
 
 
 class TlogSink:
@@ -153,8 +172,7 @@ class GcsApp:
         cfg = self.config
         mission = cfg.mission
         # the links re-send the latest setpoint when a step is late (the 10 Hz floor)
-        resend = cfg.params.resend_period_s
-        link_config = LinkConfig(setpoint_period_s=resend).for_speedup(cfg.speedup)
+        link_config = link_config_for(cfg.speedup, cfg.params.resend_period_s)
         async with contextlib.AsyncExitStack() as stack:
             mqtt = None
             if cfg.mqtt is not None:

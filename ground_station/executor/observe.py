@@ -36,7 +36,7 @@ from ground_station.links import Telemetry
 from planner.deployment_types import Observation
 from planner.geo import LocalFrame
 
-MODE_GRACE_S = 5.0  # a vehicle may be out of its setpoint mode this long (sim s)
+MODE_GRACE_S = 10.0  # a vehicle may be out of its setpoint mode this long (sim s)
 # Modes a failsafe picks to end a flight: a vehicle in one of them has left the mission.
 _HOMING = ("RTL", "LAND", "RETURN")
 

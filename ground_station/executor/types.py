@@ -33,7 +33,7 @@ class ExecutorParams:
     # is late (the 10 Hz floor), never on top of steps that come on time
     resend_period_s: float = 0.1
     heartbeat_timeout_s: float = 5.0
-    mode_grace_s: float = 5.0
+    mode_grace_s: float = 10.0
     settle_s: float = 30.0  # at most, after the chain is complete (see _settled)
     settle_tolerance_m: float = 0.5
     ready_timeout_s: float = 60.0  # position and home known

@@ -357,3 +357,17 @@ def test_a_step_may_search_only_near_the_end_of_a_leg(demo: Mission) -> None:
     assert may_search(flying, near, cfg, 0.08)
     stuck = dataclasses.replace(flying, time_s=9.9)  # the watchdog's window is about to close
     assert may_search(stuck, far, cfg, 0.08)
+
+
+# --- link timings ---------------------------------------------------------------------------
+def test_link_timings_follow_the_speedup_down_to_a_floor() -> None:
+    from ground_station.executor.app import link_config_for  # noqa: PLC0415
+
+    real = link_config_for(1.0, 0.1)
+    assert (real.setpoint_period_s, real.heartbeat_period_s) == (0.1, 1.0)
+    assert (real.command_timeout_s, real.confirm_timeout_s) == (1.0, 3.0)
+    fast = link_config_for(20.0, 0.1)
+    assert fast.setpoint_period_s == pytest.approx(0.005)  # 0.1 s of mission time
+    assert fast.heartbeat_period_s == pytest.approx(0.05)
+    assert fast.command_timeout_s == pytest.approx(0.1)  # the floor, not 0.05
+    assert fast.confirm_timeout_s == pytest.approx(0.25)
