@@ -4,7 +4,8 @@ A vehicle is observed at its latest GLOBAL_POSITION_INT, converted to the missio
 (x east, y north, z AMSL), with its NED velocity turned into ENU. It is *lost* -- an
 ``Observation(available=False)``, which the planner takes as final -- when
 
-* its HEARTBEAT has been silent longer than the heartbeat timeout (a dead radio),
+* its HEARTBEAT has been silent longer than the heartbeat timeout, and so have its
+  positions (a dead radio; a few lost heartbeats among arriving positions are not),
 * no new position fix has come for that long while it still sends heartbeats,
 * it disarmed in flight (a crash, a kill switch), or
 * it left the mode that takes our setpoints (OFFBOARD, GUIDED) for a return or a landing
@@ -71,12 +72,16 @@ def loss_reason(
     says whether it is out of its setpoint mode, to be asked back)."""
     age = snap.heartbeat_age_s
     limit = params.heartbeat_timeout_s
-    if age is None or (age > limit and age >= params.min_silence_wall_s * params.speedup):
-        return f"no HEARTBEAT for {'ever' if age is None else f'{age:.1f} s'} (timeout {limit:g} s)"
     if snap.time_boot_ms is not None and snap.time_boot_ms != v.last_boot_ms:
         v.last_boot_ms = snap.time_boot_ms
         v.last_fix_s = now_s
     silent = now_s - v.last_fix_s
+    # silent means no HEARTBEAT *and* no position: a vehicle whose 10 Hz positions still
+    # come has lost a few 1 Hz heartbeats to the radio, not its link
+    if age is None or (
+        age > limit and silent > limit and age >= params.min_silence_wall_s * params.speedup
+    ):
+        return f"no HEARTBEAT for {'ever' if age is None else f'{age:.1f} s'} (timeout {limit:g} s)"
     if v.airborne and silent > limit and silent >= params.min_silence_wall_s * params.speedup:
         return f"no position for {silent:.1f} s (timeout {limit:g} s)"
     if v.airborne and not snap.armed:

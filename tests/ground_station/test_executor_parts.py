@@ -164,10 +164,16 @@ def telemetry(**changes: object) -> Telemetry:
 
 
 def vehicle(**changes: object) -> tuple[FleetVehicle, _Snap]:
+    """A vehicle seen at mission time 10 s; silent (no HEARTBEAT for ``heartbeat_age_s``)
+    means its last position is that old too."""
     link = _Snap()
     link.snap = telemetry(**changes)
     v = FleetVehicle(1, link, "x", uav_id=1, airborne=True)
     v.extra["control_mode"] = "OFFBOARD"
+    age = link.snap.heartbeat_age_s
+    if age is not None and age > 1.0:
+        v.last_boot_ms = link.snap.time_boot_ms
+        v.last_fix_s = 10.0 - age
     return v, link
 
 
@@ -199,6 +205,14 @@ def test_losses_say_why(changes: dict[str, object], reason: str) -> None:
     obs, losses, _ = observe([v], FRAME, 11.0, ObserveParams())
     assert not losses
     assert [o.available for o in obs] == [False]
+
+
+def test_lost_heartbeats_among_fresh_positions_are_no_silence() -> None:
+    v, link = vehicle()
+    observe([v], FRAME, 10.0, ObserveParams())
+    link.snap = dataclasses.replace(link.snap, heartbeat_age_s=7.0, time_boot_ms=8000)
+    _, losses, _ = observe([v], FRAME, 17.0, ObserveParams())
+    assert not losses
 
 
 def test_a_silence_must_also_last_in_wall_time_at_a_high_speedup() -> None:
@@ -236,7 +250,8 @@ def test_every_vehicle_silent_at_once_is_an_outage_not_a_loss() -> None:
     assert not losses
     assert obs == []  # nothing new is known of anyone
     # one of them heard again: the others are lost, each on its own
-    fleet[0][1].snap = dataclasses.replace(fleet[0][1].snap, heartbeat_age_s=0.1)
+    fleet[0][1].snap = dataclasses.replace(fleet[0][1].snap, heartbeat_age_s=0.1,
+                                           time_boot_ms=9000)  # fmt: skip
     _, losses, outage = observe(vehicles, FRAME, 10.1, ObserveParams(outage_timeout_s=30.0))
     assert outage is None
     assert sorted(loss.vehicle.sysid for loss in losses) == [2, 3]
