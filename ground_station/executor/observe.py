@@ -81,7 +81,9 @@ def loss_reason(
     if age is None or (
         age > limit and silent > limit and age >= params.min_silence_wall_s * params.speedup
     ):
-        return f"no HEARTBEAT for {'ever' if age is None else f'{age:.1f} s'} (timeout {limit:g} s)"
+        if age is None:
+            return f"no HEARTBEAT ever (timeout {limit:g} s)"
+        return f"no HEARTBEAT for {age:.1f} s, no position for {silent:.1f} s (timeout {limit:g} s)"
     if v.airborne and silent > limit and silent >= params.min_silence_wall_s * params.speedup:
         return f"no position for {silent:.1f} s (timeout {limit:g} s)"
     if v.airborne and not snap.armed:

@@ -161,12 +161,14 @@ def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: P
         sysid = int(m.group(1))
         assert control(control_port, {"cmd": "silence", "sysid": sysid})["ok"]
         lost = run.wait_line(
-            rf"UAV 1 \(sysid {sysid}\): vehicle_lost: reason no HEARTBEAT for ([\d.]+) s", 60.0
+            rf"UAV 1 \(sysid {sysid}\): vehicle_lost: reason no HEARTBEAT for [\d.]+ s, "
+            r"no position for ([\d.]+) s",
+            60.0,
         )
         code = run.wait(RUN_S)
     finally:
         run.kill()
-    # reported lost once its heartbeat had been silent for the timeout (plus one step)
+    # reported lost once it had been silent for the timeout (plus a step), nothing heard
     assert 5.0 <= float(lost.group(1)) <= 5.0 + 0.5  # printed to 0.1 s
     if code == 0:
         assert "mission complete" in run.output
