@@ -37,9 +37,8 @@ from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunS
 from ground_station.executor.types import Control, ExecutorParams
 from ground_station.links import Endpoint, parse_endpoint
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
-from planner import Mission, MissionError, load_mission
+from planner import Mission, MissionError, load_mission, write_report
 from planner.plots import write_plots
-from planner.report import write_report
 
 PROG = "skyrelay gcs"
 

@@ -6,21 +6,24 @@ The plots (matplotlib) are left out of these re-exports: import ``planner.plots`
 """
 
 from planner.behaviours import paper_velocity
-from planner.clearpath import plan_clear_path
-from planner.deployment import initial_state, step
-from planner.deployment_config import config_from_mission
+from planner.clearpath import plan_clear_path, segment_distances
+from planner.deployment import WATCHDOG_WINDOW_S, initial_state, step
+from planner.deployment_config import config_from_mission, run_search
 from planner.deployment_types import (
     Command,
+    DeploymentConfig,
     DeploymentState,
     Event,
     EventKind,
+    Leg,
     Observation,
     Phase,
+    SearchFn,
     Status,
 )
 from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
 from planner.fitness import SearchProblem, fitness, fitness_terms
-from planner.geo import GeoOrigin, geodetic_to_mission, mission_to_geodetic
+from planner.geo import GeoOrigin, LocalFrame, geodetic_to_mission, mission_to_geodetic
 from planner.link_model import LinkModel, Links, delivered, loss_probability
 from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
 from planner.obstacles import Obstacles
@@ -43,17 +46,21 @@ from planner.terrain import Terrain
 from planner.terrain_io import load_terrain
 
 __all__ = [
+    "WATCHDOG_WINDOW_S",
     "BehaviorParams",
     "ClearanceFilter",
     "Command",
+    "DeploymentConfig",
     "DeploymentParams",
     "DeploymentState",
     "Event",
     "EventKind",
     "GeoOrigin",
     "InfeasiblePlanError",
+    "Leg",
     "LinkModel",
     "Links",
+    "LocalFrame",
     "Mission",
     "MissionError",
     "MissionFile",
@@ -65,6 +72,7 @@ __all__ = [
     "PsoResult",
     "RadioParams",
     "Route",
+    "SearchFn",
     "SearchProblem",
     "SimulationParams",
     "SimulationResult",
@@ -91,6 +99,8 @@ __all__ = [
     "parse_mission_text",
     "plan_clear_path",
     "pso_search",
+    "run_search",
+    "segment_distances",
     "simulate",
     "step",
     "topology",

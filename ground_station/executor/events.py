@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ground_station.mqtt import event_payload
-from planner.deployment_types import Event, EventKind
+from planner import Event, EventKind
 
 _DROPPED = frozenset({"convergence"})  # per-iteration costs: report.json has them
 

@@ -67,20 +67,23 @@ from ground_station.executor.types import (
     StepView,
 )
 from ground_station.links import AltitudeFrame, LinkError
-from planner import GeoOrigin, Mission
-from planner.deployment import config_from_mission, initial_state, step
-from planner.deployment_config import run_search
-from planner.deployment_types import (
+from planner import (
     Command,
     DeploymentConfig,
     DeploymentState,
     Event,
     EventKind,
+    GeoOrigin,
+    LocalFrame,
+    Mission,
     SearchFn,
+    SimulationResult,
     Status,
+    config_from_mission,
+    initial_state,
+    run_search,
+    step,
 )
-from planner.geo import LocalFrame
-from planner.offline import SimulationResult
 
 LATE_WALL_S = 0.05  # a control step this late (wall time) judges no vehicle lost
 __all__ = ["LATE_WALL_S", "MissionExecutor", "origin_for"]

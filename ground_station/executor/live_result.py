@@ -21,10 +21,7 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
-from planner.clearpath import segment_distances
-from planner.deployment_types import DeploymentState, Event, Phase
-from planner.mission import Mission
-from planner.offline import SimulationResult
+from planner import DeploymentState, Event, Mission, Phase, SimulationResult, segment_distances
 
 FloatArray = npt.NDArray[np.float64]
 _AIRBORNE = (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)

@@ -34,8 +34,7 @@ import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.links import Telemetry
-from planner.deployment_types import Observation
-from planner.geo import LocalFrame
+from planner import LocalFrame, Observation
 
 MODE_GRACE_S = 10.0  # a vehicle may be out of its setpoint mode this long (sim s)
 # Modes a failsafe picks to end a flight: a vehicle in one of them has left the mission.

@@ -36,8 +36,7 @@ from ground_station.mqtt import (
     statustext_event,
     update_state,
 )
-from planner import GeoOrigin
-from planner.deployment_types import Phase
+from planner import GeoOrigin, Phase
 
 STATE_EVERY_S = 0.5  # mission time between state messages of one vehicle
 STATE_MIN_WALL_S = 0.05

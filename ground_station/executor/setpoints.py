@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planner.geo import LocalFrame
+from planner import LocalFrame
 
 FloatArray = npt.NDArray[np.float64]
 CARROT_LEAD_S = 0.1  # about the age of a 10 Hz position fix plus half a control period

@@ -12,8 +12,8 @@ import numpy.typing as npt
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.setpoints import Target, carrot
-from planner.deployment import WATCHDOG_WINDOW_S
-from planner.deployment_types import (
+from planner import (
+    WATCHDOG_WINDOW_S,
     Command,
     DeploymentConfig,
     DeploymentState,

@@ -8,8 +8,7 @@ from enum import StrEnum
 from typing import Any, Protocol
 
 from ground_station.executor.fleet import FleetVehicle
-from planner.deployment_types import DeploymentState
-from planner.offline import SimulationResult
+from planner import DeploymentState, SimulationResult
 
 
 class Control(StrEnum):

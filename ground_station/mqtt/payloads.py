@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from planner.link_model import LinkModel
+    from planner import LinkModel
 
 COMMANDS = frozenset({"abort", "pause", "resume", "rtl"})
 _MAX_COMMAND_BYTES = 1024
@@ -106,7 +106,7 @@ def network_routes(
     The link model is the mission's (``planner.LinkModel.from_mission``): range, line of
     sight and loss as its ``[radio]`` says. Qualities are keyed by (id, id) in node order.
     """
-    from planner.routing import topology  # noqa: PLC0415 - numpy/scipy only when asked
+    from planner import topology  # noqa: PLC0415 - numpy/scipy only when asked
 
     if not nodes:
         return [], {}

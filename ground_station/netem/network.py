@@ -32,9 +32,18 @@ import numpy as np
 import numpy.typing as npt
 
 from ground_station.netem.frames import Fix, fixes
-from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
-from planner.link_model import LinkModel, delivered
-from planner.routing import Route, Topology, Unreachable, topology
+from planner import (
+    GeoOrigin,
+    LinkModel,
+    Mission,
+    Route,
+    Topology,
+    Unreachable,
+    delivered,
+    geodetic_to_mission,
+    mission_to_geodetic,
+    topology,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
