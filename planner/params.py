@@ -71,6 +71,9 @@ class UavParams(_Section):
     sense_range: Positive = 50.0  # R_S
     max_speed: Positive = 15.0  # m/s; the reference code never clamps it
     altitude: Annotated[list[NonNegative], Field(min_length=2, max_length=2)] = [100.0, 200.0]
+    # not in the paper: the charge (percent) a vehicle must have above this before a real
+    # flight arms it (the ground station's pre-flight check; the way home needs the rest)
+    battery_reserve_pct: Annotated[float, Field(ge=0, lt=100, allow_inf_nan=False)] = 30.0
 
     @model_validator(mode="after")
     def _consistent(self) -> UavParams:
