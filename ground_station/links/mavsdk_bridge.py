@@ -23,6 +23,7 @@ import contextlib
 import ctypes
 import logging
 import threading
+from collections import Counter
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -55,6 +56,8 @@ _SKIPPED_IDS = frozenset(
     for name in SKIPPED_MESSAGES
     if hasattr(mavlink, f"MAVLINK_MSG_ID_{name}")
 )
+
+_COMMANDS = frozenset({"COMMAND_LONG", "COMMAND_INT"})
 
 _mavsdk_log = logging.getLogger("ground_station.links.mavsdk")
 _LOG_LEVELS = {
@@ -107,6 +110,9 @@ class MavsdkBridge:
         self._systems: dict[int, System] = {}
         self._inflight: set[asyncio.Future[None]] = set()  # blocking calls' threads
         self.packets_in = self.packets_out = self.skipped_in = 0
+        # (target system, MAV_CMD) -> COMMAND_LONG / COMMAND_INT packets MAVSDK sent: MAVSDK
+        # repeats an unanswered command by itself, and a link must know when it did
+        self.commands_out: Counter[tuple[int, int]] = Counter()
         self._out: list[bytes] = []
         self._out_lock = threading.Lock()
         self._drain_scheduled = False
@@ -192,10 +198,17 @@ class MavsdkBridge:
             return
         for data in batch:
             try:
-                self._conn.send_raw(data)
-                self.packets_out += 1
+                msg = self._conn.send_raw(data)
             except (OSError, RuntimeError) as exc:
                 self._log.warning("%s: MAVSDK packet not sent: %s", self._conn.endpoint, exc)
+                continue
+            self.packets_out += 1
+            if msg is not None and msg.get_type() in _COMMANDS:
+                self.commands_out[msg.target_system, msg.command] += 1
+
+    def commands_to(self, sysid: int) -> Counter[int]:
+        """MAV_CMD -> how many COMMAND_LONG / COMMAND_INT packets MAVSDK has sent ``sysid``."""
+        return Counter({cmd: n for (s, cmd), n in self.commands_out.items() if s == sysid})
 
     # --- systems ------------------------------------------------------------------------------
     async def system(self, sysid: int, timeout_s: float) -> System:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import json
 import math
+from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -103,7 +104,13 @@ class MavsdkRequests(ChannelState):
         done: Callable[[Telemetry], bool] | None = None,
         rejection: Rejection = CommandRejectedError,
     ) -> None:
-        """``once`` returns MAVSDK's result name; SUCCESS returns, TIMEOUT/BUSY retry."""
+        """``once`` returns MAVSDK's result name; SUCCESS returns, TIMEOUT/BUSY retry.
+
+        A refusal of a repeated command -- ours, or one MAVSDK sent again by itself when an
+        ACK was lost -- may answer a copy that came after one that worked (ArduCopter
+        refuses a second NAV_TAKEOFF: "already flying"): it counts as success once the
+        effect shows, within the confirmation time.
+        """
         loop = asyncio.get_running_loop()
         texts: list[str] = []
         attempts, last = 0, "TIMEOUT"
@@ -112,6 +119,7 @@ class MavsdkRequests(ChannelState):
                 if attempt > 0 and done is not None and done(self.latest()):
                     return  # the earlier attempt worked; only its answer went missing
                 attempts += 1
+                sent_before = self._bridge.commands_to(self._sysid)
                 try:
                     last = await once()
                 except LinkTimeoutError:
@@ -120,7 +128,10 @@ class MavsdkRequests(ChannelState):
                     return
                 if last in _NO_ANSWER:
                     continue
-                if attempt > 0 and done is not None and done(self.latest()):
+                repeated = attempt > 0 or _repeated(
+                    sent_before, self._bridge.commands_to(self._sysid)
+                )
+                if repeated and done is not None and await self._shows(done, name):
                     return
                 grace = loop.time() + REASON_GRACE_S  # the reason may trail the refusal
                 while (msg := await sub.get(grace)) is not None:
@@ -143,6 +154,13 @@ class MavsdkRequests(ChannelState):
             sysid=self._sysid,
             attempts=attempts,
         )
+
+    async def _shows(self, done: Callable[[Telemetry], bool], name: str) -> bool:
+        try:
+            await self.wait_until(done, timeout_s=self._conn.config.confirm_timeout_s, what=name)
+        except LinkTimeoutError:
+            return False
+        return True
 
     async def _action(
         self, name: str, start: Callable[[Any, Callable[..., None]], None],
@@ -297,6 +315,11 @@ def _raw_item(seq: int, item: MissionItem, mission_type: MissionType) -> Any:
         param2=float(item.param2), param3=float(item.param3), param4=float(item.param4),
         x=x, y=y, z=float(item.alt_m), mission_type=int(mission_type),
     )  # fmt: skip
+
+
+def _repeated(before: Counter[int], after: Counter[int]) -> bool:
+    """Whether some command went out more than once between the two counts."""
+    return any(n - before[cmd] > 1 for cmd, n in after.items())
 
 
 def _text(msg: Any) -> str:

@@ -316,19 +316,22 @@ class MavlinkConnection:
             self._transport.sendto(data, addr)
             self.packets_out += 1
 
-    def send_raw(self, packet: bytes) -> None:
+    def send_raw(self, packet: bytes) -> Message | None:
         """Send a packet another stack built in our name: to the system it targets (to every
-        known address if it targets none), re-stamped with our sequence numbers."""
+        known address if it targets none), re-stamped with our sequence numbers. Returns
+        the packet decoded (None if it is not one our dialect knows)."""
         if self._transport is None:
             raise RuntimeError(f"{self.endpoint} is not open")
         decoded = self.codec.decode(packet)
-        target = getattr(decoded[0], "target_system", 0) if decoded else 0
+        msg = decoded[0] if decoded else None
+        target = getattr(msg, "target_system", 0)
         sysid = target if target and target in self._channels else None
         for addr in self._destinations(sysid):
             data = self.codec.restamp(packet, addr)
             self._emit(PacketDirection.OUT, data)
             self._transport.sendto(data, addr)
             self.packets_out += 1
+        return msg
 
     def _destinations(self, sysid: int | None) -> list[Address]:
         if self._remote is not None:

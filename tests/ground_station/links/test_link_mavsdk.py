@@ -13,7 +13,7 @@ import json
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -21,10 +21,12 @@ import pytest
 from fleet import HOME, SimFleet
 from hypothesis import given
 from hypothesis import strategies as st
-from link_peer import free_udp_block, run
+from link_peer import ARDUPILOT, free_udp_block, run
 
 from ground_station.links import (
     AltitudeFrame,
+    CommandRejectedError,
+    LandedState,
     LinkConfig,
     LinkTimeoutError,
     MavlinkConnection,
@@ -127,6 +129,83 @@ def test_a_blocking_mavsdk_call_is_bounded_and_its_error_reraised() -> None:
         release.set()
         with pytest.raises(KeyError):
             await bridge.call_blocking(fails, timeout_s=5, what="param_get(Y)", sysid=2)
+
+    run(body())
+
+
+# --- MAVSDK's own repeats ---------------------------------------------------------------------
+FAILED = 4
+
+
+@pytest.mark.integration
+def test_a_refused_repeat_of_a_takeoff_that_worked_is_success(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    """MAVSDK re-sends a command whose ACK was lost by itself; ArduCopter answers the
+    repeat of a NAV_TAKEOFF that worked with FAILED ("already flying")."""
+    config = LinkConfig(command_timeout_s=0.3, heartbeat_period_s=0.1, confirm_timeout_s=1.0)
+
+    async def body() -> None:
+        async with (
+            MavsdkConnection(f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
+            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            v.armed, v.custom_mode = True, 4  # armed in GUIDED
+            original = peer._on_command_long
+
+            def takeoff_once(v: Any, msg: Any) -> None:
+                if msg.command != 22:
+                    original(v, msg)
+                    return
+                v.commands.append((22, msg.confirmation))
+                if v.landed_state == 1:  # it works; its ACK is lost
+                    v.landed_state, v.alt_rel_m = 2, 10.0
+                    return
+                peer.send(v, v.mav.command_ack_encode(22, FAILED, 0, 0, 255, 0))
+                peer.send(v, v.mav.statustext_encode(2, b"Takeoff: already flying"))
+
+            peer._on_command_long = takeoff_once  # type: ignore[method-assign]
+            link = conn.link(1)
+            await link.wait_until(lambda t: t.armed, timeout_s=3, what="armed")
+            await link.takeoff(10.0)
+            assert [c for c in v.commands if c[0] == 22] == [(22, 0), (22, 0)]  # MAVSDK's repeat
+            assert link.latest().landed_state is LandedState.IN_AIR
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_a_refused_repeat_without_the_effect_is_a_refusal(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    config = LinkConfig(command_timeout_s=0.3, heartbeat_period_s=0.1, confirm_timeout_s=0.5)
+
+    async def body() -> None:
+        async with (
+            MavsdkConnection(f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
+            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            v = peer.vehicles[1]
+            original = peer._on_command_long
+            arms: list[int] = []
+
+            def lost_then_refused(v: Any, msg: Any) -> None:
+                if msg.command != 400:
+                    original(v, msg)
+                    return
+                arms.append(msg.confirmation)
+                if len(arms) > 1:  # the first copy is lost on the way; the repeat refused
+                    peer.send(v, v.mav.command_ack_encode(400, FAILED, 0, 0, 255, 0))
+
+            peer._on_command_long = lost_then_refused  # type: ignore[method-assign]
+            with pytest.raises(CommandRejectedError) as info:
+                await conn.link(1).arm()
+            assert (info.value.command, info.value.sysid, info.value.result) == ("arm", 1, "FAILED")
+            assert len(arms) == 2
+            assert not v.armed
 
     run(body())
 
