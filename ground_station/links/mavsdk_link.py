@@ -24,7 +24,7 @@ import asyncio
 import json
 import math
 from collections.abc import Awaitable, Callable
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING, Any, Self
 
 from mavsdk.plugins.mavlink_direct import (  # type: ignore[import-untyped]
     MavlinkDirectError,
@@ -135,7 +135,7 @@ class MavsdkLink(MavsdkRequests):
 
         if snap.mode != mode:
             if mode == s.setpoint_mode and self._stream.active and self._plugin_setpoint:
-                await self._action(label, lambda p, cb: p.offboard.start_async(cb), done=reached)
+                await self._action(label, self._start_offboard, done=reached)
             elif mode == s.land_mode:
                 await self._action(label, lambda p, cb: p.action.land_async(cb), done=reached)
             elif mode == s.rtl_mode:
@@ -147,6 +147,12 @@ class MavsdkLink(MavsdkRequests):
                 params = s.mode_command(mode, snap.vehicle_type, armed=snap.armed)
                 await self._direct_command(label, 176, params, done=reached)
         await self._confirm(reached, label)
+
+    def _start_offboard(self, p: Any, callback: Callable[..., None]) -> None:
+        # MAVSDK forgets the plugin's setpoint whenever a HEARTBEAT shows the vehicle out of
+        # OFFBOARD (3 s after a start): hand it ours again right before asking
+        self._stream.resend()
+        p.offboard.start_async(callback)
 
     async def takeoff(self, alt_m: float) -> None:
         if not (math.isfinite(alt_m) and alt_m > 0):

@@ -67,6 +67,10 @@ class SetpointRepeater:
         if self._task is None or self._task.done():
             self._task = asyncio.create_task(self._loop(), name=f"setpoints {self._name}")
 
+    def resend(self) -> None:
+        """Send the held setpoint now (errors reach the caller)."""
+        self._send()
+
     def stop(self) -> None:
         self._current = None
 

@@ -8,6 +8,7 @@ flight too (checked in a child process, which must also exit by itself).
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import json
 import subprocess
@@ -21,7 +22,7 @@ import pytest
 from fleet import HOME, SimFleet
 from hypothesis import given
 from hypothesis import strategies as st
-from link_peer import ARDUPILOT, free_udp_block, run
+from link_peer import ARDUPILOT, PX4, free_udp_block, run
 
 from ground_station.links import (
     AltitudeFrame,
@@ -206,6 +207,37 @@ def test_a_refused_repeat_without_the_effect_is_a_refusal(
             assert (info.value.command, info.value.sysid, info.value.result) == ("arm", 1, "FAILED")
             assert len(arms) == 2
             assert not v.armed
+
+    run(body())
+
+
+@pytest.mark.integration
+def test_back_to_offboard_after_a_failsafe_with_a_plugin_setpoint(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    """MAVSDK drops its offboard setpoint once a HEARTBEAT shows the vehicle out of OFFBOARD
+    more than 3 s after the start; going back must not fail with NO_SETPOINT_SET."""
+    # a period far longer than the test: no repeat re-arms the plugin by chance
+    config = LinkConfig(command_timeout_s=0.3, heartbeat_period_s=0.1, setpoint_period_s=60.0,
+                        velocity_hold_s=60.0)  # fmt: skip
+
+    async def body() -> None:
+        async with (
+            MavsdkConnection(f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
+            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
+        ):
+            await conn.wait_vehicles(1, 5)
+            link = conn.link(1)
+            await link.wait_until(lambda t: t.position is not None, timeout_s=3, what="position")
+            await link.goto_global(HOME[0], HOME[1], 10.0, frame=AltitudeFrame.RELATIVE_HOME)
+            await link.set_mode("OFFBOARD")
+            await asyncio.sleep(3.2)  # MAVSDK's own grace after a start (wall clock)
+            peer.vehicles[1].custom_mode = (4 << 16) | (3 << 24)  # AUTO.LOITER: a failsafe
+            await link.wait_until(lambda t: t.mode == "AUTO.LOITER", timeout_s=3, what="loiter")
+            sent = link.setpoints_sent
+            await link.set_mode("OFFBOARD")
+            assert link.latest().mode == "OFFBOARD"
+            assert link.setpoints_sent > sent  # the held setpoint went to MAVSDK again
 
     run(body())
 
