@@ -2,6 +2,8 @@
 
     skyrelay gcs MISSION --vehicle URL [--vehicle URL ...] [--out DIR] [--mqtt URL]
                  [--speedup S] [--seed N] [--heartbeat-timeout S]
+                 [--backend pymavlink|mavsdk] [--real [--yes]]
+    skyrelay gcs MISSION --dry-run [--out DIR] [--seed N] [--firmware generic|px4|ardupilot]
 
 Discovers the mission's ``uav.count`` vehicles by HEARTBEAT on the given endpoints (one
 URL may carry many system ids), anchors the mission frame (the mission's origin, else
@@ -10,6 +12,13 @@ airborne at the base station's altitude and drives the planner's deployment from
 telemetry with 12.5 Hz global position setpoints (AMSL). Writes report.json, report.md,
 top_view.png, convergence.png and mission.tlog into ``--out`` (default
 ``out/<mission name>``).
+
+``--real`` (real autopilots): before anything is armed, every vehicle is checked (live
+link, autopilot, GPS, battery, health, home, terrain offset, failsafes, geofence: see
+executor/preflight_checks.py), the table is printed, the mission's geofence uploaded, and
+the operator confirms on the terminal (``--yes`` skips the question); a failed check is
+exit code 2. ``--dry-run`` plans offline, prints the nodes and the order of dispatch and
+writes ``<out>/<mission name>.plan`` (QGroundControl's format) without any vehicle.
 
 SIGINT (Ctrl-C) or SIGTERM sends the fleet home (RTL) and waits until it has landed; a
 second one exits at once. MQTT ``command`` messages: abort, pause, resume, rtl.
@@ -34,10 +43,24 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
+from ground_station.executor.plan_export import (
+    FIRMWARE_TYPES,
+    PlanError,
+    describe,
+    dry_run_plan,
+    write_plan,
+)
+from ground_station.executor.preflight import (
+    PreflightGate,
+    PreflightRefusedError,
+    PreflightStoppedError,
+    ask_stdin,
+)
+from ground_station.executor.preflight_checks import PreflightParams
 from ground_station.executor.types import Control, ExecutorParams
-from ground_station.links import Endpoint, parse_endpoint
+from ground_station.links import BACKENDS, Endpoint, LinkConfig, parse_endpoint
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
-from planner import Mission, MissionError, load_mission, write_report
+from planner import Mission, MissionError, load_mission, simulate, write_report
 from planner.plots import write_plots
 
 PROG = "skyrelay gcs"
@@ -98,7 +121,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         "off, drive the planner's deployment from telemetry, write the report and mission.tlog.",
     )
     p.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/demo.toml")
-    p.add_argument("--vehicle", action="append", type=_endpoint, required=True, metavar="URL",
+    p.add_argument("--vehicle", action="append", type=_endpoint, metavar="URL",
                    help="MAVLink endpoint, e.g. udpin://0.0.0.0:14540 (repeat; one URL may "
                    "carry several system ids)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
@@ -118,6 +141,18 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     progress.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--log-level", default="warning",
                    choices=["debug", "info", "warning", "error"])  # fmt: skip
+    p.add_argument("--backend", choices=BACKENDS, default="pymavlink",
+                   help="the links: pymavlink (default) or mavsdk")  # fmt: skip
+    p.add_argument("--real", action="store_true",
+                   help="real autopilots: pre-flight checks, geofence and a confirmation "
+                   "before anything is armed")  # fmt: skip
+    p.add_argument("--yes", action="store_true",
+                   help="with --real: no question, fly once every check passes")  # fmt: skip
+    p.add_argument("--dry-run", action="store_true",
+                   help="plan offline, print the nodes and the order of dispatch, write "
+                   "<out>/<mission name>.plan (QGroundControl); nothing is armed")  # fmt: skip
+    p.add_argument("--firmware", choices=sorted(FIRMWARE_TYPES), default="generic",
+                   help="the .plan's firmwareType (with --dry-run; default generic)")  # fmt: skip
     return p
 
 
@@ -127,6 +162,9 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():
         raise BadInputError(f"--out: {out} exists and is not a folder")
+    if not args.vehicle:
+        raise BadInputError("the following arguments are required: --vehicle (or --dry-run)")
+    gate = _preflight_gate(args, mission)
     try:
         params = ExecutorParams(heartbeat_timeout_s=args.heartbeat_timeout)
         return GcsConfig(
@@ -138,9 +176,50 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             discovery_timeout_s=args.discovery_timeout,
             params=params,
             progress=args.progress,
+            backend=args.backend,
+            preflight=gate,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None
+
+
+def _preflight_gate(args: argparse.Namespace, mission: Mission) -> PreflightGate | None:
+    """--real's gate, or None; BadInputError for --yes alone or no way to confirm."""
+    if not args.real:
+        if args.yes:
+            raise BadInputError("--yes: only with --real (the confirmation it answers)")
+        return None
+    if not args.yes and not sys.stdin.isatty():
+        raise BadInputError("--real asks for a confirmation on the terminal: run it on one, "
+                            "or add --yes")  # fmt: skip
+    params = PreflightParams(battery_reserve_pct=mission.uav.battery_reserve_pct,
+                             gcs_sysid=LinkConfig().gcs_sysid)  # fmt: skip
+    return PreflightGate(params, out=sys.stdout, assume_yes=args.yes,
+                         ask=None if args.yes else ask_stdin)  # fmt: skip
+
+
+def dry_run(args: argparse.Namespace, prog: str) -> int:
+    """--dry-run: plan offline, print it, write the .plan; 0 if the chain reaches the
+    destination, 1 if not, 2 bad input, 3 the file cannot be written."""
+    if args.real or args.yes:
+        raise BadInputError("--dry-run arms nothing: leave out --real and --yes")
+    mission = load_mission(args.mission, seed=args.seed)
+    out: Path = args.out if args.out is not None else Path("out") / mission.name
+    if out.exists() and not out.is_dir():
+        raise BadInputError(f"--out: {out} exists and is not a folder")
+    try:
+        plan = dry_run_plan(simulate(mission))
+    except PlanError as exc:
+        raise BadInputError(str(exc)) from None
+    print(describe(plan))
+    path = out / f"{mission.name}.plan"
+    try:
+        write_plan(plan, path, firmware=args.firmware)
+    except OSError as exc:
+        print(f"{prog}: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    print(f"plan:     {path}  (QGroundControl .plan, {len(plan.nodes)} waypoints)")
+    return 0 if plan.reached_target else 1
 
 
 async def run_app(app: GcsApp) -> RunSummary | None:
@@ -179,6 +258,8 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     parser = build_parser(prog)
     try:
         args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+        if args.dry_run:
+            return dry_run(args, prog)
         config = config_from_args(args)
     except SystemExit as exc:  # --help
         return int(exc.code or 0)
@@ -204,6 +285,12 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     except GcsRuntimeError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 3
+    except PreflightRefusedError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 2
+    except PreflightStoppedError as exc:
+        print(f"{prog}: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
         return 1

@@ -3,8 +3,10 @@
 ``GcsApp.run()`` opens what the run needs, in order -- ``mission.tlog`` (every MAVLink
 packet in and out, one unbuffered write each, so a killed run keeps everything up to
 the kill), the MQTT publisher (its connection task; the broker must answer once at the
-start, after that losing it never touches the mission), one ``MavlinkConnection`` per
-``--vehicle`` URL -- discovers the fleet, and runs in one task group: the executor, one
+start, after that losing it never touches the mission), one connection per ``--vehicle``
+URL (``make_connection``: the pymavlink or the MAVSDK backend) -- discovers the fleet,
+with ``--real`` puts it through the pre-flight gate (preflight.py: checks, table,
+geofence, confirmation; nothing is armed before), and runs in one task group: the executor, one
 telemetry pump per vehicle (MQTT state) and the MQTT command reader. The executor's end
 is everyone's end: the other tasks are cancelled, the links closed, the log closed.
 """
@@ -23,6 +25,7 @@ from typing import Any
 from ground_station.executor.clock import Clock, ScaledClock
 from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import FleetError, FleetVehicle, discover
+from ground_station.executor.preflight import PreflightGate
 from ground_station.executor.progress import Progress
 from ground_station.executor.publish import MqttGlue
 from ground_station.executor.types import (
@@ -33,11 +36,13 @@ from ground_station.executor.types import (
     StepView,
 )
 from ground_station.links import (
+    BACKENDS,
     Endpoint,
     LinkConfig,
+    LinkConnection,
     LinkError,
-    MavlinkConnection,
     PacketDirection,
+    make_connection,
 )
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
 from ground_station.tlog import TlogError, TlogWriter
@@ -47,6 +52,9 @@ log = logging.getLogger(__name__)
 MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
 MIN_COMMAND_TIMEOUT_S = 0.1  # wall: a COMMAND_ACK's round trip does not speed up
 MIN_CONFIRM_TIMEOUT_S = 0.25  # wall: a HEARTBEAT showing the new mode
+
+
+_STOPS = (Control.INTERRUPT, Control.ABORT, Control.RTL)
 
 
 class GcsRuntimeError(Exception):
@@ -65,10 +73,15 @@ class GcsConfig:
     discovery_timeout_s: float = 30.0  # wall
     params: ExecutorParams = field(default_factory=ExecutorParams)
     progress: bool | None = None  # None: redraw when stderr is a terminal
+    backend: str = "pymavlink"  # the links: "pymavlink" or "mavsdk" (links.BACKENDS)
+    # --real: checks, table and confirmation between discovery and arming (preflight.py)
+    preflight: PreflightGate | None = None
 
     def __post_init__(self) -> None:
         if not self.endpoints:
             raise ValueError("at least one vehicle endpoint is needed")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
             raise ValueError(f"speedup must be in (0, 1000], got {self.speedup}")
 
@@ -149,6 +162,9 @@ class GcsApp:
             self.executor.control(command)
         else:
             self._pending.append(Control(command))
+            gate = self.config.preflight
+            if gate is not None and Control(command) in _STOPS:
+                gate.stop()  # nothing is armed yet: the run ends there
 
     async def run(self) -> RunSummary:
         cfg = self.config
@@ -190,8 +206,8 @@ class GcsApp:
                     mqtt_log.setLevel(logging.NOTSET)
             conns = []
             for ep in cfg.endpoints:
-                conn = MavlinkConnection(
-                    ep, config=link_config, packet_sink=sink, clock=self.clock.now
+                conn = make_connection(
+                    cfg.backend, ep, config=link_config, packet_sink=sink, clock=self.clock.now
                 )
                 try:
                     await stack.enter_async_context(conn)
@@ -199,6 +215,8 @@ class GcsApp:
                     raise GcsRuntimeError(str(exc)) from None
                 conns.append(conn)
             vehicles = await self._discover(conns, stack)
+            if cfg.preflight is not None:
+                await cfg.preflight.run(mission, vehicles, self.clock)
             glue = (
                 MqttGlue(mqtt, comm_range_m=mission.uav.comm_range, clock_now=self.clock.now,
                          speedup=cfg.speedup)
@@ -233,7 +251,7 @@ class GcsApp:
             return outcome, vehicles
 
     async def _discover(
-        self, conns: Sequence[MavlinkConnection], stack: contextlib.AsyncExitStack
+        self, conns: Sequence[LinkConnection], stack: contextlib.AsyncExitStack
     ) -> list[FleetVehicle]:
         count = self.config.mission.uav.count
         try:
@@ -244,7 +262,8 @@ class GcsApp:
         for d in found:
             conn = conns[d.endpoint_index]
             link = await stack.enter_async_context(conn.link(d.sysid))
-            v = FleetVehicle(d.sysid, link, str(conn.endpoint))
+            # both backends have an endpoint; the LinkConnection protocol does not say so
+            v = FleetVehicle(d.sysid, link, str(getattr(conn, "endpoint", "?")))
             v.extra["endpoint_index"] = d.endpoint_index
             vehicles.append(v)
         log.info("fleet: system ids %s", [v.sysid for v in vehicles])

@@ -1,0 +1,543 @@
+"""Pre-flight checks of a real flight, as pure functions of what the vehicles said.
+
+``skyrelay gcs --real`` arms nothing until every vehicle passes every check below, in this
+order (the order a refusal names: the most specific cause first):
+
+=========  =================================================================================
+link       a live vehicle, not a recording: a fresh HEARTBEAT, ``time_boot_ms`` advancing at
+           the pace of our own clock, packets still arriving, and an answer (COMMAND_ACK,
+           AUTOPILOT_VERSION) to a request we sent -- a replayed tlog answers nothing
+autopilot  ArduPilot or PX4 (HEARTBEAT.autopilot), a vehicle that hovers, disarmed
+gps        a 3D fix (GPS_RAW_INT)
+battery    charge above the mission's ``uav.battery_reserve_pct``
+health     SYS_STATUS heard; every sensor present and enabled is healthy (GPS, battery and
+           geofence have their own rows), PREARM_CHECK included
+home       HOME_POSITION known
+terrain    home's AMSL altitude against the DEM under it: the offset is shown, a warning
+           past ``terrain_warn_m``, a refusal past ``terrain_refuse_m`` (every setpoint is
+           AMSL = DEM + AGL, so an offset is flown as a height error)
+failsafe   what a lost link does: ArduPilot FS_GCS_ENABLE (and SYSID_MYGCS = our system
+           id), PX4 NAV_DLL_ACT / COM_DL_LOSS_T and COM_OF_LOSS_T / COM_OBL_RC_ACT
+geofence   the mission's fence (:func:`mission_fence`) uploaded, its ceiling and reach set
+           (FENCE_* / GF_*), a breach action that acts; no fence support fails
+=========  =================================================================================
+
+The I/O that gathers the inputs (and uploads the fence) is :mod:`preflight`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from enum import StrEnum
+
+import numpy as np
+
+from ground_station.links import (
+    SENSOR_BATTERY,
+    SENSOR_GEOFENCE,
+    SENSOR_GPS,
+    SENSOR_PREARM_CHECK,
+    Flavour,
+    HomePosition,
+    Telemetry,
+)
+from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
+
+CHECKS = (
+    "link", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe", "geofence",
+)  # fmt: skip
+
+
+class Status(StrEnum):
+    OK = "ok"
+    WARN = "warn"
+    FAIL = "FAIL"
+    SKIP = "skip"  # not tried: an earlier check of the vehicle failed
+
+
+@dataclass(frozen=True, slots=True)
+class Check:
+    name: str
+    status: Status
+    detail: str
+
+    def __post_init__(self) -> None:
+        if self.name not in CHECKS:
+            raise ValueError(f"name must be one of {', '.join(CHECKS)}, got {self.name!r}")
+
+    @property
+    def passed(self) -> bool:
+        return self.status in (Status.OK, Status.WARN)
+
+
+def ok(name: str, detail: str) -> Check:
+    return Check(name, Status.OK, detail)
+
+
+def fail(name: str, detail: str) -> Check:
+    return Check(name, Status.FAIL, detail)
+
+
+def skip(name: str, because: str) -> Check:
+    return Check(name, Status.SKIP, f"not tried: {because}")
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleReport:
+    sysid: int
+    checks: tuple[Check, ...]
+
+    @property
+    def failures(self) -> tuple[Check, ...]:
+        return tuple(c for c in self.checks if not c.passed)
+
+    def check(self, name: str) -> Check:
+        for c in self.checks:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PreflightParams:
+    """Thresholds of the checks; times are mission (simulated) seconds."""
+
+    battery_reserve_pct: float = 30.0
+    heartbeat_fresh_s: float = 3.0  # a HEARTBEAT older than this is stale (1 Hz nominal)
+    liveness_window_s: float = 2.0  # how long time_boot_ms is watched
+    # time_boot_ms must advance at between 1/2 and 2 times our clock's pace: a recording
+    # played faster or slower than life, or a fleet at another --speedup, does not
+    boot_rate_factor: float = 2.0
+    settle_s: float = 5.0  # how long to wait for SYS_STATUS, GPS, battery, home to arrive
+    terrain_warn_m: float = 10.0
+    terrain_refuse_m: float = 30.0
+    fence_margin_m: float = 20.0  # beyond the mission's reach and ceiling
+    gcs_sysid: int = 255  # ours: ArduPilot's GCS failsafe must listen to it (SYSID_MYGCS)
+
+    def __post_init__(self) -> None:
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a non-negative number, got {value}")
+        if not self.battery_reserve_pct < 100:
+            raise ValueError(
+                f"battery_reserve_pct must be below 100, got {self.battery_reserve_pct}"
+            )
+        if self.boot_rate_factor <= 1:
+            raise ValueError(f"boot_rate_factor must be above 1, got {self.boot_rate_factor}")
+        if self.terrain_refuse_m < self.terrain_warn_m:
+            raise ValueError(
+                f"terrain_refuse_m ({self.terrain_refuse_m}) must be at least terrain_warn_m "
+                f"({self.terrain_warn_m})"
+            )
+
+
+# --- link ----------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class Liveness:
+    """What was seen of one vehicle while it was watched (mission-clock seconds)."""
+
+    heartbeat_age_s: float | None  # at the end of the watch
+    boot_first_ms: int | None  # the first time_boot_ms that changed during the watch
+    boot_last_ms: int | None  # the last one
+    watched_s: float  # our clock between the arrivals of those two
+    packets: int  # received during the watch
+    answer_error: str | None  # None: the vehicle answered our request
+
+
+def check_link(live: Liveness, params: PreflightParams) -> Check:
+    name = "link"
+    age = live.heartbeat_age_s
+    if age is None:
+        return fail(name, "no HEARTBEAT")
+    if age > params.heartbeat_fresh_s:
+        return fail(name, f"HEARTBEAT {age:.1f} s old (stale past {params.heartbeat_fresh_s:g} s)")
+    if live.packets <= 0:
+        return fail(name, "no packet arrived while watched: the stream is frozen")
+    if live.boot_first_ms is None or live.boot_last_ms is None:
+        return fail(name, "time_boot_ms did not advance while watched (GLOBAL_POSITION_INT)")
+    advance_s = (live.boot_last_ms - live.boot_first_ms) / 1000.0
+    if advance_s <= 0:
+        return fail(name, f"time_boot_ms went from {live.boot_first_ms} to {live.boot_last_ms}: "
+                    "a replayed or rebooted stream")  # fmt: skip
+    if live.watched_s <= 0:
+        return fail(name, "time_boot_ms did not advance while watched (GLOBAL_POSITION_INT)")
+    rate = advance_s / live.watched_s
+    k = params.boot_rate_factor
+    if not 1 / k <= rate <= k:
+        return fail(name, f"time_boot_ms ran {rate:.2f}x our clock: a recording played at "
+                    "another pace, or a fleet at another --speedup")  # fmt: skip
+    if live.answer_error is not None:
+        return fail(name, f"no answer to our request ({live.answer_error}): a recording, or a "
+                    "link that only receives")  # fmt: skip
+    return ok(name, f"HEARTBEAT {age:.1f} s old, time_boot_ms at {rate:.2f}x our clock, "
+              f"{live.packets} packets, answered AUTOPILOT_VERSION")  # fmt: skip
+
+
+# --- what the vehicle reports --------------------------------------------------------------------
+_MULTIROTORS = {2: "quadrotor", 3: "coaxial", 4: "helicopter", 13: "hexarotor", 14: "octorotor",
+                15: "tricopter", 29: "dodecarotor"}  # fmt: skip
+_VTOLS = frozenset(range(19, 26))
+
+
+def check_autopilot(t: Telemetry) -> Check:
+    name = "autopilot"
+    if t.flavour is Flavour.GENERIC:
+        return fail(name, "not an ArduPilot or PX4 autopilot (HEARTBEAT.autopilot)")
+    kind = _MULTIROTORS.get(t.vehicle_type)
+    label = f"{'ArduPilot' if t.flavour is Flavour.ARDUPILOT else 'PX4'}, " + (
+        kind or f"MAV_TYPE {t.vehicle_type}"
+    )
+    if t.armed:
+        return fail(name, f"{label}: already armed (mode {t.mode or '?'}); land and disarm first")
+    if kind is None and t.vehicle_type not in _VTOLS:
+        return fail(name, f"{label}: not a vehicle that hovers; the relays hold station")
+    detail = f"{label}, {t.mode or '?'}, disarmed"
+    if kind is None:
+        return Check(name, Status.WARN, detail + " (a VTOL: it must fly as a multirotor)")
+    return ok(name, detail)
+
+
+_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D fix", 3: "3D fix", 4: "DGPS", 5: "RTK float",
+              6: "RTK fixed", 7: "static", 8: "PPP"}  # fmt: skip
+
+
+def check_gps(t: Telemetry) -> Check:
+    name = "gps"
+    if t.gps is None:
+        return fail(name, "no GPS_RAW_INT heard")
+    fix = _FIX_NAMES.get(t.gps.fix_type, f"fix type {t.gps.fix_type}")
+    sats = "?" if t.gps.satellites is None else str(t.gps.satellites)
+    detail = f"{fix}, {sats} satellites" + (
+        "" if t.gps.eph_m is None else f", eph {t.gps.eph_m:.2f}"
+    )
+    if not t.gps.has_3d_fix:
+        return fail(name, f"no 3D fix: {detail}")
+    return ok(name, detail)
+
+
+def check_battery(t: Telemetry, reserve_pct: float) -> Check:
+    name = "battery"
+    if t.battery is None or t.battery.remaining_pct is None:
+        return fail(name, "charge unknown (SYS_STATUS battery_remaining)")
+    pct = t.battery.remaining_pct
+    volts = "" if t.battery.voltage_v is None else f", {t.battery.voltage_v:.1f} V"
+    if pct <= reserve_pct:
+        return fail(name, f"{pct} % is not above the mission's reserve of {reserve_pct:g} % "
+                    f"(uav.battery_reserve_pct){volts}")  # fmt: skip
+    return ok(name, f"{pct} % (reserve {reserve_pct:g} %){volts}")
+
+
+SENSOR_NAMES: Mapping[int, str] = {
+    0x1: "3D_GYRO", 0x2: "3D_ACCEL", 0x4: "3D_MAG", 0x8: "ABSOLUTE_PRESSURE",
+    0x10: "DIFFERENTIAL_PRESSURE", 0x20: "GPS", 0x40: "OPTICAL_FLOW", 0x80: "VISION_POSITION",
+    0x100: "LASER_POSITION", 0x200: "EXTERNAL_GROUND_TRUTH", 0x400: "ANGULAR_RATE_CONTROL",
+    0x800: "ATTITUDE_STABILIZATION", 0x1000: "YAW_POSITION", 0x2000: "Z_ALTITUDE_CONTROL",
+    0x4000: "XY_POSITION_CONTROL", 0x8000: "MOTOR_OUTPUTS", 0x10000: "RC_RECEIVER",
+    0x20000: "3D_GYRO2", 0x40000: "3D_ACCEL2", 0x80000: "3D_MAG2", 0x100000: "GEOFENCE",
+    0x200000: "AHRS", 0x400000: "TERRAIN", 0x800000: "REVERSE_MOTOR", 0x1000000: "LOGGING",
+    0x2000000: "BATTERY", 0x4000000: "PROXIMITY", 0x8000000: "SATCOM", 0x10000000: "PREARM_CHECK",
+    0x20000000: "OBSTACLE_AVOIDANCE", 0x40000000: "PROPULSION", 0x80000000: "EXTENSION_USED",
+}  # fmt: skip
+# rows of their own
+_OWN_ROWS = SENSOR_GPS | SENSOR_BATTERY | SENSOR_GEOFENCE
+# a GCS-flown mission does without these: a warning, not a refusal
+_NOT_NEEDED = 0x10000 | 0x400000 | 0x1000000  # RC_RECEIVER, TERRAIN, LOGGING
+
+
+def sensor_names(bits: int) -> list[str]:
+    return [name for bit, name in SENSOR_NAMES.items() if bits & bit]
+
+
+def check_health(t: Telemetry) -> Check:
+    name = "health"
+    h = t.health
+    if h is None:
+        return fail(name, "no SYS_STATUS heard")
+    failing = h.failing & ~_OWN_ROWS
+    hard = failing & ~_NOT_NEEDED
+    if hard:
+        hint = f"; the vehicle said: {t.status_text!r}" if t.status_text else ""
+        return fail(name, f"unhealthy: {', '.join(sensor_names(hard))}{hint}")
+    prearm = "PREARM_CHECK passed" if h.present & SENSOR_PREARM_CHECK else "no PREARM_CHECK bit"
+    if failing:
+        return Check(name, Status.WARN, f"unhealthy but not needed: "
+                     f"{', '.join(sensor_names(failing))}; {prearm}")  # fmt: skip
+    return ok(name, f"every enabled sensor healthy; {prearm}")
+
+
+def check_home(t: Telemetry) -> Check:
+    name = "home"
+    if t.home is None:
+        return fail(name, "no HOME_POSITION (an autopilot sets home at its GPS lock)")
+    h = t.home
+    return ok(name, f"{h.lat_deg:.7f}, {h.lon_deg:.7f}, {h.alt_amsl_m:.1f} m AMSL")
+
+
+# --- terrain -------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class TerrainOffset:
+    home_amsl_m: float
+    dem_amsl_m: float
+    x_m: float
+    y_m: float
+    inside_dem: bool
+
+    @property
+    def offset_m(self) -> float:
+        """Home above the DEM under it (positive: the vehicle thinks it stands higher)."""
+        return self.home_amsl_m - self.dem_amsl_m
+
+
+def terrain_offset(home: HomePosition, mission: Mission, origin: GeoOrigin) -> TerrainOffset:
+    x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
+    xf, yf = float(x), float(y)
+    terrain = mission.terrain
+    dem = origin.alt_m + terrain.height_at_point(xf, yf)
+    return TerrainOffset(home.alt_amsl_m, dem, xf, yf, bool(terrain.contains(xf, yf)))
+
+
+def check_terrain(
+    home: HomePosition | None,
+    mission: Mission,
+    origin: GeoOrigin,
+    params: PreflightParams,
+    *,
+    anchored_here: bool = False,
+) -> Check:
+    name = "terrain"
+    if home is None:
+        return fail(name, "no home to compare with the DEM")
+    t = terrain_offset(home, mission, origin)
+    if not t.inside_dem:
+        return fail(name, f"home is outside the mission's DEM (at x {t.x_m:.0f} m, "
+                    f"y {t.y_m:.0f} m of the mission frame)")  # fmt: skip
+    detail = (f"home {t.home_amsl_m:.1f} m AMSL, DEM {t.dem_amsl_m:.1f} m, offset "
+              f"{t.offset_m:+.1f} m")  # fmt: skip
+    if anchored_here:
+        detail += " (the mission frame is anchored on this home)"
+    off = abs(t.offset_m)
+    if off > params.terrain_refuse_m:
+        return fail(name, f"{detail}: beyond {params.terrain_refuse_m:g} m; setpoints are DEM + "
+                    "AGL in AMSL, so this vehicle would fly that much off its height")  # fmt: skip
+    if off > params.terrain_warn_m:
+        return Check(name, Status.WARN, f"{detail} (past {params.terrain_warn_m:g} m)")
+    return ok(name, detail)
+
+
+# --- failsafes -----------------------------------------------------------------------------------
+ParamValues = Mapping[str, float | int | None]  # None: could not be read
+
+FS_GCS_ENABLE = {0: "Disabled", 1: "RTL", 2: "Continue in AUTO", 3: "SmartRTL or RTL",
+                 4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL",
+                 7: "Brake or Land"}  # fmt: skip
+NAV_DLL_ACT = {0: "Disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}
+COM_OBL_RC_ACT = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land", 5: "Hold",
+                  6: "Terminate", 7: "Disarm"}  # fmt: skip
+FENCE_ACTION = {0: "Report only", 1: "RTL or Land", 2: "Always Land", 3: "SmartRTL or RTL or Land",
+                4: "Brake or Land", 5: "SmartRTL or Land"}  # fmt: skip
+GF_ACTION = {0: "None", 1: "Warning", 2: "Hold", 3: "Return", 4: "Terminate", 5: "Land"}
+_DROPS = "would drop the vehicle out of the sky"
+
+FAILSAFE_PARAMS: Mapping[Flavour, tuple[str, ...]] = {
+    Flavour.ARDUPILOT: ("FS_GCS_ENABLE", "SYSID_MYGCS"),
+    Flavour.PX4: ("NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_OF_LOSS_T", "COM_OBL_RC_ACT"),
+}
+
+
+def _named(table: Mapping[int, str], value: float | int) -> str:
+    return f"{value:g} ({table.get(int(value), 'unknown')})"
+
+
+def check_failsafe(flavour: Flavour, values: ParamValues, params: PreflightParams) -> Check:
+    name = "failsafe"
+    wanted = FAILSAFE_PARAMS.get(flavour)
+    if wanted is None:
+        return fail(name, "no failsafe parameters known for this autopilot")
+    read = {p: values.get(p) for p in wanted}
+    unread = [p for p, x in read.items() if x is None]
+    if unread:
+        return fail(name, f"cannot read {', '.join(unread)}")
+    v = {p: float(x) for p, x in read.items() if x is not None}
+    if flavour is Flavour.ARDUPILOT:
+        fs, mygcs = v["FS_GCS_ENABLE"], v["SYSID_MYGCS"]
+        if fs == 0:
+            return fail(name, "FS_GCS_ENABLE 0: a lost link does nothing; set it (1 = RTL)")
+        if mygcs != params.gcs_sysid:
+            return fail(name, f"SYSID_MYGCS {mygcs:g}: the GCS failsafe listens to that system "
+                        f"id, we are {params.gcs_sysid}")  # fmt: skip
+        return ok(name, f"FS_GCS_ENABLE {_named(FS_GCS_ENABLE, fs)}, SYSID_MYGCS {mygcs:g}")
+    dll, obl = v["NAV_DLL_ACT"], v["COM_OBL_RC_ACT"]
+    dll_t, of_t = v["COM_DL_LOSS_T"], v["COM_OF_LOSS_T"]
+    if dll == 0:
+        return fail(name, "NAV_DLL_ACT 0: a lost link does nothing; set it (2 = Return)")
+    if dll in (5, 6):
+        return fail(name, f"NAV_DLL_ACT {_named(NAV_DLL_ACT, dll)} {_DROPS}")
+    if obl in (6, 7):
+        return fail(name, f"COM_OBL_RC_ACT {_named(COM_OBL_RC_ACT, obl)} {_DROPS}")
+    if not dll_t > 0:
+        return fail(name, f"COM_DL_LOSS_T {dll_t:g} s: must be positive")
+    return ok(name, f"NAV_DLL_ACT {_named(NAV_DLL_ACT, dll)} after COM_DL_LOSS_T {dll_t:g} s; "
+              f"COM_OBL_RC_ACT {_named(COM_OBL_RC_ACT, obl)} after COM_OF_LOSS_T "
+              f"{of_t:g} s")  # fmt: skip
+
+
+# --- geofence ------------------------------------------------------------------------------------
+@dataclass(frozen=True, slots=True)
+class MissionFence:
+    """A circle around the mission area and the altitude it must stay under.
+
+    The circle holds every point within R_C of the segment from the base station to the
+    destination (the chain's nodes lie within R_C of each other, from one to the other);
+    the ceiling is the band's top over the highest ground in it (``top_amsl_m``).
+    """
+
+    center_m: tuple[float, float]
+    center_lat_deg: float
+    center_lon_deg: float
+    radius_m: float
+    top_amsl_m: float
+
+
+def mission_fence(mission: Mission, origin: GeoOrigin) -> MissionFence:
+    base, target = mission.base_m, mission.target_m
+    cx, cy = (float(base[0] + target[0]) / 2, float(base[1] + target[1]) / 2)
+    half = math.hypot(float(target[0] - base[0]), float(target[1] - base[1])) / 2
+    radius = half + mission.uav.comm_range
+    ground = _highest_ground(mission, cx, cy, radius)
+    top = max(origin.alt_m + ground + mission.uav.max_agl_m,
+              origin.alt_m + float(base[2]), origin.alt_m + float(target[2]))  # fmt: skip
+    lat, lon, _ = mission_to_geodetic(cx, cy, 0.0, origin)
+    return MissionFence((cx, cy), float(lat), float(lon), radius, top)
+
+
+def _highest_ground(mission: Mission, cx: float, cy: float, radius_m: float) -> float:
+    """The highest DEM height (mission frame) within the circle, where the DEM covers it."""
+    t = mission.terrain
+    rows, cols = t.shape
+    j0 = max(0, math.floor((cx - radius_m - t.x0_m) / t.dx_m))
+    j1 = min(cols - 1, math.ceil((cx + radius_m - t.x0_m) / t.dx_m))
+    i0 = max(0, math.floor((cy - radius_m - t.y0_m) / t.dy_m))
+    i1 = min(rows - 1, math.ceil((cy + radius_m - t.y0_m) / t.dy_m))
+    if j0 > j1 or i0 > i1:
+        return t.height_at_point(cx, cy)
+    xs = t.x0_m + np.arange(j0, j1 + 1) * t.dx_m
+    ys = t.y0_m + np.arange(i0, i1 + 1) * t.dy_m
+    inside = (xs[None, :] - cx) ** 2 + (ys[:, None] - cy) ** 2 <= radius_m**2
+    block = t.heights_m[i0 : i1 + 1, j0 : j1 + 1]
+    # the cell nearest the centre always counts (a circle smaller than one cell)
+    return float(block[inside].max()) if inside.any() else t.height_at_point(cx, cy)
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleFence:
+    """The mission's fence as one vehicle's parameters see it (everything from its home)."""
+
+    home_distance_m: float  # home to the circle's centre
+    ceiling_m: float  # above home: FENCE_ALT_MAX / GF_MAX_VER_DIST
+    reach_m: float  # from home, the whole circle: FENCE_RADIUS / GF_MAX_HOR_DIST
+    settings: tuple[tuple[str, float], ...]  # parameters to set, in order (enable last)
+
+    def home_inside(self, fence: MissionFence) -> bool:
+        return self.home_distance_m < fence.radius_m
+
+
+def vehicle_fence(
+    fence: MissionFence,
+    home: HomePosition,
+    origin: GeoOrigin,
+    flavour: Flavour,
+    params: PreflightParams,
+    *,
+    fence_type: int | None = None,
+) -> VehicleFence:
+    x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
+    dist = math.hypot(float(x) - fence.center_m[0], float(y) - fence.center_m[1])
+    ceiling = float(math.ceil(fence.top_amsl_m + params.fence_margin_m - home.alt_amsl_m))
+    reach = float(math.ceil(dist + fence.radius_m + params.fence_margin_m))
+    settings: tuple[tuple[str, float], ...]
+    if flavour is Flavour.ARDUPILOT:
+        # bit 0 the ceiling, bit 2 the uploaded inclusion circle; a home circle (bit 1),
+        # if the operator set one, gets a radius holding the whole mission
+        kinds = (fence_type or 0) | 0b101
+        settings = (("FENCE_ALT_MAX", ceiling), ("FENCE_RADIUS", reach),
+                    ("FENCE_TYPE", float(kinds)), ("FENCE_ENABLE", 1.0))  # fmt: skip
+    else:
+        settings = (("GF_MAX_VER_DIST", ceiling), ("GF_MAX_HOR_DIST", reach))
+    return VehicleFence(dist, ceiling, reach, settings)
+
+
+FENCE_ACTION_PARAM: Mapping[Flavour, str] = {
+    Flavour.ARDUPILOT: "FENCE_ACTION",
+    Flavour.PX4: "GF_ACTION",
+}
+
+
+def check_fence_action(flavour: Flavour, action: float | int | None) -> Check | None:
+    """A refusal if the breach action does nothing (or drops the vehicle); None if it acts."""
+    name = "geofence"
+    param = FENCE_ACTION_PARAM.get(flavour)
+    if param is None:
+        return fail(name, "no fence parameters known for this autopilot")
+    if action is None:
+        return fail(name, f"cannot read {param}")
+    if flavour is Flavour.ARDUPILOT and action == 0:
+        return fail(name, "FENCE_ACTION 0 (Report only): a breach does nothing")
+    if flavour is Flavour.PX4:
+        if action in (0, 1):
+            return fail(name, f"GF_ACTION {_named(GF_ACTION, action)}: a breach does nothing")
+        if action == 4:
+            return fail(name, f"GF_ACTION {_named(GF_ACTION, action)} {_DROPS}")
+    return None
+
+
+def fence_done(
+    flavour: Flavour,
+    fence: MissionFence,
+    vf: VehicleFence,
+    action: float | int,
+    changed: Iterable[tuple[str, float | int | None, float | int]],
+) -> Check:
+    """The geofence row once the fence is up and its parameters hold."""
+    table = FENCE_ACTION if flavour is Flavour.ARDUPILOT else GF_ACTION
+    param = FENCE_ACTION_PARAM[flavour]
+    sets = ", ".join(
+        f"{p} {_fmt(old)}->{_fmt(new)}" if old != new else f"{p} {_fmt(new)}"
+        for p, old, new in changed
+    )
+    return ok("geofence", f"circle r {fence.radius_m:.0f} m at {fence.center_lat_deg:.6f}, "
+              f"{fence.center_lon_deg:.6f} uploaded (home {vf.home_distance_m:.0f} m from its "
+              f"centre); {sets}; {param} {_named(table, action)}")  # fmt: skip
+
+
+def _fmt(value: float | int | None) -> str:
+    return "?" if value is None else f"{value:g}"
+
+
+# --- the table -----------------------------------------------------------------------------------
+def render_table(reports: Sequence[VehicleReport]) -> str:
+    """One line per vehicle and check: ``sysid  check  result  detail``."""
+    lines = [f"{'sysid':>5}  {'check':<9}  {'result':<6}  detail"]
+    for r in reports:
+        for c in r.checks:
+            lines.append(f"{r.sysid:>5}  {c.name:<9}  {c.status.value:<6}  {c.detail}")
+    return "\n".join(lines)
+
+
+def refusal(reports: Sequence[VehicleReport]) -> str | None:
+    """One line naming the first failed check (vehicles by sysid, checks in order), or None."""
+    failed = [(r.sysid, c) for r in sorted(reports, key=lambda r: r.sysid) for c in r.failures
+              if c.status is Status.FAIL]  # fmt: skip
+    if not failed:
+        skipped = [(r.sysid, c) for r in reports for c in r.failures]
+        if not skipped:
+            return None
+        failed = skipped
+    sysid, first = failed[0]
+    more = len(failed) - 1
+    tail = (
+        f" (and {more} more failed check{'s' if more > 1 else ''}: see the table)" if more else ""
+    )
+    return f"pre-flight check failed: sysid {sysid}: {first.name}: {first.detail}{tail}"
