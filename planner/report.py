@@ -21,7 +21,15 @@ Definitions, checked against the paper's Table I:
   over the UAVs of |actual - ideal| (3-D) and |angle actual - angle ideal|;
 * ``constraints.min_obstacle_clearance_m``: the smallest horizontal distance from any
   point flown (every path sample and every segment of every simulation step) to an
-  obstacle's centre, minus R + D: negative means inside.
+  obstacle's centre, minus R + D: negative means inside;
+* ``network``: the final chain as a radio network (``planner.routing`` over the
+  mission's link model, ``LinkModel.from_mission``: range, ``[radio]``, terrain and
+  obstacles): each chain link's usability and quality, the route from the base to every
+  node (fewest hops, then best quality) with its hop count, and the nodes no route
+  reaches. A live run through the network emulator adds the emulator's counters
+  (``network.emulator``: packets delivered and dropped by reason, in total and per
+  vehicle);
+* ``run_kind``: ``offline`` (``skyrelay plan``), ``SIL`` or ``live``.
 
 Nothing in ``report.json`` depends on the clock: the same mission and seed give the same
 bytes. Floats are rounded to 4 decimals (0.1 mm), costs to 6 significant digits.
@@ -40,12 +48,22 @@ import numpy.typing as npt
 
 from planner.deployment_types import EventKind, FloatArray, UavState
 from planner.offline import SimulationResult
+from planner.report_network import chain_network, network_markdown
 
 REPORT_VERSION = 1
+RUN_KINDS = ("offline", "SIL", "live")
 
 
-def build_report(result: SimulationResult) -> dict[str, Any]:
-    """The report as plain JSON-ready data."""
+def build_report(
+    result: SimulationResult,
+    *,
+    run_kind: str = "offline",
+    emulator: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The report as plain JSON-ready data; ``emulator`` is the network emulator's
+    summary of a live run (JSON-ready, put under ``network.emulator`` as it is)."""
+    if run_kind not in RUN_KINDS:
+        raise ValueError(f"run_kind must be one of {', '.join(RUN_KINDS)}, got {run_kind!r}")
     m = result.mission
     state = result.state
     cfg = state.config
@@ -97,6 +115,7 @@ def build_report(result: SimulationResult) -> dict[str, Any]:
     )
     report: dict[str, Any] = {
         "report_version": REPORT_VERSION,
+        "run_kind": run_kind,
         "mission": m.name,
         "seed": m.seed,
         "controller": cfg.behavior.controller,
@@ -126,6 +145,7 @@ def build_report(result: SimulationResult) -> dict[str, Any]:
             "min_uav_separation_m": result.min_separation_m,
             "watchdog_trips": sum(u.watchdog_trips for u in dispatched),
         },
+        "network": chain_network(m, state, emulator=emulator),
         "convergence": [
             {"uav": e.uav_id, "search": e.data["search"], "best_cost": list(e.data["convergence"])}
             for e in result.events
@@ -270,8 +290,9 @@ def _fmt(x: float | None, digits: int = 2) -> str:
 def report_markdown(report: dict[str, Any]) -> str:
     """Table I of the paper for this run, then totals and constraints."""
     t, c = report["totals"], report["constraints"]
+    kind = report.get("run_kind", "offline")
     lines = [
-        f"# SkyRelay offline run: {report['mission']} (seed {report['seed']})",
+        f"# SkyRelay {kind} run: {report['mission']} (seed {report['seed']})",
         "",
         f"Controller `{report['controller']}`; {report['uav_count']} of {report['fleet_size']} "
         f"UAVs used; destination {'reached' if report['reached_target'] else 'NOT reached'}"
@@ -314,13 +335,21 @@ def report_markdown(report: dict[str, Any]) -> str:
         f"| watchdog trips | {c['watchdog_trips']} |",
         "",
     ]
+    if "network" in report:
+        lines += network_markdown(report["network"])
     return "\n".join(lines)
 
 
-def write_report(result: SimulationResult, out_dir: Path) -> dict[str, Any]:
+def write_report(
+    result: SimulationResult,
+    out_dir: Path,
+    *,
+    run_kind: str = "offline",
+    emulator: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Write report.json and report.md into ``out_dir`` (created); returns the report."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    report = build_report(result)
+    report = build_report(result, run_kind=run_kind, emulator=emulator)
     (out_dir / "report.json").write_text(report_json(report), encoding="utf-8")
     (out_dir / "report.md").write_text(report_markdown(report), encoding="utf-8")
     return report

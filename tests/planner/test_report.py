@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,57 @@ def test_markdown_is_table_one_and_the_pictures_are_written(
         data = path.read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n"
         assert len(data) > 10_000
+
+
+def test_network_section_routes_the_chain_hop_by_hop(result: SimulationResult) -> None:
+    r = build_report(result)
+    net = r["network"]
+    chain = [u["id"] for u in r["uavs"]]
+    assert net["model"] == "range"
+    assert net["reach_m"] == 300.0
+    assert net["connected"] is True
+    assert net["unreachable"] == []
+    # the paper's chain: each node only through the ones before it, quality 1
+    for k, (uav_id, route) in enumerate(zip(chain, net["routes"], strict=True), start=1):
+        assert route["to"] == uav_id
+        assert route["path"] == ["base", *chain[:k]]
+        assert route["hops"] == k
+        assert route["quality"] == 1.0
+        assert net["hop_counts"][str(uav_id)] == k
+    assert [(link["from"], link["to"]) for link in net["links"]] == [
+        (link["from"], link["to"]) for link in r["links"]
+    ]
+    assert all(link["usable"] for link in net["links"])
+
+
+def test_a_link_beyond_range_leaves_the_far_nodes_unreachable(result: SimulationResult) -> None:
+    state = result.state
+    far = state.nodes_m[1] + (state.nodes_m[1] - state.nodes_m[0]) * 0.2  # 2nd link +20 %
+    nodes = (state.nodes_m[0], far, *state.nodes_m[2:])
+    broken = replace(result, state=replace(state, nodes_m=nodes))
+    net = build_report(broken)["network"]
+    owners = [o for o in state.node_owner if o is not None]
+    assert net["connected"] is False
+    assert net["links"][1]["usable"] is False
+    assert [route["to"] for route in net["routes"]] == [owners[0]]
+    assert {u["id"] for u in net["unreachable"]} >= {owners[1]}
+    assert all(u["why"] == "range" for u in net["unreachable"])
+
+
+def test_run_kind_and_emulator_counters_reach_both_reports(result: SimulationResult) -> None:
+    emulator = {
+        "delivered_without_route": 0,
+        "totals": {"up": {"delivered": 90, "range": 7}, "down": {"delivered": 80, "range": 3}},
+        "vehicles": [{"id": 1, "sysid": 4, "up": {"delivered": 90, "range": 7}}],
+    }
+    r = build_report(result, run_kind="SIL", emulator=emulator)
+    assert r["run_kind"] == "SIL"
+    assert r["network"]["emulator"] == emulator
+    md = report_markdown(r)
+    assert md.startswith("# SkyRelay SIL run: paper_scenario2")
+    assert "| all | up | 90 | 7 | 0 | 0 | 0 |" in md
+    assert "| 1 | up | 90 | 7 | 0 | 0 | 0 |" in md
+    assert "delivered without a route: 0" in md
+    assert report_markdown(build_report(result)).startswith("# SkyRelay offline run:")
+    with pytest.raises(ValueError, match="run_kind"):
+        build_report(result, run_kind="simulated")
