@@ -15,9 +15,13 @@ peer per port, as PX4 SITL instances are.
 
 Every datagram is a packet of the radio: the network (``ground_station.netem.network``)
 says whether and when it arrives; the vehicle's own datagrams also tell the network
-where the vehicle is. Simulated time runs ``speedup`` times faster than the wall clock,
-so a latency of L simulated seconds is L / speedup on the wall. This module is the only
-one here with sockets or clocks.
+where the vehicle is. As an audit of that rule, each datagram handed over is checked
+against the network once more at that moment: ``delivered_without_route`` counts those
+for a vehicle that had no route then (one whose route broke during the packet's
+latency); it stays 0 on a network that does not change faster than its latency.
+Simulated time runs ``speedup`` times faster than the wall clock, so a latency of L
+simulated seconds is L / speedup on the wall. This module is the only one here with
+sockets or clocks.
 """
 
 from __future__ import annotations
@@ -119,6 +123,7 @@ class Emulator:
         self._gcs: list[_Side] = []
         self._start = time.monotonic()
         self.unsent = 0  # delivered by the radio but no peer to hand it to (yet)
+        self.delivered_without_route = 0  # handed over while the vehicle had no route
         self._closed = asyncio.Event()
 
     def now_s(self) -> float:
@@ -196,18 +201,21 @@ class Emulator:
         out = (self._gcs if direction is Direction.UP else self._vehicle)[k - 1]
         delay = verdict.delay_s / self.config.speedup
         if delay <= 0.0:
-            self._hand(out, data)
+            self._hand(k, out, data)
         else:
-            asyncio.get_running_loop().call_later(delay, self._hand, out, data)
+            asyncio.get_running_loop().call_later(delay, self._hand, k, out, data)
 
-    def _hand(self, out: _Side, data: bytes) -> None:
+    def _hand(self, k: int, out: _Side, data: bytes) -> None:
         if not out.send(data):
             self.unsent += 1
+        elif not self.network.has_route(k, self.now_s()):
+            self.delivered_without_route += 1
 
     def snapshot(self) -> dict[str, Any]:
         snap = self.network.snapshot(self.now_s())
         snap["speedup"] = self.config.speedup
         snap["unsent"] = self.unsent
+        snap["delivered_without_route"] = self.delivered_without_route
         return snap
 
     async def snapshots(self, interval_s: float) -> AsyncIterator[dict[str, Any]]:

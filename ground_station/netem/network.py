@@ -10,6 +10,10 @@ stops relaying). The graph is the mission's link model over the current position
 (``planner.routing``), recomputed at most every ``refresh_s`` simulated seconds while
 positions move (so a vehicle's reports are read at most every ``refresh_s / 2``).
 
+A vehicle whose flight is over -- its HEARTBEAT said armed once and says disarmed now:
+it has landed, or it fell after a kill -- relays nobody: the base can still reach it (as
+an end of a route), never through it. A killed relay's wreck does not carry the chain.
+
 A packet to or from vehicle k is delivered only when the graph has a route from the
 base to k, after the route's latency, and survives its loss (one seeded draw per hop);
 otherwise it is dropped and counted by why: ``no_position`` (never placed, or stale),
@@ -31,14 +35,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ground_station.netem.frames import Fix, fixes
+from ground_station.netem.frames import Beat, Fix, read
 from planner import (
     GeoOrigin,
     LinkModel,
     Mission,
     Route,
     Topology,
-    Unreachable,
+    best_routes,
     delivered,
     geodetic_to_mission,
     mission_to_geodetic,
@@ -93,6 +97,13 @@ class _Node:
     fix: tuple[float, float, float] | None = None  # lat, lon, alt AMSL not converted yet
     heard_s: float = -math.inf  # simulated time of the last position
     sysid: int | None = None
+    armed: bool | None = None  # as its last HEARTBEAT said
+    flown: bool = False  # it has been armed: disarmed again, its flight is over
+
+    @property
+    def relays(self) -> bool:
+        return not (self.flown and self.armed is False)
+
     counters: dict[Direction, Counters] = field(
         default_factory=lambda: {d: Counters() for d in Direction}
     )
@@ -159,8 +170,14 @@ class Network:
         node = self.nodes[k - 1]
         if now_s - node.heard_s < 0.5 * self.refresh_s and self.origin is not None:
             return  # placed moments ago: the graph would not see a newer report anyway
-        for fix in fixes(data):
+        for fix in read(data):
             node.sysid = fix.sysid
+            if isinstance(fix, Beat):
+                if fix.armed != node.armed:
+                    node.armed = fix.armed
+                    node.flown = node.flown or fix.armed
+                    self._dirty = True
+                continue
             if fix.home:
                 if self.origin is None and k == 1:
                     self.origin = origin_at_base(self.mission, fix)
@@ -208,20 +225,26 @@ class Network:
             return
         positions = [self.base_m, *(self._position(self.nodes[i]) for i in members)]
         top = topology(self.model, np.array(positions))
-        routes = top.routes()
-        why = top.unreachable()
+        # a route may end at a vehicle whose flight is over, never pass through it: its
+        # row of the (directed) graph is empty
+        ended = [g for g, i in enumerate(members, start=1) if not self.nodes[i].relays]
+        usable, in_range = top.usable.copy(), top.in_range.copy()
+        usable[ended, :] = False
+        in_range[ended, :] = False
+        routes = best_routes(usable, top.quality, hop_latency_s=top.hop_latency_s)
+        ranged = best_routes(in_range)
+        why = {
+            g: Outcome.LINE_OF_SIGHT if g in ranged else Outcome.RANGE
+            for g in range(1, len(positions))
+            if g not in routes
+        }
         self._topology, self._members = top, members
         self._routes = {}
         for g, r in routes.items():
             if g > 0:
                 path = np.asarray(r.path)
                 self._routes[members[g - 1]] = (r, 1.0 - top.quality[path[:-1], path[1:]])
-        self._why = {
-            members[g - 1]: (
-                Outcome.LINE_OF_SIGHT if reason is Unreachable.LINE_OF_SIGHT else Outcome.RANGE
-            )
-            for g, reason in why.items()
-        }
+        self._why = {members[g - 1]: reason for g, reason in why.items()}
         self._dirty = False
         self._computed_s = now_s
 
@@ -240,6 +263,11 @@ class Network:
             verdict = Verdict(Outcome.LOSS, 0.0, known[0].hops)
         node.counters[direction].add(verdict.outcome, size)
         return verdict
+
+    def has_route(self, k: int, now_s: float) -> bool:
+        """Whether vehicle ``k`` (1-based) has a route from the base right now."""
+        self._refresh(now_s)
+        return (k - 1) in self._routes
 
     def _reason(self, index: int, now_s: float) -> Outcome:
         """Why vehicle ``index`` (0-based) has no route."""
@@ -277,6 +305,8 @@ class Network:
                     "port": i + 1,
                     "id": self.node_id(i),
                     "sysid": node.sysid,
+                    "armed": node.armed,
+                    "relays": node.relays,
                     "position_m": None if p is None else [round(float(c), 3) for c in p],
                     "position_age_s": None if p is None else round(now_s - node.heard_s, 3),
                     "route": None if route is None else [graph_ids[g] for g in route.path],

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import common as mav2
 from ground_station.mqtt import NetworkNode, network_payload, to_json
 from ground_station.mqtt.payloads import NetworkRoute, network_routes
 from ground_station.netem import Direction, Network, Outcome, fixes
-from ground_station.netem.frames import frames
+from ground_station.netem.frames import Beat, frames, read
 from planner import GeoOrigin, Mission, Terrain, mission_to_geodetic, parse_mission_text
 from planner.link_model import LinkModel
 from planner.mission import build_mission
@@ -49,8 +49,10 @@ def home_frame(m: Any, lat: float, lon: float, alt_m: float) -> bytes:
     return bytes(msg.pack(m))
 
 
-def heartbeat(m: Any) -> bytes:
-    return bytes(_dialect(m).MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3).pack(m))
+def heartbeat(m: Any, *, armed: bool = False, mav_type: int = 2) -> bytes:
+    base_mode = 0x80 if armed else 0  # MAV_MODE_FLAG_SAFETY_ARMED
+    msg = _dialect(m).MAVLink_heartbeat_message(mav_type, 12, base_mode, 0, 4, 3)
+    return bytes(msg.pack(m))
 
 
 # --- frames ----------------------------------------------------------------------------
@@ -241,6 +243,45 @@ def test_a_frame_without_origin_is_anchored_on_the_first_home_of_vehicle_one() -
     pos = net.snapshot(0.5)["vehicles"][0]["position_m"]
     np.testing.assert_allclose(pos[:2], bare.base_m[:2], atol=0.01)  # home is the base
     assert pos[2] == pytest.approx(bare.base_m[2] + 20.0, abs=0.01)
+
+
+@pytest.mark.parametrize("v1", [False, True], ids=["mavlink2", "mavlink1"])
+def test_heartbeats_say_armed_or_not_and_a_ground_station_beat_is_ignored(v1: bool) -> None:
+    m = encoder(4, v1=v1)
+    data = heartbeat(m, armed=True) + heartbeat(m) + heartbeat(m, armed=True, mav_type=6)
+    assert read(data) == [Beat(4, True), Beat(4, False)]
+    assert fixes(data) == []
+
+
+def test_a_vehicle_whose_flight_is_over_relays_nobody() -> None:
+    m = mission()
+    net = network(m, count=2)
+    base = m.base_m
+
+    def report(k: int, offset_m: tuple[float, float, float], t: float, armed: bool) -> None:
+        lat, lon, alt = mission_to_geodetic(*(base + np.array(offset_m)), ORIGIN)
+        e = encoder(k)
+        data = heartbeat(e, armed=armed) + position_frame(e, float(lat), float(lon), float(alt))
+        net.observe(k, data, t)
+
+    # on the ground before its flight, vehicle 1 relays (a powered radio at the base)
+    report(1, (250.0, 0.0, 0.0), 0.0, armed=False)
+    report(2, (500.0, 0.0, 0.0), 0.0, armed=False)
+    assert net.verdict(2, Direction.UP, 10, 0.0).hops == 2
+    report(1, (250.0, 0.0, 0.0), 1.0, armed=True)  # flying
+    report(2, (500.0, 0.0, 0.0), 1.0, armed=True)
+    assert net.verdict(2, Direction.UP, 10, 1.0).outcome is Outcome.DELIVERED
+    # vehicle 1 is killed: disarmed, it falls, still talking; the base still reaches it,
+    # nobody reaches vehicle 2 through it
+    report(1, (250.0, 0.0, -50.0), 2.0, armed=False)
+    report(2, (500.0, 0.0, 0.0), 2.0, armed=True)
+    assert net.verdict(1, Direction.UP, 10, 2.0).outcome is Outcome.DELIVERED
+    assert net.verdict(2, Direction.DOWN, 10, 2.0).outcome is Outcome.RANGE
+    snap = net.snapshot(2.0)
+    assert [(v["armed"], v["relays"]) for v in snap["vehicles"]] == [(False, False), (True, True)]
+    assert snap["vehicles"][1]["unreachable"] == "range"
+    assert net.has_route(1, 2.0)
+    assert not net.has_route(2, 2.0)
 
 
 def test_the_snapshot_goes_into_the_network_payload() -> None:

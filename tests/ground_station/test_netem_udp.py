@@ -294,6 +294,7 @@ def test_a_vehicle_out_of_range_of_every_relay_gets_nothing(
         assert v2["sysid"] == 2  # its own traffic placed it, though none of it got through
         np.testing.assert_allclose(v2["position_m"][:2], [1125.0, 875.0], atol=0.5)
         assert gcs.count(2) == 0  # not one datagram without a route
+        assert control(ectl, {"cmd": "status"})["delivered_without_route"] == 0  # type: ignore[index]
     finally:
         gcs.close()
     # the stats file is rewritten at exit with the same counters
@@ -371,6 +372,7 @@ async def _two_hops(
         assert v(2)["route"] == ["base", "uav1", "uav2"]
         snapshot = emulator.snapshot()
     assert snapshot["unsent"] == 0  # the ground station listens: always somewhere to send
+    assert snapshot["delivered_without_route"] == 0
 
 
 def test_bad_input_exits_2_with_one_line(world: Path, tmp_path: Path) -> None:
