@@ -3,8 +3,13 @@
 The same wiring as ``GcsApp`` (one connection per vehicle URL on the mission clock, a
 tlog sink, discovery, the ``MissionExecutor``), with ``MavsdkConnection`` in place of
 ``MavlinkConnection``, against ``skyrelay sim --flavor px4 --mission missions/demo.toml``
-at a speedup high enough that MAVSDK's own 20 Hz (wall) setpoint resend could not keep
-PX4's OFFBOARD: the link's repeater has to.
+sped up so far that MAVSDK's own 20 Hz (wall) setpoint resend would be 2 Hz of simulated
+time, far below the 10 Hz checked here: the link's repeater has to keep the stream.
+
+Not further: every vehicle timer shrinks in wall time with the speedup. PX4 leaves
+OFFBOARD after COM_OF_LOSS_T (1 s) without a setpoint, which at 20x is a 50 ms stall of
+either process, routine on a loaded 2-core machine. The speedup is derived from the stall
+this test must survive.
 """
 
 from __future__ import annotations
@@ -29,8 +34,9 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[3]
 DEMO = REPO / "missions" / "demo.toml"
-SPEEDUP = 20.0
 PX4_COM_OF_LOSS_T_S = 1.0  # vehicle_sim's default, as PX4's
+STALL_WALL_S = 0.1  # how long a process on a loaded 2-core machine may stall, survived
+SPEEDUP = PX4_COM_OF_LOSS_T_S / STALL_WALL_S  # 10x
 
 
 async def fly_demo(
@@ -68,7 +74,7 @@ async def fly_demo(
         writer.close(fsync=True)
 
 
-def test_the_demo_mission_completes_over_mavsdk_at_speedup_20(tmp_path: Path) -> None:
+def test_the_demo_mission_completes_over_mavsdk_at_speedup_10(tmp_path: Path) -> None:
     mission = load_mission(DEMO)
     count = mission.uav.count
     fleet = SimFleet(count, "px4", free_udp_block(count), tmp_path, SPEEDUP,
