@@ -315,7 +315,7 @@ def check_terrain(
         return fail(name, f"home is outside the mission's DEM (at x {t.x_m:.0f} m, "
                     f"y {t.y_m:.0f} m of the mission frame)")  # fmt: skip
     detail = (f"home {t.home_amsl_m:.1f} m AMSL, DEM {t.dem_amsl_m:.1f} m, offset "
-              f"{t.offset_m:+.1f} m")  # fmt: skip
+              f"{round(t.offset_m, 1) + 0.0:+.1f} m")  # no "-0.0"  # fmt: skip
     if anchored_here:
         detail += " (the mission frame is anchored on this home)"
     off = abs(t.offset_m)
