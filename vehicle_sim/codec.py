@@ -59,11 +59,19 @@ class Encoder:
         self.compid = compid
         self.seq = 0
 
-    def frame(self, m: MessageDef, payload: bytes) -> bytes:
-        # MAVLink 2 drops trailing zero bytes of the payload, keeping at least one
-        body = payload.rstrip(b"\x00") or b"\x00"
+    def reserve(self) -> int:
+        """Take the next sequence number now, for a frame built later but sent first."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
+        return seq
+
+    def frame(self, m: MessageDef, payload: bytes, seq: int | None = None) -> bytes:
+        """``payload`` framed under the next sequence number (or a ``reserve``d one)."""
+        # MAVLink 2 drops trailing zero bytes of the payload, keeping at least one
+        body = payload.rstrip(b"\x00") or b"\x00"
+        if seq is None:
+            seq = self.seq
+            self.seq = (seq + 1) & 0xFF
         mid = m.msgid
         header = _HDR.pack(
             len(body), 0, 0, seq, self.sysid, self.compid, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16
@@ -71,8 +79,8 @@ class Encoder:
         crc = crc16(header + body + bytes((m.crc_extra,)))
         return b"\xfd" + header + body + bytes((crc & 0xFF, crc >> 8))
 
-    def pack(self, m: MessageDef, *values: Any) -> bytes:
-        return self.frame(m, m.wire.pack(*values))
+    def pack(self, m: MessageDef, *values: Any, seq: int | None = None) -> bytes:
+        return self.frame(m, m.wire.pack(*values), seq)
 
 
 class Frame(NamedTuple):

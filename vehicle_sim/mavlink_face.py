@@ -184,15 +184,21 @@ class MavlinkFace:
             self._next_any_s = nxt
         if self.missions.upload is not None:
             self.missions.tick(wall_s)
+            self._drain_missions(out)
+        return out
+
+    def _drain_missions(self, out: list[bytes]) -> None:
+        """The mission protocol's frames, where they belong in ``out``: frames leave in the
+        order they were numbered, as a real autopilot's do."""
         if self.missions.out:
             out.extend(self.missions.out)
             self.missions.out.clear()
-        return out
 
     def _events(self, now_s: float, out: list[bytes]) -> None:
         for kind, value in self.ap.events:
             if kind == "reached":
                 self.missions.reached(value)
+                self._drain_missions(out)
             elif kind == "mission_current":
                 out.append(self.tel.mission_current(now_s))
             elif kind == "home":  # home set: HOME_POSITION and the EKF origin, as ArduPilot
@@ -232,13 +238,12 @@ class MavlinkFace:
                 stats.handler_errors += 1
                 log.debug("vehicle %d: error handling msg %d", self.ap.sysid, frame.msgid,
                           exc_info=True)  # fmt: skip
-        if self.missions.out:
-            out.extend(self.missions.out)
-            self.missions.out.clear()
+            self._drain_missions(out)
         return out
 
-    def _ack(self, frame: Frame, command: int, result: int) -> bytes:
-        return self.enc.pack(COMMAND_ACK, command, result, 0, 0, frame.sysid, frame.compid)
+    def _ack(self, frame: Frame, command: int, result: int, seq: int | None = None) -> bytes:
+        return self.enc.pack(COMMAND_ACK, command, result, 0, 0, frame.sysid, frame.compid,
+                             seq=seq)  # fmt: skip
 
     def _heartbeat(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         if frame.sysid != self.ap.sysid:
@@ -265,6 +270,9 @@ class MavlinkFace:
         return self._command(frame, cmd, now_s)
 
     def _command(self, frame: Frame, cmd: Command, now_s: float) -> list[bytes]:
+        # The ACK goes out first, so it takes the first sequence number, though its result
+        # is known only once the answer (AUTOPILOT_VERSION, ...) has been built.
+        ack_seq = self.enc.reserve()
         extra: list[bytes] = []
         c = cmd.command
         if c == 511:  # SET_MESSAGE_INTERVAL
@@ -285,7 +293,7 @@ class MavlinkFace:
             result = UNSUPPORTED
         else:
             result = self.ap.command(cmd, now_s)
-        frames = [self._ack(frame, c, result), *extra]
+        frames = [self._ack(frame, c, result, ack_seq), *extra]
         # texts the command produced go out right after its ACK
         frames.extend(self.tel.statustext(s, t) for s, t in self.ap.outbox)
         self.ap.outbox.clear()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import struct
 
@@ -276,3 +277,47 @@ def test_parser_resyncs_after_garbage_and_skips_bad_crc() -> None:
     assert stats.bad_crc >= 1
     assert stats.truncated >= 1
     assert set(STREAMS) >= {33, 32, 30, 24, 1, 74}
+
+
+def _seqs_in_order(msgs: list) -> bool:
+    return all((b.get_seq() - a.get_seq()) % 256 == 1 for a, b in itertools.pairwise(msgs))
+
+
+def test_a_request_messages_ack_is_numbered_before_its_answer() -> None:
+    face = face_of(PX4)
+    gcs = Gcs()
+    for mid in (148, 242, 0):  # AUTOPILOT_VERSION, HOME_POSITION, HEARTBEAT
+        replies = send(
+            face, gcs, mavlink.MAVLink_command_long_message(1, 1, 512, 0, mid, 0, 0, 0, 0, 0, 0)
+        )
+        assert [m.get_type() for m in replies][:1] == ["COMMAND_ACK"]
+        assert len(replies) == 2
+        assert _seqs_in_order(replies)
+
+
+def test_frames_leave_in_the_order_they_were_numbered_through_a_mission() -> None:
+    """Telemetry, acks, mission requests and MISSION_ITEM_REACHED share one count."""
+    face = face_of(PX4)
+    gcs = Gcs()
+    lat, lon, _ = face.ap.frame.to_geodetic(30.0, 0.0, 0.0)
+    items = [mavlink.MAVLink_mission_item_int_message(1, 190, seq, 3, cmd, 0, 1, 0, 1.0, 0, 0,
+                                                      x, y, 10.0, 0)
+             for seq, (cmd, x, y) in enumerate(((22, 0, 0), (16, round(lat * 1e7),
+                                                round(lon * 1e7))))]  # fmt: skip
+    frames: list[bytes] = list(face.tick(0.0, 0.0))
+    for msg in (
+        mavlink.MAVLink_mission_count_message(1, 1, len(items), 0),
+        *items,
+        mavlink.MAVLink_command_long_message(1, 1, 300, 0, 0, 0, 0, 0, 0, 0, 0),
+        mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0),
+    ):
+        frames += face.receive(gcs.encode(msg), 0.0, 0.0)  # fmt: skip
+    t_s = 0.0
+    while t_s < 40.0:
+        t_s += 0.05
+        face.ap.step(0.05, t_s)
+        frames += face.tick(t_s, t_s)
+    msgs = gcs.decode(frames)
+    assert len(msgs) == len(frames)
+    assert [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"] == [0, 1]
+    assert _seqs_in_order(msgs)
