@@ -305,10 +305,12 @@ async def _ask_version(link: Any, wall_s: float) -> str | None:
 
 
 async def _settle(link: Any, clock: Clock, settle_s: float, live: Liveness) -> None:
-    """Give SYS_STATUS, GPS, battery and home ``settle_s`` to arrive (a recording: none)."""
-    if live.answer_error is None:
-        with contextlib.suppress(LinkError, ValueError):
-            await link.request_message("HOME_POSITION")
+    """Give SYS_STATUS, GPS, battery and home ``settle_s`` to arrive; a vehicle that did
+    not answer fails its link check anyway, and the rows show what it had sent."""
+    if live.answer_error is not None:
+        return
+    with contextlib.suppress(LinkError, ValueError):
+        await link.request_message("HOME_POSITION")
 
     def complete(t: Telemetry) -> bool:
         return None not in (t.health, t.gps, t.battery, t.home)

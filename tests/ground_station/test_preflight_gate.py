@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import io
+import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -211,9 +212,9 @@ def test_a_recording_is_refused_and_nothing_is_written_to_it() -> None:
 @pytest.mark.parametrize(
     ("options", "says"),
     [
-        ({"frozen": True}, "time_boot_ms did not advance"),
-        ({"boot_rate": 4.0}, "ran 4."),
-        ({"heartbeat_age_s": 9.0}, "HEARTBEAT 9.0 s old"),
+        ({"frozen": True}, r"time_boot_ms did not advance"),
+        ({"boot_rate": 4.0}, r"time_boot_ms ran (3\.9|4\.[01])\dx our clock"),
+        ({"heartbeat_age_s": 9.0}, r"HEARTBEAT 9\.0 s old"),
     ],
 )
 def test_a_frozen_or_foreign_paced_stream_is_refused(options: dict[str, Any], says: str) -> None:
@@ -221,7 +222,7 @@ def test_a_frozen_or_foreign_paced_stream_is_refused(options: dict[str, Any], sa
     vehicles = fleet(clock, 1, sysid1=options)
     with pytest.raises(PreflightRefusedError, match="sysid 1: link: ") as exc:
         run_gate(vehicles, clock)
-    assert says in str(exc.value)
+    assert re.search(says, str(exc.value)), exc.value
     assert vehicles[0].link.writes() == []
 
 
