@@ -1,0 +1,163 @@
+"""``skyrelay gcs --real`` against a simulated fleet over real UDP: every pre-flight failure
+is refused with exit code 2 naming the vehicle and the check before anything is armed
+(checked from the vehicles' own state and from what the ground station sent), a fleet
+that passes flies the demo to the end, and the confirmation is asked on the terminal."""
+
+from __future__ import annotations
+
+import os
+import pty
+import select
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from gcs_real_kit import (
+    MISSIONS,
+    REPO_ROOT,
+    Fleet,
+    arm_commands,
+    gcs_command,
+    run_gcs,
+    sent_types,
+    table_rows,
+)
+
+pytestmark = pytest.mark.integration
+
+DEMO = MISSIONS / "demo.toml"
+CHECKS = ("link", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe",
+          "geofence")  # fmt: skip
+
+
+def assert_nothing_armed(fleet: Fleet, tlog: Path) -> None:
+    for v in fleet.status():
+        assert not v["armed"], v
+        assert v["on_ground"], v
+    assert arm_commands(tlog) == []
+
+
+@pytest.mark.parametrize(
+    ("fault", "flavor", "check"),
+    [
+        ("no-gps@2", "px4", "gps"),
+        ("no-gps@5", "ardupilot", "gps"),
+        ("low-battery@3", "ardupilot", "battery"),
+        ("low-battery@1", "px4", "battery"),
+        ("no-fence@4", "px4", "geofence"),
+        ("no-fence@6", "ardupilot", "geofence"),
+        ("fs-gcs-off@5", "ardupilot", "failsafe"),
+        ("fs-gcs-off@2", "px4", "failsafe"),
+    ],
+)
+def test_a_failed_check_is_refused_before_anything_is_armed(
+    tmp_path: Path, fault: str, flavor: str, check: str
+) -> None:
+    sysid = int(fault.split("@")[1])
+    fleet = Fleet.start(DEMO, 6, "--fault", fault, flavor=flavor)
+    try:
+        url = f"udpin://127.0.0.1:{fleet.base_port}"
+        done = run_gcs(gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes")), 90)
+        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
+        # one line on stderr naming the vehicle and the check
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1, done.stderr
+        assert lines[0].startswith(
+            f"skyrelay gcs: pre-flight check failed: sysid {sysid}: {check}: "
+        ), lines[0]
+        rows = table_rows(done.stdout)
+        assert {s for s, _ in rows} == {1, 2, 3, 4, 5, 6}
+        assert {c for _, c in rows} == set(CHECKS)
+        assert rows[(sysid, check)][0] == "FAIL", rows[(sysid, check)]
+        for other in {1, 2, 3, 4, 5, 6} - {sysid}:
+            assert all(rows[(other, c)][0] == "ok" for c in CHECKS), [
+                (c, rows[(other, c)]) for c in CHECKS
+            ]
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
+    finally:
+        fleet.stop()
+
+
+def test_a_fleet_that_passes_flies_the_demo_to_the_end(tmp_path: Path) -> None:
+    # the vehicles enforce the mission's fence (GF_MAX_VER_DIST, GF_MAX_HOR_DIST from
+    # home) for the whole flight; ArduPilot's FENCE_* get the same in the multiplexer test
+    fleet = Fleet.start(DEMO, 6, flavor="px4")
+    try:
+        url = f"udpin://127.0.0.1:{fleet.base_port}"
+        done = run_gcs(gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes")), 240)
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr
+        assert "mission complete: the chain reaches the destination" in done.stdout
+        rows = table_rows(done.stdout)
+        assert len(rows) == 6 * len(CHECKS)
+        assert all(result == "ok" for result, _ in rows.values()), rows
+        for sysid in range(1, 7):
+            assert "GF_MAX_VER_DIST 0->" in rows[(sysid, "geofence")][1]
+            assert "GF_MAX_HOR_DIST 0->" in rows[(sysid, "geofence")][1]
+            assert "offset" in rows[(sysid, "terrain")][1]
+        tlog = tmp_path / "mission.tlog"
+        # the geofence went up over the FENCE mission protocol, one circle per vehicle
+        fences = [m for m in sent_types(tlog, {"MISSION_COUNT"}) if m.mission_type == 1]
+        assert {m.target_system for m in fences} == {1, 2, 3, 4, 5, 6}
+        assert all(m.count == 1 for m in fences)
+        circles = [m for m in sent_types(tlog, {"MISSION_ITEM_INT"}) if m.mission_type == 1]
+        assert circles
+        assert all(m.command == 5003 for m in circles)
+        assert len(arm_commands(tlog)) >= 6
+        # no breach of the fence (the link-loss failsafe may be on: the gcs has gone)
+        assert not any({"fence", "geofence"} & set(v["failsafes"]) for v in fleet.status())
+    finally:
+        fleet.stop()
+
+
+def test_the_operator_is_asked_and_no_means_nothing_is_armed(tmp_path: Path) -> None:
+    fleet = Fleet.start(DEMO, 6)
+    master, slave = pty.openpty()
+    try:
+        url = f"udpin://127.0.0.1:{fleet.base_port}"
+        proc = subprocess.Popen(
+            gcs_command(DEMO, tmp_path, url, extra=("--real",)), cwd=REPO_ROOT,
+            stdin=slave, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+        )  # fmt: skip
+        os.close(slave)
+        slave = -1
+        assert proc.stdout is not None
+        seen = b""
+        deadline = time.monotonic() + 60
+        while b"Type yes to go on: " not in seen:
+            assert proc.poll() is None, seen.decode()[-3000:]
+            assert time.monotonic() < deadline, seen.decode()[-3000:]
+            ready, _, _ = select.select([proc.stdout], [], [], 0.5)
+            if ready:
+                seen += os.read(proc.stdout.fileno(), 65536)
+        assert b"Arm and fly 6 vehicles for real (demo)?" in seen
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")  # while it waits
+        os.write(master, b"no\n")
+        rest, err = proc.communicate(timeout=30)
+        assert proc.returncode == 1, (seen + rest).decode()[-3000:] + err.decode()
+        assert err.decode().strip() == "skyrelay gcs: not confirmed; nothing was armed"
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
+    finally:
+        os.close(master)
+        if slave >= 0:
+            os.close(slave)
+        fleet.stop()
+
+
+@pytest.mark.parametrize(
+    ("extra", "says"),
+    [
+        (("--real",), "--real asks for a confirmation on the terminal"),
+        (("--yes",), "--yes: only with --real"),
+        (("--real", "--backend", "dronekit"), "--backend: invalid choice"),
+    ],
+)
+def test_real_mode_options_are_checked_before_anything_starts(
+    tmp_path: Path, extra: tuple[str, ...], says: str
+) -> None:
+    done = run_gcs(gcs_command(DEMO, tmp_path, "udpin://127.0.0.1:9", extra=extra), 30)
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert done.stdout == ""
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert says in done.stderr
+    assert not (tmp_path / "mission.tlog").exists()
