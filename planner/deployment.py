@@ -23,6 +23,15 @@ The fleet is ``uav.count``: when it runs out first, the mission fails. A search 
 feasible point, a UAV that explores too long, a vehicle that makes no progress
 (watchdog) or one the live link marks unavailable are events with a bounded recovery.
 
+Repair (live runs; not in the paper): a UAV marked unavailable is lost for good. If it
+held a node -- or was flying to take one over -- a spare is dispatched to that node
+(task replace), at an offset from it when the lost UAV may still hover there
+(:mod:`planner.repair`), and the chain is complete again once every node is held. A UAV
+*out of contact* (cut off beyond the break) keeps its state with its clocks stopped; once
+heard again, a relay found more than ``node_tolerance`` from its node flies back to it
+(Assigned, task replace, then Occupied again). The chain is complete only while every
+node's UAV is Occupied and in contact.
+
 Controllers (``behavior.controller``): ``"paper"`` is the paper's behaviour sum, flying
 straight at each node and point. ``"safe"`` follows planned clear paths by pursuit --
 the chain's legs between nodes for the transit, passing 10 m (S) above hovering
@@ -51,6 +60,7 @@ from planner.deployment_config import (
     run_search,
 )
 from planner.deployment_config import tup as _tup
+from planner.deployment_step import StepContext, update_status
 from planner.deployment_types import (
     Command,
     DeploymentConfig,
@@ -68,6 +78,7 @@ from planner.deployment_types import (
     frozen_point,
 )
 from planner.flight import commands_for, remaining_m, update_progress
+from planner.repair import lose, return_to_node
 
 __all__ = [
     "MAX_TRIPS_PER_LEG",
@@ -87,53 +98,6 @@ def initial_state(config: DeploymentConfig) -> DeploymentState:
     return DeploymentState(config=config, time_s=0.0, uavs=uavs)
 
 
-class _Step:
-    """The mutable scratchpad of one step; what leaves ``step`` is immutable."""
-
-    def __init__(self, state: DeploymentState, time_s: float) -> None:
-        self.cfg = state.config
-        self.t = time_s
-        self.uavs = {u.uav_id: u for u in state.uavs}
-        self.nodes = list(state.nodes_m)
-        self.owner = list(state.node_owner)
-        self.legs = list(state.legs)
-        self.status = state.status
-        self.reason = state.reason
-        self.complete_s = state.complete_s
-        self.events: list[Event] = []
-
-    def emit(self, kind: EventKind, uav_id: int | None, **data: object) -> None:
-        self.events.append(Event.make(self.t, kind, uav_id, **data))
-
-    def node(self, index: int) -> FloatArray:
-        return self.cfg.base_m if index == 0 else self.nodes[index - 1]
-
-    def set_phase(self, u: UavState, phase: Phase, **changes: object) -> UavState:
-        if phase is not u.phase:
-            self.emit(EventKind.PHASE, u.uav_id, **{"from": u.phase.value, "to": phase.value})
-        new = replace(u, phase=phase, **changes)  # type: ignore[arg-type]
-        self.uavs[u.uav_id] = new
-        return new
-
-    def fail(self, reason: str, uav_id: int | None = None) -> None:
-        if self.status is not Status.FAILED:
-            self.status, self.reason = Status.FAILED, reason
-            self.emit(EventKind.MISSION_FAILED, uav_id, reason=reason)
-
-    def freeze(self, state: DeploymentState) -> DeploymentState:
-        return replace(
-            state,
-            time_s=self.t,
-            uavs=tuple(self.uavs[i] for i in self.cfg.uav_ids),
-            nodes_m=tuple(self.nodes),
-            node_owner=tuple(self.owner),
-            legs=tuple(self.legs),
-            status=self.status,
-            reason=self.reason,
-            complete_s=self.complete_s,
-        )
-
-
 def step(
     state: DeploymentState, observations: Sequence[Observation], dt: float
 ) -> tuple[DeploymentState, tuple[Command, ...], tuple[Event, ...]]:
@@ -144,7 +108,7 @@ def step(
     """
     if not (dt >= 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a finite number >= 0, got {dt}")
-    ctx = _Step(state, state.time_s + dt)
+    ctx = StepContext(state, state.time_s + dt)
     _observe(ctx, observations)
     if ctx.status is not Status.FAILED:
         for uav_id in ctx.cfg.uav_ids:
@@ -155,39 +119,43 @@ def step(
         for uav_id in ctx.cfg.uav_ids:  # a UAV sent now may already be where it must go
             if ctx.uavs[uav_id].flying and uav_id not in flying and ctx.status is Status.RUNNING:
                 _advance(ctx, ctx.uavs[uav_id])
+        update_status(ctx, None)  # a relay out of contact breaks the chain, and back mends it
     new_state = ctx.freeze(state)
     return new_state, commands_for(new_state), tuple(ctx.events)
 
 
-def _observe(ctx: _Step, observations: Sequence[Observation]) -> None:
+def _observe(ctx: StepContext, observations: Sequence[Observation]) -> None:
     for obs in observations:
         u = ctx.uavs.get(obs.uav_id)
-        if u is None or u.phase is Phase.LOST:
+        if u is None:
+            continue
+        if u.phase is Phase.LOST:  # still heard, or its last known position: a hazard
+            if not np.array_equal(obs.position_m, u.position_m):
+                ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m)
             continue
         if not obs.available:
-            _lose(ctx, u)
+            lose(ctx, replace(u, position_m=obs.position_m), _dispatch_one)
+            continue
+        if not obs.contact:  # cut off: its last known state stays as it is
+            if u.contact:
+                ctx.uavs[u.uav_id] = replace(u, contact=False)
             continue
         heading = u.heading_rad
         vx, vy = float(obs.velocity_mps[0]), float(obs.velocity_mps[1])
         if vx * vx + vy * vy > 1e-12:
             heading = math.atan2(vy, vx)
-        if heading != u.heading_rad or not np.array_equal(obs.position_m, u.position_m):
-            ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m, heading_rad=heading)
+        regained = not u.contact
+        if heading != u.heading_rad or regained or not np.array_equal(obs.position_m, u.position_m):
+            u = replace(u, position_m=obs.position_m, heading_rad=heading, contact=True)
+            ctx.uavs[u.uav_id] = u
+        if regained and u.phase is Phase.OCCUPIED and u.node_m is not None:
+            # its failsafe may have flown it off while nobody could reach it
+            away = float(np.linalg.norm(u.position_m - u.node_m))
+            if away > ctx.cfg.deployment.node_tolerance and ctx.status is not Status.FAILED:
+                return_to_node(ctx, u, away)
 
 
-def _lose(ctx: _Step, u: UavState) -> None:
-    ctx.emit(EventKind.UAV_LOST, u.uav_id, phase=u.phase.value, chain_index=u.chain_index)
-    was = u.phase
-    ctx.set_phase(u, Phase.LOST, leg=Leg.HOLD, route=None)
-    if was is Phase.OCCUPIED:
-        index = u.chain_index
-        ctx.owner[index - 1] = None
-        if ctx.status is Status.COMPLETE:
-            ctx.status = Status.RUNNING  # the route is broken until the node is manned again
-        _dispatch_one(ctx, Task.REPLACE, index)
-
-
-def _dispatch(ctx: _Step) -> None:
+def _dispatch(ctx: StepContext) -> None:
     """Send the next UAV when no one is building the chain and it is not finished."""
     if ctx.status is not Status.RUNNING:
         return
@@ -197,7 +165,7 @@ def _dispatch(ctx: _Step) -> None:
         _dispatch_one(ctx, Task.EXTEND, len(ctx.nodes) + 1)
 
 
-def _dispatch_one(ctx: _Step, task: Task, index: int) -> None:
+def _dispatch_one(ctx: StepContext, task: Task, index: int) -> None:
     spare = next(
         (ctx.uavs[i] for i in ctx.cfg.uav_ids if ctx.uavs[i].phase is Phase.UNASSIGNED), None
     )
@@ -218,12 +186,12 @@ def _dispatch_one(ctx: _Step, task: Task, index: int) -> None:
     _start_transit(ctx, u)
 
 
-def _transit_target(ctx: _Step, u: UavState) -> int:
+def _transit_target(ctx: StepContext, u: UavState) -> int:
     """The node a dispatched UAV flies to: the last one (extend) or the lost one (replace)."""
     return u.chain_index - 1 if u.task is Task.EXTEND else u.chain_index
 
 
-def _start_transit(ctx: _Step, u: UavState) -> None:
+def _start_transit(ctx: StepContext, u: UavState) -> None:
     cfg = ctx.cfg
     last = _transit_target(ctx, u)
     vias = tuple(ctx.node(j) for j in range(1, last + 1)) or (cfg.base_m,)
@@ -244,9 +212,12 @@ def _start_transit(ctx: _Step, u: UavState) -> None:
     )
 
 
-def _advance(ctx: _Step, u: UavState) -> None:
+def _advance(ctx: StepContext, u: UavState) -> None:
     """One flying UAV: progress, watchdog, arrivals and the decisions they trigger."""
     cfg = ctx.cfg
+    if not u.contact:  # nothing is known of it now: no decision, and no watchdog either
+        ctx.uavs[u.uav_id] = replace(u, watchdog=replace(u.watchdog, since_s=ctx.t))
+        return
     u = update_progress(cfg, u)
     ctx.uavs[u.uav_id] = u
     assert u.goal_m is not None
@@ -270,7 +241,7 @@ def _advance(ctx: _Step, u: UavState) -> None:
     _watch(ctx, ctx.uavs[u.uav_id])
 
 
-def _arrive_transit(ctx: _Step, u: UavState) -> None:
+def _arrive_transit(ctx: StepContext, u: UavState) -> None:
     if u.task is Task.REPLACE:
         _occupy(ctx, u, ctx.node(u.chain_index))
         return
@@ -278,7 +249,7 @@ def _arrive_transit(ctx: _Step, u: UavState) -> None:
     _decide_next(ctx, u, ctx.node(u.chain_index - 1))
 
 
-def _decide_next(ctx: _Step, u: UavState, origin: FloatArray) -> None:
+def _decide_next(ctx: StepContext, u: UavState, origin: FloatArray) -> None:
     """At a reached point: go to the destination, settle here, or search the next point."""
     cfg = ctx.cfg
     R_C, R_S = cfg.uav.comm_range, cfg.uav.sense_range
@@ -311,7 +282,9 @@ def _decide_next(ctx: _Step, u: UavState, origin: FloatArray) -> None:
     _fly_to(ctx, ctx.uavs[u.uav_id], best, Leg.EXPLORE)
 
 
-def _settle_or_fail(ctx: _Step, u: UavState, origin: FloatArray, link: float, why: str) -> None:
+def _settle_or_fail(
+    ctx: StepContext, u: UavState, origin: FloatArray, link: float, why: str
+) -> None:
     """A UAV that cannot go on holds where it is if that extends the chain at all."""
     if link > ctx.cfg.deployment.waypoint_tolerance:
         _occupy(ctx, u, origin)
@@ -319,7 +292,9 @@ def _settle_or_fail(ctx: _Step, u: UavState, origin: FloatArray, link: float, wh
         ctx.fail(f"{why}; the chain cannot be extended beyond node {u.chain_index - 1}", u.uav_id)
 
 
-def _search(ctx: _Step, u: UavState, origin: FloatArray, previous: FloatArray) -> FloatArray | None:
+def _search(
+    ctx: StepContext, u: UavState, origin: FloatArray, previous: FloatArray
+) -> FloatArray | None:
     k = u.searches + 1
     ctx.uavs[u.uav_id] = replace(u, searches=k)
     best, kind, data = run_search(ctx.cfg, u.uav_id, k, origin, previous)
@@ -327,7 +302,7 @@ def _search(ctx: _Step, u: UavState, origin: FloatArray, previous: FloatArray) -
     return best
 
 
-def _fly_to(ctx: _Step, u: UavState, goal: FloatArray, leg: Leg) -> None:
+def _fly_to(ctx: StepContext, u: UavState, goal: FloatArray, leg: Leg) -> None:
     cfg = ctx.cfg
     route = None
     if cfg.safe:
@@ -357,7 +332,7 @@ def _fly_to(ctx: _Step, u: UavState, goal: FloatArray, leg: Leg) -> None:
 
 
 def _occupy(
-    ctx: _Step, u: UavState, node: FloatArray, *, reached_destination: bool = False
+    ctx: StepContext, u: UavState, node: FloatArray, *, reached_destination: bool = False
 ) -> None:
     cfg = ctx.cfg
     node = frozen_point(node, "node")
@@ -374,6 +349,7 @@ def _occupy(
         ctx.legs.append(leg)
     else:
         ctx.owner[index - 1] = u.uav_id
+    back = u.returning and u.occupied_s is not None  # its own node again: times unchanged
     ctx.set_phase(
         u,
         Phase.OCCUPIED,
@@ -381,8 +357,9 @@ def _occupy(
         goal_m=node,
         node_m=node,
         route=None,
-        occupied_s=ctx.t,
+        occupied_s=u.occupied_s if back else ctx.t,
         reached_destination=reached_destination or u.reached_destination,
+        returning=False,
     )
     previous_m = ctx.node(index - 1)
     ctx.emit(
@@ -393,15 +370,10 @@ def _occupy(
         link_m=float(np.linalg.norm(node - previous_m)),
         destination=bool(reached_destination),
     )
-    chain_done = bool(ctx.nodes) and np.array_equal(ctx.nodes[-1], cfg.target_m)
-    if chain_done and all(o is not None for o in ctx.owner) and ctx.status is Status.RUNNING:
-        ctx.status = Status.COMPLETE
-        if ctx.complete_s is None:
-            ctx.complete_s = ctx.t
-        ctx.emit(EventKind.MISSION_COMPLETE, u.uav_id, nodes=len(ctx.nodes))
+    update_status(ctx, u.uav_id)
 
 
-def _watch(ctx: _Step, u: UavState) -> None:
+def _watch(ctx: StepContext, u: UavState) -> None:
     """No-progress watchdog: a trap becomes an event and a recovery, never an endless orbit."""
     left = remaining_m(u)
     w = u.watchdog
@@ -442,7 +414,7 @@ def _watch(ctx: _Step, u: UavState) -> None:
         ctx.fail(why, u.uav_id)
 
 
-def _recover(ctx: _Step, u: UavState) -> None:
+def _recover(ctx: StepContext, u: UavState) -> None:
     """Re-plan the rest of the leg from where the UAV is, with a wider berth each time."""
     cfg = ctx.cfg
     assert u.goal_m is not None

@@ -2,7 +2,8 @@
 out, and the (immutable) state carried from one step to the next.
 
 The live ground station builds :class:`Observation` values from MAVLink telemetry (at
-irregular intervals, with GPS noise, marking a vehicle it lost as unavailable) and turns
+irregular intervals, with GPS noise, marking a vehicle it lost as unavailable and one cut
+off beyond a broken chain as out of contact) and turns
 each :class:`Command` into setpoints: ``velocity_mps`` as a velocity setpoint, or
 ``goal_m`` as a position target, ``hold`` meaning "keep station there". The offline
 simulator integrates the same commands kinematically. Positions are ``[x, y, z_amsl]``
@@ -85,18 +86,26 @@ class EventKind(enum.StrEnum):
     NODE_OCCUPIED = "node_occupied"
     WATCHDOG = "watchdog"
     UAV_LOST = "uav_lost"
+    NODE_LEFT = "node_left"  # a relay found away from its node flies back to it
     MISSION_COMPLETE = "mission_complete"
     MISSION_FAILED = "mission_failed"
 
 
 @dataclass(frozen=True, slots=True)
 class Observation:
-    """What is known of one vehicle at the step's time."""
+    """What is known of one vehicle at the step's time.
+
+    ``available=False``: lost for good (``position_m`` its last known position, kept
+    clear while it may still fly). ``contact=False``: out of contact for now (cut off
+    beyond a broken chain): the UAV keeps its state and its clocks stand still, no
+    decision is taken for it until it is heard again.
+    """
 
     uav_id: int
     position_m: FloatArray
     velocity_mps: FloatArray
     available: bool = True
+    contact: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_m", frozen_point(self.position_m, "position_m"))
@@ -193,6 +202,9 @@ class UavState:
     watchdog: Watchdog = Watchdog()
     watchdog_trips: int = 0  # over the whole flight
     abandoned: int = 0  # explore points given up after repeated watchdog trips
+    contact: bool = True  # heard by the ground station (False: cut off beyond a break)
+    returning: bool = False  # a relay flying back to its own node (Assigned, task replace)
+    hazard: bool = False  # lost, and its last known position is kept clear
 
     @property
     def flying(self) -> bool:
@@ -223,8 +235,13 @@ class DeploymentState:
 
     @property
     def chain_complete(self) -> bool:
+        """The chain reaches the destination and every node is held by a UAV in contact."""
+        by_id = {u.uav_id: u for u in self.uavs}
         return bool(
             self.nodes_m
             and np.array_equal(self.nodes_m[-1], self.config.target_m)
-            and all(owner is not None for owner in self.node_owner)
+            and all(
+                owner is not None and by_id[owner].phase is Phase.OCCUPIED and by_id[owner].contact
+                for owner in self.node_owner
+            )
         )

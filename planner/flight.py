@@ -80,9 +80,16 @@ def remaining_m(u: UavState) -> float:
 
 
 def commands_for(state: DeploymentState) -> tuple[Command, ...]:
-    """One command per vehicle that is not lost."""
+    """One command per vehicle that is not lost; separation is kept from every airborne
+    UAV and from the last known position of each lost one that may still fly there
+    (``hazard``, :mod:`planner.repair`)."""
     cfg = state.config
-    airborne = [u for u in state.uavs if u.phase in (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)]
+    airborne = [
+        u
+        for u in state.uavs
+        if u.phase in (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)
+        or (u.phase is Phase.LOST and u.hazard)
+    ]
     positions = np.array([u.position_m for u in airborne]) if airborne else _EMPTY_OTHERS
     commands: list[Command] = []
     for u in state.uavs:

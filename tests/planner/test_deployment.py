@@ -393,3 +393,152 @@ def test_the_step_function_never_commands_a_speed_above_the_limit(
     for c in commands:
         assert np.all(np.isfinite(c.velocity_mps))
         assert float(np.linalg.norm(c.velocity_mps)) <= limit * (1 + 1e-9)
+
+
+# --- repair: out of contact, lost while flying, relays back to their nodes ------------------
+
+
+def complete_chain(**kw: object) -> DeploymentState:
+    cfg = config_from_mission(flat_mission(**kw), search=StepTowardTarget())  # type: ignore[arg-type]
+    state, _ = fly(initial_state(cfg))
+    assert state.status is Status.COMPLETE
+    return state
+
+
+def observe_all(
+    state: DeploymentState,
+    *,
+    cut: frozenset[int] = frozenset(),
+    lost: frozenset[int] = frozenset(),
+    moved: dict[int, np.ndarray] | None = None,
+) -> list[Observation]:
+    moved = moved or {}
+    return [
+        Observation(
+            u.uav_id,
+            moved.get(u.uav_id, u.position_m),
+            np.zeros(3),
+            available=u.uav_id not in lost,
+            contact=u.uav_id not in cut,
+        )
+        for u in state.uavs
+    ]
+
+
+def test_a_relay_out_of_contact_breaks_the_chain_until_it_is_heard_again() -> None:
+    state = complete_chain()
+    relay = state.node_owner[1]
+    assert relay is not None
+    where = state.uav(relay).position_m
+    events: list = []
+    for _ in range(int(3 * WATCHDOG_WINDOW_S / 0.1)):  # 30 s cut off, its report unchanged
+        state, _, new = step(state, observe_all(state, cut=frozenset({relay})), 0.1)
+        events.extend(new)
+    assert state.status is Status.RUNNING
+    assert state.uav(relay).contact is False
+    assert state.uav(relay).phase is Phase.OCCUPIED
+    np.testing.assert_array_equal(state.uav(relay).position_m, where)
+    assert not [e for e in events if e.kind in (EventKind.WATCHDOG, EventKind.DISPATCHED)]
+    state, _, new = step(state, observe_all(state), 0.1)  # heard again, at its node
+    assert state.status is Status.COMPLETE
+    assert kinds(list(new)) == [EventKind.MISSION_COMPLETE]
+    assert state.complete_s is not None
+    assert state.complete_s < state.time_s - 29.0  # the first completion is the one reported
+
+
+def test_a_flying_uav_out_of_contact_keeps_its_leg_and_trips_no_watchdog() -> None:
+    cfg = config_from_mission(flat_mission(), search=StepTowardTarget())
+    state = initial_state(cfg)
+    state, _, _ = step(state, observe_all(state), 0.0)
+    leg = state.uav(1).leg
+    events: list = []
+    for _ in range(int(3 * WATCHDOG_WINDOW_S / 0.1)):  # frozen where it was, out of contact
+        state, _, new = step(state, observe_all(state, cut=frozenset({1})), 0.1)
+        events.extend(new)
+    assert EventKind.WATCHDOG not in kinds(events)
+    assert state.uav(1).leg is leg
+    state, _ = fly(state)  # back in contact: it goes on
+    assert state.status is Status.COMPLETE
+
+
+def test_a_relay_heard_again_away_from_its_node_flies_back_to_it() -> None:
+    state = complete_chain()
+    index = 2
+    relay = state.node_owner[index - 1]
+    assert relay is not None
+    u = state.uav(relay)
+    node, occupied_s = u.node_m, u.occupied_s
+    assert node is not None
+    state, _, _ = step(state, observe_all(state, cut=frozenset({relay})), 0.1)
+    homeward = state.config.base_m - node
+    off = node + 60.0 * homeward / np.linalg.norm(homeward)  # its RTL flew it 60 m home
+    state, _, new = step(state, observe_all(state, moved={relay: off}), 0.1)
+    assert [e.kind for e in new][:2] == [EventKind.NODE_LEFT, EventKind.PHASE]
+    assert new[0].data["away_m"] == pytest.approx(60.0)
+    assert state.uav(relay).phase is Phase.ASSIGNED
+    assert state.node_owner[index - 1] == relay  # its node is not free meanwhile
+    assert state.status is Status.RUNNING
+    state, events = fly(state)
+    assert state.status is Status.COMPLETE
+    assert [e.kind for e in events if e.uav_id == relay][-1] is EventKind.MISSION_COMPLETE
+    back = state.uav(relay)
+    assert back.phase is Phase.OCCUPIED
+    assert float(np.linalg.norm(back.position_m - node)) < 5.0
+    assert back.occupied_s == occupied_s  # the report's deployment time is the first one
+    assert not [e for e in events if e.kind is EventKind.DISPATCHED]
+
+
+def test_a_replacement_keeps_clear_of_a_lost_relay_that_may_still_hover() -> None:
+    mission = flat_mission()
+    radio = mission.radio.model_copy(update={"range_margin_m": 10.0})
+    mission = replace(mission, spec=mission.spec.model_copy(update={"radio": radio}))
+    cfg = config_from_mission(mission, search=StepTowardTarget())
+    state, _ = fly(initial_state(cfg))
+    node1 = state.nodes_m[0]
+    state, _, events = step(state, observe_all(state, lost=frozenset({1})), 0.05)
+    lost = state.uav(1)
+    assert lost.hazard  # silenced at its node, 100 m up: it may still be there
+    spare = next(e.uav_id for e in events if e.kind is EventKind.DISPATCHED)
+    moved = state.nodes_m[0]
+    clear = 2.0 * cfg.clearance.separation_m
+    assert float(np.linalg.norm(moved - node1)) >= clear
+    assert float(np.linalg.norm(moved - cfg.base_m)) <= cfg.uav.comm_range + 1e-6
+    assert float(np.linalg.norm(moved - state.nodes_m[1])) <= cfg.uav.comm_range + 9.0
+    # the lost one still reports from its node (a one-way radio): the spare never comes near
+    closest = math.inf
+    pos = {u.uav_id: np.array(u.position_m) for u in state.uavs}
+    for _ in range(20000):
+        obs = [Observation(i, pos[i], np.zeros(3), available=i != 1) for i in pos]
+        state, commands, _ = step(state, obs, 0.05)
+        closest = min(closest, float(np.linalg.norm(pos[spare] - node1)))
+        if state.status is not Status.RUNNING:
+            break
+        for c in commands:
+            pos[c.uav_id] = pos[c.uav_id] + c.velocity_mps * 0.05
+    assert state.status is Status.COMPLETE
+    assert state.node_owner[0] == spare
+    assert closest >= cfg.clearance.separation_m - 0.5
+    np.testing.assert_allclose(state.uav(spare).node_m, moved)
+
+
+def test_a_relay_killed_to_the_ground_is_replaced_at_its_node_exactly() -> None:
+    state = complete_chain()
+    node1 = state.nodes_m[0]
+    fallen = np.array([node1[0], node1[1], 0.0])  # the flat ground
+    state, _, _ = step(state, observe_all(state, lost=frozenset({1}), moved={1: fallen}), 0.05)
+    assert not state.uav(1).hazard
+    np.testing.assert_array_equal(state.nodes_m[0], node1)
+
+
+def test_a_replacement_lost_on_its_way_is_replaced_in_turn() -> None:
+    state = complete_chain()
+    state, _, events = step(state, observe_all(state, lost=frozenset({1})), 0.05)
+    first = next(e.uav_id for e in events if e.kind is EventKind.DISPATCHED)
+    state, _, events = step(state, observe_all(state, lost=frozenset({1, first})), 0.05)
+    second = [e for e in events if e.kind is EventKind.DISPATCHED]
+    assert len(second) == 1
+    assert second[0].data["task"] == "replace"
+    assert second[0].data["chain_index"] == 1
+    state, _ = fly(state)
+    assert state.status is Status.COMPLETE
+    assert state.node_owner[0] == second[0].uav_id
