@@ -20,11 +20,9 @@ heading (MAVSDK always sends one).
 
 from __future__ import annotations
 
-import asyncio
 import json
-import math
-from collections.abc import Awaitable, Callable
-from typing import TYPE_CHECKING, Any, Self
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from mavsdk.plugins.mavlink_direct import (  # type: ignore[import-untyped]
     MavlinkDirectError,
@@ -40,9 +38,10 @@ from mavsdk.plugins.offboard import (  # type: ignore[import-untyped]
 from ground_station.links import messages
 from ground_station.links.channel_state import is_airborne
 from ground_station.links.errors import LinkError
-from ground_station.links.flavours import AirborneStep, Flavour
+from ground_station.links.flavours import Flavour
+from ground_station.links.link_base import Done
 from ground_station.links.mavsdk_requests import MavsdkRequests
-from ground_station.links.mavsdk_setpoints import SetpointRepeater
+from ground_station.links.setpoints import SetpointRepeater
 from ground_station.links.types import AltitudeFrame, Telemetry
 
 if TYPE_CHECKING:
@@ -68,34 +67,14 @@ class MavsdkLink(MavsdkRequests):
             name=f"vehicle {sysid}",
             logger=conn.transport.logger,
         )
-        self._steps: dict[AirborneStep, Callable[[float, float], Awaitable[None]]] = {
-            AirborneStep.HOLD_SETPOINT: self._step_hold_setpoint,
-            AirborneStep.WARM_UP_SETPOINTS: self._step_warm_up,
-            AirborneStep.SET_SETPOINT_MODE: lambda a, t: self.set_mode(self.strategy.setpoint_mode),
-            AirborneStep.ARM: lambda a, t: self.arm(),
-            AirborneStep.TAKEOFF: lambda a, t: self.takeoff(a),
-            AirborneStep.WAIT_ALTITUDE: self._step_wait_altitude,
-        }
-
-    # --- lifetime ---------------------------------------------------------------------------
-    async def __aenter__(self) -> Self:
-        return self
-
-    async def __aexit__(self, *exc: object) -> None:
-        await self.close()
 
     async def close(self) -> None:
         await self._stream.close()
-        self._stop_offboard_stream()
+        self._stop_setpoints()
         self._conn._forget_link(self._sysid)
 
-    @property
-    def setpoints_sent(self) -> int:
-        """Setpoints this link has handed to MAVSDK (repeats included)."""
-        return self._stream.sent
-
     # --- plumbing -----------------------------------------------------------------------------
-    def _stop_offboard_stream(self) -> None:
+    def _stop_setpoints(self) -> None:
         self._stream.stop()
         self._leave_plugin_setpoints()
 
@@ -108,45 +87,27 @@ class MavsdkLink(MavsdkRequests):
             p.offboard = Offboard(p.system)
         self._plugin_setpoint = False
 
-    # --- commands ---------------------------------------------------------------------------
-    async def arm(self) -> None:
-        self._require_fresh_heartbeat("arm")
-        await self._action("arm", lambda p, cb: p.action.arm_async(cb), done=lambda t: t.armed)
-        await self._confirm(lambda t: t.armed, "arm")
-
-    async def disarm(self, *, force: bool = False) -> None:
-        if force:  # 21196: the documented force magic; MAVSDK's Action has no forced disarm
-            await self._direct_command("disarm", 400, (0.0, 21196.0), done=lambda t: not t.armed)
+    # --- commands (LinkBase's checks and confirmations around them) ---------------------------
+    async def _send_arm(self, name: str, *, arm: bool, force: bool, done: Done) -> None:
+        if force:  # MAVSDK's Action has no forced disarm: COMMAND_LONG with the magic
+            await super()._send_arm(name, arm=arm, force=force, done=done)
+        elif arm:
+            await self._action(name, lambda p, cb: p.action.arm_async(cb), done=done)
         else:
-            await self._action(
-                "disarm", lambda p, cb: p.action.disarm_async(cb), done=lambda t: not t.armed
-            )
-        await self._confirm(lambda t: not t.armed, "disarm")
-        self._stop_offboard_stream()
+            await self._action(name, lambda p, cb: p.action.disarm_async(cb), done=done)
 
-    async def set_mode(self, name: str) -> None:
-        self._require_vehicle(f"set_mode({name})")
-        snap, s = self.latest(), self.strategy
-        mode = s.canonical_mode(name, snap.vehicle_type)
-        label = f"set_mode({mode})"
-
-        def reached(t: Telemetry) -> bool:
-            return t.mode == mode
-
-        if snap.mode != mode:
-            if mode == s.setpoint_mode and self._stream.active and self._plugin_setpoint:
-                await self._action(label, self._start_offboard, done=reached)
-            elif mode == s.land_mode:
-                await self._action(label, lambda p, cb: p.action.land_async(cb), done=reached)
-            elif mode == s.rtl_mode:
-                rtl = lambda p, cb: p.action.return_to_launch_async(cb)  # noqa: E731
-                await self._action(label, rtl, done=reached)
-            elif mode == s.hold_mode and self.flavour is Flavour.PX4:
-                await self._action(label, lambda p, cb: p.action.hold_async(cb), done=reached)
-            else:  # MAVSDK has no "any mode" call: DO_SET_MODE, answered by the vehicle
-                params = s.mode_command(mode, snap.vehicle_type, armed=snap.armed)
-                await self._direct_command(label, 176, params, done=reached)
-        await self._confirm(reached, label)
+    async def _switch_mode(self, mode: str, label: str, snap: Telemetry, done: Done) -> None:
+        s = self.strategy
+        if mode == s.setpoint_mode and self._stream.active and self._plugin_setpoint:
+            await self._action(label, self._start_offboard, done=done)
+        elif mode == s.land_mode:
+            await self._action(label, lambda p, cb: p.action.land_async(cb), done=done)
+        elif mode == s.rtl_mode:
+            await self._action(label, lambda p, cb: p.action.return_to_launch_async(cb), done=done)
+        elif mode == s.hold_mode and self.flavour is Flavour.PX4:
+            await self._action(label, lambda p, cb: p.action.hold_async(cb), done=done)
+        else:  # MAVSDK has no "any mode" call: DO_SET_MODE, answered by the vehicle
+            await super()._switch_mode(mode, label, snap, done)
 
     def _start_offboard(self, p: Any, callback: Callable[..., None]) -> None:
         # MAVSDK forgets the plugin's setpoint whenever a HEARTBEAT shows the vehicle out of
@@ -154,10 +115,7 @@ class MavsdkLink(MavsdkRequests):
         self._stream.resend()
         p.offboard.start_async(callback)
 
-    async def takeoff(self, alt_m: float) -> None:
-        if not (math.isfinite(alt_m) and alt_m > 0):
-            raise ValueError(f"takeoff alt_m must be a positive height above home, got {alt_m}")
-        name = f"takeoff({alt_m:g} m)"
+    async def _takeoff(self, alt_m: float, name: str) -> None:
         # MAVSDK takes the height above home (PX4: it sets MIS_TAKEOFF_ALT).
         await self._action(name, lambda p, cb: p.action.set_takeoff_altitude_async(alt_m, cb))
         await self._action(name, lambda p, cb: p.action.takeoff_async(cb), done=is_airborne)
@@ -256,62 +214,3 @@ class MavsdkLink(MavsdkRequests):
         if p is not None:
             self._plugin_setpoint = True
             p.offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, self._yaw(None)))
-
-    async def hold(self) -> None:
-        await self.set_mode(self.strategy.hold_mode or "HOLD")
-        self._stop_offboard_stream()
-
-    async def land(self) -> None:
-        await self.set_mode(self.strategy.land_mode or "LAND")
-        self._stop_offboard_stream()
-
-    async def rtl(self) -> None:
-        await self.set_mode(self.strategy.rtl_mode or "RTL")
-        self._stop_offboard_stream()
-
-    # --- get airborne -------------------------------------------------------------------------
-    async def start_offboard_control(
-        self, takeoff_alt_m: float, *, timeout_s: float = 60.0
-    ) -> Telemetry:
-        if not (math.isfinite(takeoff_alt_m) and takeoff_alt_m > 0):
-            raise ValueError(f"takeoff_alt_m must be positive, got {takeoff_alt_m}")
-        self._require_vehicle("start_offboard_control")
-        sequence = self.strategy.airborne_sequence
-        if not sequence:
-            raise LinkError(
-                f"start_offboard_control on vehicle {self._sysid}: no known mode sequence for "
-                f"a {self.flavour.value} autopilot",
-                command="start_offboard_control",
-                sysid=self._sysid,
-                result="UNSUPPORTED",
-            )
-        await self.wait_until(
-            lambda t: t.position is not None and t.home is not None,
-            timeout_s=timeout_s,
-            what="start_offboard_control: position and home known",
-        )
-        for step in sequence:
-            await self._steps[step](takeoff_alt_m, timeout_s)
-        return self.latest()
-
-    async def _step_hold_setpoint(self, alt_m: float, timeout_s: float) -> None:
-        pos = self.latest().position
-        assert pos is not None  # checked by start_offboard_control
-        await self.goto_global(pos.lat_deg, pos.lon_deg, alt_m, frame=AltitudeFrame.RELATIVE_HOME)
-
-    async def _step_warm_up(self, alt_m: float, timeout_s: float) -> None:
-        start = self._stream.sent
-        need = self._conn.config.offboard_warmup_setpoints
-        period = self._conn.config.setpoint_period_s
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + period * (need + 2) + 1.0
-        while self._stream.sent - start < need and loop.time() < deadline:  # noqa: ASYNC110
-            await asyncio.sleep(period / 2)
-
-    async def _step_wait_altitude(self, alt_m: float, timeout_s: float) -> None:
-        floor_m = alt_m - max(0.5, 0.05 * alt_m)
-        await self.wait_until(
-            lambda t: t.position is not None and t.position.alt_rel_m >= floor_m,
-            timeout_s=timeout_s,
-            what=f"start_offboard_control: climb to {alt_m:g} m",
-        )

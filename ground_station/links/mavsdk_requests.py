@@ -32,8 +32,7 @@ from mavsdk.plugins.offboard import Offboard  # type: ignore[import-untyped]
 from mavsdk.plugins.param import Param, ParamError, ParamResult  # type: ignore[import-untyped]
 
 from ground_station.links import messages, mission
-from ground_station.links.channel_state import ChannelState
-from ground_station.links.codec import enum_name, message_id
+from ground_station.links.codec import enum_name
 from ground_station.links.commands import REASON_GRACE_S, said
 from ground_station.links.errors import (
     CommandRejectedError,
@@ -42,7 +41,8 @@ from ground_station.links.errors import (
     MissionRejectedError,
     ParamRejectedError,
 )
-from ground_station.links.types import MissionItem, MissionType, Telemetry
+from ground_station.links.link_base import Done, LinkBase
+from ground_station.links.types import MissionItem, MissionType
 
 if TYPE_CHECKING:
     from ground_station.links.mavsdk_connection import MavsdkConnection
@@ -70,7 +70,7 @@ class Plugins:
     direct: Any
 
 
-class MavsdkRequests(ChannelState):
+class MavsdkRequests(LinkBase):
     """Requests to one vehicle through MAVSDK; ``MavsdkLink`` adds commands and setpoints."""
 
     def __init__(self, conn: MavsdkConnection, sysid: int) -> None:
@@ -79,8 +79,6 @@ class MavsdkRequests(ChannelState):
         self._bridge = conn.bridge
         # MAVSDK's own attempts (1 + 3 retries at its timeout) fit well inside this.
         self._call_timeout_s = 5 * conn.config.command_timeout_s + 1.0
-        self._command_lock = asyncio.Lock()
-        self._mission_lock = asyncio.Lock()
         self._plugins: Plugins | None = None
         self._param_is_int: dict[str, bool] = {}
 
@@ -101,7 +99,7 @@ class MavsdkRequests(ChannelState):
         once: Callable[[], Awaitable[str]],
         *,
         retries: int,
-        done: Callable[[Telemetry], bool] | None = None,
+        done: Done | None = None,
         rejection: Rejection = CommandRejectedError,
     ) -> None:
         """``once`` returns MAVSDK's result name; SUCCESS returns, TIMEOUT/BUSY retry.
@@ -155,7 +153,7 @@ class MavsdkRequests(ChannelState):
             attempts=attempts,
         )
 
-    async def _shows(self, done: Callable[[Telemetry], bool], name: str) -> bool:
+    async def _shows(self, done: Done, name: str) -> bool:
         try:
             await self.wait_until(done, timeout_s=self._conn.config.confirm_timeout_s, what=name)
         except LinkTimeoutError:
@@ -164,7 +162,7 @@ class MavsdkRequests(ChannelState):
 
     async def _action(
         self, name: str, start: Callable[[Any, Callable[..., None]], None],
-        *, done: Callable[[Telemetry], bool] | None = None,
+        *, done: Done | None = None,
     ) -> None:  # fmt: skip
         """One Action/Offboard request (``start(plugins, callback)``), with retries."""
         p = await self._p(name)
@@ -179,10 +177,9 @@ class MavsdkRequests(ChannelState):
         async with self._command_lock:
             await self._attempts(name, once, retries=self._conn.config.command_retries, done=done)
 
-    async def _direct_command(
-        self, name: str, command: int, params: Sequence[float],
-        *, done: Callable[[Telemetry], bool] | None = None,
-    ) -> None:  # fmt: skip
+    async def _command_long(
+        self, name: str, command: int, params: Sequence[float], *, done: Done | None = None
+    ) -> None:
         """COMMAND_LONG through MavlinkDirect; the vehicle's MAV_RESULT decides."""
         p = await self._p(name)
         cfg = self._conn.config
@@ -205,18 +202,6 @@ class MavsdkRequests(ChannelState):
 
         async with self._command_lock:
             await self._attempts(name, once, retries=cfg.command_retries, done=done)
-
-    async def request_message(self, message: str | int) -> None:
-        msg_id = message_id(message)
-        await self._direct_command(f"request_message({message})", 512, (float(msg_id),))
-
-    async def set_message_interval(self, message: str | int, rate_hz: float) -> None:
-        if not (math.isfinite(rate_hz) and rate_hz >= 0):
-            raise ValueError(f"rate_hz must be >= 0 (0 stops the message), got {rate_hz}")
-        msg_id = message_id(message)
-        interval_us = -1.0 if rate_hz == 0 else 1e6 / rate_hz
-        name = f"set_message_interval({message}, {rate_hz:g} Hz)"
-        await self._direct_command(name, 511, (float(msg_id), interval_us))
 
     # --- parameters ---------------------------------------------------------------------------
     async def param_get(self, name: str) -> float | int:

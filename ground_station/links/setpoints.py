@@ -1,43 +1,56 @@
-"""SetpointStream: hold the latest setpoint of one vehicle and re-send it on a period.
+"""SetpointRepeater: hold the latest setpoint of one vehicle and re-send it on a period.
 
 Setpoints carry no acknowledgement, so repetition is what makes them robust: a lost
 packet is replaced by the next copy one period later, and PX4's OFFBOARD sees the
 steady stream it requires. A position setpoint is held until replaced or stopped. A
 velocity setpoint is held for ``velocity_hold_s`` only, then replaced by zero velocity
 (hover): a caller that stalls must not leave a vehicle flying off.
+
+Both links use it. A setpoint is a zero-argument callable that sends one copy: the
+pymavlink link encodes and sends a SET_POSITION_TARGET_* with a fresh time_boot_ms, the
+MAVSDK link hands one setpoint to MAVSDK (a quick, non-blocking call: MAVSDK only queues
+the packet). MAVSDK's offboard plugin re-sends by itself too, but at 20 Hz of wall time:
+at ``--speedup 20`` that is 1 Hz of simulated time, below what PX4's COM_OF_LOSS_T (1 s)
+needs, so the period here (``setpoint_period_s``, already divided by the speedup) is
+what keeps the stream.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
 
-from ground_station.links import messages
-
-if TYPE_CHECKING:
-    from ground_station.links.transport import MavlinkConnection
-
-Builder = Callable[[int], Any]  # time_boot_ms -> a pymavlink message
+Send = Callable[[], None]
 
 
 @dataclass(frozen=True, slots=True)
 class _Setpoint:
-    build: Builder
+    send: Send
     set_at_s: float
     is_velocity: bool
 
 
-class SetpointStream:
-    """One vehicle's setpoint repeater; its task lives from the first setpoint to ``close``."""
+class SetpointRepeater:
+    """One vehicle's repeater; its task lives from the first setpoint to ``close``."""
 
-    def __init__(self, conn: MavlinkConnection, sysid: int, compid: Callable[[], int]) -> None:
-        self._conn = conn
-        self._sysid = sysid
-        self._compid = compid
+    def __init__(
+        self,
+        *,
+        period_s: float,
+        velocity_hold_s: float,
+        hover: Send,
+        name: str,
+        logger: logging.Logger,
+    ) -> None:
+        self._period_s = period_s
+        self._velocity_hold_s = velocity_hold_s
+        self._hover = hover
+        self._name = name
+        self._log = logger
         self._current: _Setpoint | None = None
         self._wakeup = asyncio.Event()
         self._last_sent_s = -math.inf
@@ -48,21 +61,26 @@ class SetpointStream:
     def active(self) -> bool:
         return self._current is not None
 
-    def hold(self, build: Builder, *, is_velocity: bool) -> None:
-        """Replace the held setpoint and send it at once."""
-        self._current = _Setpoint(build, asyncio.get_running_loop().time(), is_velocity)
-        self._send()
+    def hold(self, send: Send, *, is_velocity: bool) -> None:
+        """Replace the held setpoint and send it at once (errors reach the caller)."""
+        now = asyncio.get_running_loop().time()
+        send()
+        self._current = _Setpoint(send, now, is_velocity)
+        self._last_sent_s = now
+        self.sent += 1
         self._wakeup.set()
-        self.start()
+        if self._task is None or self._task.done():
+            self._task = asyncio.create_task(self._loop(), name=f"setpoints {self._name}")
+
+    def resend(self) -> None:
+        """Send the held setpoint now (errors reach the caller)."""
+        self._send()
 
     def stop(self) -> None:
         self._current = None
 
-    def start(self) -> None:
-        if self._task is None or self._task.done():
-            self._task = asyncio.create_task(self._loop(), name=f"setpoints sysid {self._sysid}")
-
     async def close(self) -> None:
+        self._current = None
         task, self._task = self._task, None
         if task is not None:
             task.cancel()
@@ -74,33 +92,25 @@ class SetpointStream:
         if sp is None:
             return
         now = asyncio.get_running_loop().time()
-        if sp.is_velocity and now - sp.set_at_s > self._conn.config.velocity_hold_s:
-            sysid, compid = self._sysid, self._compid()
-
-            def hover(boot_ms: int) -> Any:
-                return messages.velocity_target_ned(
-                    sysid, compid, (0.0, 0.0, 0.0), time_boot_ms=boot_ms
-                )
-
-            sp = self._current = _Setpoint(hover, now, is_velocity=False)
-        self._conn.send(self._sysid, sp.build(self._conn.boot_ms()))
+        if sp.is_velocity and now - sp.set_at_s > self._velocity_hold_s:
+            sp = self._current = _Setpoint(self._hover, now, is_velocity=False)
         self._last_sent_s = now
+        sp.send()
         self.sent += 1
 
     async def _loop(self) -> None:
-        period = self._conn.config.setpoint_period_s
         loop = asyncio.get_running_loop()
         while True:
             if self._current is None:
                 self._wakeup.clear()
                 await self._wakeup.wait()
                 continue
-            delay = self._last_sent_s + period - loop.time()
+            delay = self._last_sent_s + self._period_s - loop.time()
             if delay > 0:
                 await asyncio.sleep(delay)
                 continue
             try:
                 self._send()
-            except (OSError, RuntimeError) as exc:
-                self._conn.logger.warning("vehicle %d: setpoint not sent: %s", self._sysid, exc)
-                await asyncio.sleep(period)
+            except Exception as exc:  # a closed socket, an OffboardError, MAVSDK destroyed
+                self._log.warning("%s: setpoint not sent: %s", self._name, exc)
+                await asyncio.sleep(self._period_s)
