@@ -14,7 +14,7 @@ import asyncio
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Awaitable, Callable, Sequence
-from typing import TYPE_CHECKING, Self
+from typing import TYPE_CHECKING, Generic, Protocol, Self, TypeVar
 
 from ground_station.links.channel_state import ChannelState
 from ground_station.links.codec import message_id
@@ -33,6 +33,37 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
 FORCE_DISARM_MAGIC = 21196.0  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air
 Done = Callable[[Telemetry], bool]
+
+
+class _Closable(Protocol):
+    async def close(self) -> None: ...
+
+
+L = TypeVar("L", bound=_Closable)
+
+
+class LinkRegistry(Generic[L]):
+    """A connection's links: one object per system id, made on first use."""
+
+    def __init__(self, make: Callable[[int], L]) -> None:
+        self._make = make
+        self._links: dict[int, L] = {}
+
+    def get(self, sysid: int) -> L:
+        if not 1 <= sysid <= 255:
+            raise ValueError(f"sysid must be within 1..255, got {sysid}")
+        link = self._links.get(sysid)
+        if link is None:
+            link = self._links[sysid] = self._make(sysid)
+        return link
+
+    def forget(self, sysid: int) -> None:
+        """A link that closes leaves; the next ``get`` makes a new one."""
+        self._links.pop(sysid, None)
+
+    async def close_all(self) -> None:
+        for link in list(self._links.values()):
+            await link.close()  # each forgets itself
 
 
 def _armed(t: Telemetry) -> bool:
@@ -75,18 +106,9 @@ class LinkBase(ChannelState, ABC):
     async def _takeoff(self, alt_m: float, name: str) -> None:
         """NAV_TAKEOFF to ``alt_m`` above home (checked), named ``name`` in errors."""
 
-    @abstractmethod
-    async def goto_global(
-        self,
-        lat_deg: float,
-        lon_deg: float,
-        alt_m: float,
-        *,
-        frame: AltitudeFrame,
-        velocity_ned_mps: tuple[float, float, float] | None = None,
-        yaw_deg: float | None = None,
-    ) -> None:
-        """Hold a global position setpoint (see ``protocol.VehicleLink``)."""
+    # Each backend's own (signature in protocol.VehicleLink); the airborne sequence's
+    # first step holds a position setpoint with it.
+    goto_global: Callable[..., Awaitable[None]]
 
     async def _send_arm(self, name: str, *, arm: bool, force: bool, done: Done) -> None:
         await self._command_long(name, MAV_CMD_COMPONENT_ARM_DISARM, _arm_params(arm, force),

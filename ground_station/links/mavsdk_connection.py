@@ -18,11 +18,13 @@ import logging
 import time
 from collections.abc import Callable
 
+from ground_station.links.channel import SystemChannel
 from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint
+from ground_station.links.link_base import LinkRegistry
 from ground_station.links.mavsdk_bridge import MavsdkBridge
 from ground_station.links.mavsdk_link import MavsdkLink
-from ground_station.links.transport import MavlinkConnection, PacketSink, SystemChannel
+from ground_station.links.transport import MavlinkConnection, PacketSink
 from ground_station.links.types import Telemetry
 
 
@@ -44,7 +46,7 @@ class MavsdkConnection:
             wall_clock=wall_clock, logger=logger or logging.getLogger(__name__),
         )  # fmt: skip
         self.bridge = MavsdkBridge(self.transport, logger=self.transport.logger)
-        self._links: dict[int, MavsdkLink] = {}
+        self._links: LinkRegistry[MavsdkLink] = LinkRegistry(lambda s: MavsdkLink(self, s))
 
     @property
     def endpoint(self) -> Endpoint:
@@ -76,8 +78,7 @@ class MavsdkConnection:
 
     async def close(self) -> None:
         try:
-            for link in list(self._links.values()):
-                await link.close()
+            await self._links.close_all()
         finally:
             try:
                 await self.bridge.close()
@@ -93,15 +94,10 @@ class MavsdkConnection:
 
     def link(self, sysid: int) -> MavsdkLink:
         """The ``MavsdkLink`` of one system id on this endpoint (one object per sysid)."""
-        if not 1 <= sysid <= 255:
-            raise ValueError(f"sysid must be within 1..255, got {sysid}")
-        link = self._links.get(sysid)
-        if link is None:
-            link = self._links[sysid] = MavsdkLink(self, sysid)
-        return link
+        return self._links.get(sysid)
 
     def _forget_link(self, sysid: int) -> None:
-        self._links.pop(sysid, None)
+        self._links.forget(sysid)
 
     def channel(self, sysid: int) -> SystemChannel:
         """The shared socket's view of one system id (message subscriptions, as the

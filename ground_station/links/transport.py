@@ -2,8 +2,9 @@
 
 ``MavlinkConnection`` parses every datagram (``MavlinkCodec``), drops repeated packets per
 sender (``SequenceTracker``), and routes each message by source system id to a
-``SystemChannel``: the channel's ``TelemetryTracker`` and whatever ``Subscription``s the
-links have armed (a late, overtaken copy of streamed state is kept from the tracker). For ``udpin``
+``SystemChannel`` (``channel.py``): the channel's ``TelemetryTracker`` and whatever
+``Subscription``s the links have armed (a late, overtaken copy of streamed state is kept
+from the tracker). For ``udpin``
 endpoints, packets to a system go to the address it was last heard from (a MAVProxy or
 radio multiplexer may carry many); for ``udpout`` they go to the configured host. Our
 GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every address we know, and at
@@ -25,24 +26,23 @@ import contextlib
 import logging
 import socket
 import time
-from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from ground_station.links import messages
-from ground_station.links.codec import MavlinkCodec, SequenceTracker, SeqVerdict, patch_payload
+from ground_station.links.channel import Address, Message, Subscription, SystemChannel
+from ground_station.links.codec import MavlinkCodec, patch_payload
 from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
 from ground_station.links.errors import EndpointError, LinkTimeoutError
-from ground_station.links.tracker import TelemetryTracker
-from ground_station.links.types import LinkStats, Telemetry
+from ground_station.links.link_base import LinkRegistry
+from ground_station.links.types import Telemetry
 
 if TYPE_CHECKING:
     from ground_station.links.pymavlink_link import PymavlinkLink
 
-Message = Any  # pymavlink MAVLink_message
-Address = tuple[str, int]
+__all__ = ["MavlinkConnection", "PacketDirection", "PacketSink", "Subscription", "SystemChannel"]
 
 
 class PacketDirection(StrEnum):
@@ -58,103 +58,6 @@ def _header(raw: bytes | bytearray) -> tuple[int, int, int]:
     if raw[0] == 0xFD:
         return raw[4], raw[5], raw[6]
     return raw[2], raw[3], raw[4]
-
-
-class Subscription:
-    """Messages of some types from one system that pass ``predicate``, queued for a waiter.
-
-    Armed (registered) before the request is sent, so that an answer arriving at once is
-    never missed (STYLE seam 5, "expect before send").
-    """
-
-    def __init__(
-        self, types: frozenset[str], predicate: Callable[[Message], bool], maxsize: int = 256
-    ) -> None:
-        self.types = types
-        self.predicate = predicate
-        self._queue: deque[Message] = deque(maxlen=maxsize)
-        self._wakeup = asyncio.Event()
-
-    def offer(self, msg: Message) -> None:
-        if msg.get_type() in self.types and self.predicate(msg):
-            self._queue.append(msg)
-            self._wakeup.set()
-
-    async def get(self, deadline: float) -> Message | None:
-        """The next matching message, or None once the loop time passes ``deadline``."""
-        loop = asyncio.get_running_loop()
-        while not self._queue:
-            remaining = deadline - loop.time()
-            if remaining <= 0:
-                return None
-            self._wakeup.clear()
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._wakeup.wait(), remaining)
-        return self._queue.popleft()
-
-
-class SystemChannel:
-    """Everything the endpoint knows about one system id."""
-
-    def __init__(self, sysid: int, clock: Callable[[], float]) -> None:
-        self.sysid = sysid
-        self.address: Address | None = None
-        self.tracker = TelemetryTracker(sysid, clock)
-        self._seq: dict[int, SequenceTracker] = {}
-        self.received = self.lost = self.duplicates = self.late = 0
-        self._subscriptions: list[Subscription] = []
-        self._changed = asyncio.Event()
-        self.heartbeat_seen = asyncio.Event()
-        self.became_vehicle = False
-
-    @property
-    def stats(self) -> LinkStats:
-        return LinkStats(self.received, self.lost, self.duplicates, self.late)
-
-    def snapshot(self) -> Telemetry:
-        return self.tracker.snapshot(self.stats)
-
-    def check(self, compid: int, seq: int, crc: int) -> SeqVerdict:
-        tracker = self._seq.get(compid)
-        if tracker is None:
-            tracker = self._seq[compid] = SequenceTracker()
-        verdict = tracker.check(seq, crc)
-        self.lost += verdict.lost
-        if verdict.accept:
-            self.received += 1
-        elif verdict.late:
-            self.received += 1
-            self.late += 1
-        else:
-            self.duplicates += 1
-        return verdict
-
-    def dispatch(self, msg: Message, *, late: bool = False) -> None:
-        for sub in tuple(self._subscriptions):
-            sub.offer(msg)
-        was_vehicle = self.tracker.is_vehicle
-        if self.tracker.update(msg, late=late):
-            if msg.get_type() == "HEARTBEAT" and self.tracker.is_vehicle:
-                self.heartbeat_seen.set()
-                self.heartbeat_seen = asyncio.Event()
-            # Wake every telemetry() waiter; each takes the latest snapshot (conflation).
-            self._changed.set()
-            self._changed = asyncio.Event()
-        self.became_vehicle = not was_vehicle and self.tracker.is_vehicle
-
-    async def changed(self) -> None:
-        await self._changed.wait()
-
-    @contextlib.contextmanager
-    def subscribe(
-        self, types: set[str] | frozenset[str], predicate: Callable[[Message], bool]
-    ) -> Iterator[Subscription]:
-        sub = Subscription(frozenset(types), predicate)
-        self._subscriptions.append(sub)
-        try:
-            yield sub
-        finally:
-            self._subscriptions.remove(sub)
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -196,7 +99,7 @@ class MavlinkConnection:
         self._remote: Address | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self._vehicle_found = asyncio.Event()
-        self._links: dict[int, PymavlinkLink] = {}
+        self._links: LinkRegistry[PymavlinkLink] = LinkRegistry(self._make_link)
         self._start_s = clock()
         self.datagrams_in = self.packets_out = self.own_echoes = 0
         # Every accepted packet (not duplicates, not our own echoes), for another stack.
@@ -238,8 +141,7 @@ class MavlinkConnection:
         self._tasks.append(asyncio.create_task(self._heartbeat_loop(), name=f"gcs-hb {ep}"))
 
     async def close(self) -> None:
-        for link in list(self._links.values()):
-            await link.close()
+        await self._links.close_all()
         for task in self._tasks:
             task.cancel()
         for task in self._tasks:
@@ -286,17 +188,15 @@ class MavlinkConnection:
 
     def link(self, sysid: int) -> PymavlinkLink:
         """The ``PymavlinkLink`` of one system id on this endpoint (one object per sysid)."""
+        return self._links.get(sysid)
+
+    def _make_link(self, sysid: int) -> PymavlinkLink:
         from ground_station.links.pymavlink_link import PymavlinkLink  # noqa: PLC0415 (cycle)
 
-        if not 1 <= sysid <= 255:
-            raise ValueError(f"sysid must be within 1..255, got {sysid}")
-        link = self._links.get(sysid)
-        if link is None:
-            link = self._links[sysid] = PymavlinkLink(self, sysid)
-        return link
+        return PymavlinkLink(self, sysid)
 
     def _forget_link(self, sysid: int) -> None:
-        self._links.pop(sysid, None)
+        self._links.forget(sysid)
 
     # --- wire -------------------------------------------------------------------------------
     def boot_ms(self) -> int:
