@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import pty
 import select
+import signal
 import subprocess
 import time
 from pathlib import Path
@@ -110,7 +111,14 @@ def test_a_fleet_that_passes_flies_the_demo_to_the_end(tmp_path: Path) -> None:
         fleet.stop()
 
 
-def test_the_operator_is_asked_and_no_means_nothing_is_armed(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("reply", "says"),
+    [("no", "not confirmed; nothing was armed"),
+     ("SIGINT", "stopped by the operator before arming; nothing was armed")],
+)  # fmt: skip
+def test_the_operator_is_asked_and_no_means_nothing_is_armed(
+    tmp_path: Path, reply: str, says: str
+) -> None:
     fleet = Fleet.start(DEMO, 6)
     master, slave = pty.openpty()
     try:
@@ -132,10 +140,13 @@ def test_the_operator_is_asked_and_no_means_nothing_is_armed(tmp_path: Path) -> 
                 seen += os.read(proc.stdout.fileno(), 65536)
         assert b"Arm and fly 6 vehicles for real (demo)?" in seen
         assert_nothing_armed(fleet, tmp_path / "mission.tlog")  # while it waits
-        os.write(master, b"no\n")
+        if reply == "SIGINT":
+            proc.send_signal(signal.SIGINT)  # Ctrl-C while it waits for the answer
+        else:
+            os.write(master, reply.encode() + b"\n")
         rest, err = proc.communicate(timeout=30)
         assert proc.returncode == 1, (seen + rest).decode()[-3000:] + err.decode()
-        assert err.decode().strip() == "skyrelay gcs: not confirmed; nothing was armed"
+        assert err.decode().strip().splitlines()[-1] == f"skyrelay gcs: {says}"
         assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         os.close(master)
