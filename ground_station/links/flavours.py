@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum, StrEnum
 
@@ -78,10 +78,21 @@ def _as_int(value: float, param_type: int) -> int:
 
 
 @dataclass(frozen=True, slots=True)
+class ModeCodec:
+    """How one autopilot family names its modes and selects one by DO_SET_MODE."""
+
+    table: Callable[[int], Mapping[int, str]]  # vehicle type -> custom_mode -> name
+    name: Callable[[int, int], str]  # (custom_mode, vehicle type) -> name, also unknown ones
+    command: Callable[[str, int, bool], tuple[float, ...]]  # (name, type, armed) -> param1..3
+    aliases: Mapping[str, str]  # other names a caller may use -> ours
+
+
+@dataclass(frozen=True, slots=True)
 class FlavourStrategy:
     """Firmware quirks of one autopilot family, as data plus small pure functions."""
 
     flavour: Flavour
+    modes: ModeCodec
     bytewise_params: bool
     takeoff_alt_is_amsl: bool
     mission_home_placeholder: bool
@@ -93,14 +104,12 @@ class FlavourStrategy:
 
     # --- modes ------------------------------------------------------------------------------
     def mode_table(self, vehicle_type: int) -> Mapping[int, str]:
-        return _MODE_TABLES[self.flavour](vehicle_type)
+        return self.modes.table(vehicle_type)
 
     def mode_name(self, custom_mode: int, vehicle_type: int) -> str:
-        return _MODE_NAMERS[self.flavour](custom_mode, vehicle_type)
+        return self.modes.name(custom_mode, vehicle_type)
 
     def mode_names(self, vehicle_type: int) -> list[str]:
-        if self.flavour is Flavour.PX4:
-            return sorted(PX4_MODES.values())
         return sorted(self.mode_table(vehicle_type).values())
 
     def canonical_mode(self, name: str, vehicle_type: int) -> str:
@@ -109,7 +118,7 @@ class FlavourStrategy:
         names = self.mode_names(vehicle_type)
         if wanted in names:
             return wanted
-        alias = _ALIASES[self.flavour].get(wanted)
+        alias = self.modes.aliases.get(wanted)
         if alias is not None and alias in names:
             return alias
         raise ValueError(
@@ -119,7 +128,7 @@ class FlavourStrategy:
     def mode_command(self, name: str, vehicle_type: int, *, armed: bool) -> tuple[float, ...]:
         """DO_SET_MODE param1..param3 selecting mode ``name``."""
         canonical = self.canonical_mode(name, vehicle_type)
-        return _MODE_COMMANDS[self.flavour](canonical, vehicle_type, armed)
+        return self.modes.command(canonical, vehicle_type, armed)
 
     # --- parameters -------------------------------------------------------------------------
     def encode_param(self, value: float, param_type: int) -> bytes:
@@ -153,7 +162,7 @@ class FlavourStrategy:
         return home_alt_amsl_m + alt_above_home_m
 
 
-# --- per-flavour functions behind the dispatch tables -------------------------------------------
+# --- per-flavour mode codecs -----------------------------------------------------------------
 def _px4_table(vehicle_type: int) -> Mapping[int, str]:
     return {(main << 16) | (sub << 24): name for (main, sub), name in PX4_MODES.items()}
 
@@ -199,29 +208,15 @@ def _generic_mode_command(name: str, vehicle_type: int, armed: bool) -> tuple[fl
     raise ValueError("modes of a generic autopilot are unknown")
 
 
-_MODE_TABLES = {
-    Flavour.PX4: _px4_table,
-    Flavour.ARDUPILOT: _ardupilot_table,
-    Flavour.GENERIC: _generic_table,
-}
-_MODE_NAMERS = {
-    Flavour.PX4: _px4_mode_name,
-    Flavour.ARDUPILOT: _ardupilot_mode_name,
-    Flavour.GENERIC: _generic_mode_name,
-}
-_MODE_COMMANDS = {
-    Flavour.PX4: _px4_mode_command,
-    Flavour.ARDUPILOT: _ardupilot_mode_command,
-    Flavour.GENERIC: _generic_mode_command,
-}
-_ALIASES: Mapping[Flavour, Mapping[str, str]] = {
-    Flavour.PX4: PX4_ALIASES,
-    Flavour.ARDUPILOT: ARDUPILOT_ALIASES,
-    Flavour.GENERIC: {},
-}
+_PX4_CODEC = ModeCodec(_px4_table, _px4_mode_name, _px4_mode_command, PX4_ALIASES)
+_ARDUPILOT_CODEC = ModeCodec(
+    _ardupilot_table, _ardupilot_mode_name, _ardupilot_mode_command, ARDUPILOT_ALIASES
+)
+_GENERIC_CODEC = ModeCodec(_generic_table, _generic_mode_name, _generic_mode_command, {})
 
 PX4 = FlavourStrategy(
     flavour=Flavour.PX4,
+    modes=_PX4_CODEC,
     bytewise_params=True,
     takeoff_alt_is_amsl=True,
     mission_home_placeholder=False,
@@ -239,6 +234,7 @@ PX4 = FlavourStrategy(
 )
 ARDUPILOT = FlavourStrategy(
     flavour=Flavour.ARDUPILOT,
+    modes=_ARDUPILOT_CODEC,
     bytewise_params=False,
     takeoff_alt_is_amsl=False,
     mission_home_placeholder=True,
@@ -256,6 +252,7 @@ ARDUPILOT = FlavourStrategy(
 )
 GENERIC = FlavourStrategy(
     flavour=Flavour.GENERIC,
+    modes=_GENERIC_CODEC,
     bytewise_params=False,
     takeoff_alt_is_amsl=False,
     mission_home_placeholder=False,
