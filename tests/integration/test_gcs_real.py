@@ -80,6 +80,23 @@ def test_a_failed_check_is_refused_before_anything_is_armed(
         fleet.stop()
 
 
+def test_one_url_per_vehicle_is_checked_the_same_way(tmp_path: Path) -> None:
+    fleet = Fleet.start(DEMO, 6, "--fault", "low-battery@4", flavor="ardupilot",
+                        shared_port=False)  # fmt: skip
+    try:
+        urls = [f"udpin://127.0.0.1:{fleet.base_port + k}" for k in range(6)]
+        done = run_gcs(gcs_command(DEMO, tmp_path, *urls, extra=("--real", "--yes")), 90)
+        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
+        assert done.stderr.startswith(
+            "skyrelay gcs: pre-flight check failed: sysid 4: battery: 10 %"
+        )
+        rows = table_rows(done.stdout)
+        assert {s for s, _ in rows} == {1, 2, 3, 4, 5, 6}
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
+    finally:
+        fleet.stop()
+
+
 def test_a_fleet_that_passes_flies_the_demo_to_the_end(tmp_path: Path) -> None:
     # the vehicles enforce the mission's fence (GF_MAX_VER_DIST, GF_MAX_HOR_DIST from
     # home) for the whole flight; ArduPilot's FENCE_* get the same in the multiplexer test
