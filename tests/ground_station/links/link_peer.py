@@ -19,6 +19,7 @@ import socket
 import struct
 from collections import Counter
 from collections.abc import Callable, Coroutine
+from contextlib import AbstractAsyncContextManager
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -27,6 +28,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ground_station.links.codec import patch_payload, raw_payload
 
 T = TypeVar("T")
+# the ``connected`` fixture: (config, sysids, connection=..., **peer kwargs) -> (conn, peer)
+Connect = Callable[..., AbstractAsyncContextManager[tuple[Any, "ScriptedPeer"]]]
+CommandHandler = Callable[["Vehicle", Any], None]
 
 PX4, ARDUPILOT = 12, 3
 HOME = (47.397742, 8.545594, 488.0)
@@ -153,6 +157,8 @@ class ScriptedPeer:
         self.transport: asyncio.DatagramTransport | None = None
         self._tasks: list[asyncio.Task[None]] = []
         self.gcs_heartbeats = 0
+        # MAV_CMD -> a scripted answer in place of ACCEPTED-and-the-effect (still recorded)
+        self.command_handlers: dict[int, CommandHandler] = {}
 
     @property
     def port(self) -> int:
@@ -276,12 +282,22 @@ class ScriptedPeer:
     def _on_command_long(self, v: Vehicle, msg: Any) -> None:
         v.commands.append((msg.command, msg.confirmation))
         v.events.append(f"cmd {msg.command}")
+        handler = self.command_handlers.get(msg.command)
+        if handler is not None:
+            handler(v, msg)
+            return
         script = v.ack_script.get(msg.command)
         result = script.pop(0) if script else ACCEPTED
         if result == ACCEPTED:
             self._apply(v, msg)
         ack = v.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), 0)
         self.send(v, ack)
+
+    def ack(self, v: Vehicle, msg: Any, result: int, text: bytes = b"") -> None:
+        """COMMAND_ACK ``result`` for ``msg``, and a STATUSTEXT reason after it if given."""
+        self.send(v, v.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), 0))
+        if text:
+            self.send(v, v.mav.statustext_encode(2, text))
 
     def _apply(self, v: Vehicle, msg: Any) -> None:
         if msg.command == 400:

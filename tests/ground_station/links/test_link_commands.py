@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, PX4, eventually, run
+from link_peer import ARDUPILOT, PX4, Connect, eventually, run
 
 from ground_station.links import (
     CommandRejectedError,
@@ -38,15 +38,10 @@ def _udpin(port: int) -> str:
     return f"udpin://127.0.0.1:{port}"
 
 
-def test_connect_detect_flavour_and_read_telemetry(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_connect_detect_flavour_and_read_telemetry(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            assert await conn.wait_vehicles(1, timeout_s=5) == [1]
+        async with connected(FAST) as (conn, peer):
+            assert conn.vehicles() == [1]
             async with conn.link(1) as link:
                 t = await link.wait_until(
                     lambda t: t.home is not None and t.gps is not None,
@@ -95,44 +90,34 @@ def test_udpout_sends_first_so_a_listening_vehicle_learns_our_address(
     run(body())
 
 
-def test_arm_set_mode_takeoff_accepted(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_arm_set_mode_takeoff_accepted(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
-            async with conn.link(1) as link:
-                await link.set_mode("GUIDED")
-                assert link.latest().mode == "GUIDED"
-                await link.arm()
-                assert link.latest().armed
-                await link.takeoff(20.0)
-                v = peer.vehicles[1]
-                assert v.commands == [(176, 0), (400, 0), (22, 0)]
-                await link.wait_until(
-                    lambda t: t.position is not None and t.position.alt_rel_m > 19,
-                    timeout_s=2,
-                    what="climb",
-                )
-                await link.set_mode("GUIDED")  # already there: no command sent
-                assert len(v.commands) == 3
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer), conn.link(1) as link:
+            await link.set_mode("GUIDED")
+            assert link.latest().mode == "GUIDED"
+            await link.arm()
+            assert link.latest().armed
+            await link.takeoff(20.0)
+            v = peer.vehicles[1]
+            assert v.commands == [(176, 0), (400, 0), (22, 0)]
+            await link.wait_until(
+                lambda t: t.position is not None and t.position.alt_rel_m > 19,
+                timeout_s=2,
+                what="climb",
+            )
+            await link.set_mode("GUIDED")  # already there: no command sent
+            assert len(v.commands) == 3
 
     run(body())
 
 
-def test_px4_takeoff_altitude_is_sent_amsl(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_px4_takeoff_altitude_is_sent_amsl(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
-            async with conn.link(1) as link:
-                await link.wait_until(lambda t: t.home is not None, timeout_s=3, what="home")
-                await link.arm()
-                await link.takeoff(15.0)
-                assert peer.vehicles[1].alt_rel_m == pytest.approx(15.0)  # 503 AMSL - 488 home
+        async with connected(FAST, autopilot=PX4) as (conn, peer), conn.link(1) as link:
+            await link.wait_until(lambda t: t.home is not None, timeout_s=3, what="home")
+            await link.arm()
+            await link.takeoff(15.0)
+            assert peer.vehicles[1].alt_rel_m == pytest.approx(15.0)  # 503 AMSL - 488 home
 
     run(body())
 
@@ -142,14 +127,10 @@ def test_px4_takeoff_altitude_is_sent_amsl(make_peer: Callable[..., Any], udp_po
     [(DENIED, "DENIED"), (TEMP_REJECTED, "TEMPORARILY_REJECTED"), (UNSUPPORTED, "UNSUPPORTED")],
 )
 def test_refusal_raises_naming_command_sysid_result(
-    make_peer: Callable[..., Any], udp_port: int, code: int, result: str
+    connected: Connect, code: int, result: str
 ) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([3], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, [3]) as (conn, peer):
             peer.vehicles[3].ack_script[400] = [code]
             async with conn.link(3) as link:
                 with pytest.raises(CommandRejectedError) as info:
@@ -163,20 +144,15 @@ def test_refusal_raises_naming_command_sysid_result(
     run(body())
 
 
-def test_refusal_carries_the_vehicles_reason(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_refusal_carries_the_vehicles_reason(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
 
-            def refuse(v: Any, msg: Any) -> None:  # ACK first, the reason right after
-                peer.send(v, v.mav.command_ack_encode(msg.command, FAILED, 0, 0, 255, 0))
-                peer.send(v, v.mav.statustext_encode(2, b"PreArm: GPS 1: Bad fix"))
-
-            peer._on_command_long = refuse  # type: ignore[method-assign]
+            # the ACK first, the reason right after
+            peer.command_handlers[400] = lambda v, m: peer.ack(
+                v, m, FAILED, b"PreArm: GPS 1: Bad fix"
+            )
             with pytest.raises(CommandRejectedError) as info:
                 await conn.link(1).arm()
             assert (
@@ -188,15 +164,9 @@ def test_refusal_carries_the_vehicles_reason(make_peer: Callable[..., Any], udp_
     run(body())
 
 
-def test_lost_command_is_retried_with_rising_confirmation(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_lost_command_is_retried_with_rising_confirmation(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST) as (conn, peer):
             peer.inbound.drop_next["COMMAND_LONG"] = 2  # the first two never arrive
             async with conn.link(1) as link:
                 await link.arm()
@@ -205,15 +175,9 @@ def test_lost_command_is_retried_with_rising_confirmation(
     run(body())
 
 
-def test_lost_ack_after_the_command_worked_is_not_resent(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_lost_ack_after_the_command_worked_is_not_resent(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             async with conn.link(1) as link:
                 await link.set_mode("GUIDED")
@@ -228,35 +192,22 @@ def test_lost_ack_after_the_command_worked_is_not_resent(
     run(body())
 
 
-def test_refusal_of_a_retry_counts_as_success_when_the_effect_shows(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_refusal_of_a_retry_counts_as_success_when_the_effect_shows(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             v.armed, v.custom_mode = True, 4
-            original = peer._on_command_long
 
-            def scripted(v: Any, msg: Any) -> None:
+            def takeoff(v: Any, msg: Any) -> None:
                 # Attempt 0 works but its ACK and the new state are held back; attempt 1 is
                 # refused (already flying) and only then does the state show.
-                if msg.command != 22:
-                    original(v, msg)
-                elif msg.confirmation == 0:
-                    v.commands.append((22, 0))
-                    v.frozen = True
-                else:
-                    v.commands.append((22, msg.confirmation))
-                    v.frozen = False
+                v.frozen = msg.confirmation == 0
+                if not v.frozen:
                     v.landed_state, v.alt_rel_m = 2, 10.0
                     peer._telemetry(v, 0)
-                    peer.send(v, v.mav.command_ack_encode(22, FAILED, 0, 0, 255, 0))
+                    peer.ack(v, msg, FAILED)
 
-            peer._on_command_long = scripted  # type: ignore[method-assign]
+            peer.command_handlers[22] = takeoff
             async with conn.link(1) as link:
                 await link.wait_until(lambda t: t.armed, timeout_s=2, what="armed")
                 await link.takeoff(10.0)
@@ -266,15 +217,9 @@ def test_refusal_of_a_retry_counts_as_success_when_the_effect_shows(
     run(body())
 
 
-def test_silent_vehicle_times_out_naming_command_and_attempts(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_silent_vehicle_times_out_naming_command_and_attempts(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([2], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, [2]) as (conn, peer):
             peer.vehicles[2].silent = True
             async with conn.link(2) as link:
                 with pytest.raises(LinkTimeoutError) as info:
@@ -297,14 +242,10 @@ def test_silent_vehicle_times_out_naming_command_and_attempts(
     run(body())
 
 
-def test_no_arming_on_a_stale_heartbeat(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_no_arming_on_a_stale_heartbeat(connected: Connect) -> None:
     async def body() -> None:
         config = LinkConfig(heartbeat_period_s=0.1, stale_heartbeat_s=0.3)
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=config) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(config) as (conn, peer):
             v = peer.vehicles[1]
             v.frozen = True  # still answers commands, but no HEARTBEAT any more
             link = conn.link(1)
@@ -332,13 +273,9 @@ def test_commands_before_any_heartbeat_fail_clearly(udp_port: int) -> None:
     run(body())
 
 
-def test_unknown_mode_is_bad_input(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_unknown_mode_is_bad_input(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST) as (conn, peer):
             with pytest.raises(ValueError, match="mode 'GUIDED' does not exist on px4"):
                 await conn.link(1).set_mode("GUIDED")
             assert peer.vehicles[1].commands == []
@@ -346,19 +283,11 @@ def test_unknown_mode_is_bad_input(make_peer: Callable[..., Any], udp_port: int)
     run(body())
 
 
-def test_mode_acked_but_never_shown_is_not_confirmed(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_mode_acked_but_never_shown_is_not_confirmed(connected: Connect) -> None:
     async def body() -> None:
         config = LinkConfig(command_timeout_s=0.2, confirm_timeout_s=0.4, heartbeat_period_s=0.1)
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=config) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
-            v = peer.vehicles[1]
-            v.ack_script[176] = [0]
-            peer._apply = lambda v, msg: None  # type: ignore[method-assign]  # acks, does nothing
+        async with connected(config) as (conn, peer):
+            peer.command_handlers[176] = lambda v, m: peer.ack(v, m, ACCEPTED)  # and nothing else
             with pytest.raises(LinkTimeoutError) as info:
                 await conn.link(1).set_mode("AUTO.LOITER")
             assert (info.value.command, info.value.result) == (
@@ -385,23 +314,16 @@ def test_opening_a_busy_port_is_an_endpoint_error(udp_port: int) -> None:
     run(body())
 
 
-def test_request_message_and_set_message_interval(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_request_message_and_set_message_interval(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_udpin(udp_port), config=FAST) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST) as (conn, peer):
             got: list[Any] = []
-            original = peer._on_command_long
 
             def record(v: Any, msg: Any) -> None:
                 got.append(msg)
-                original(v, msg)
+                peer.ack(v, msg, ACCEPTED)
 
-            peer._on_command_long = record  # type: ignore[method-assign]
+            peer.command_handlers.update({512: record, 511: record})
             link = conn.link(1)
             await link.request_message("HOME_POSITION")
             await link.set_message_interval("GLOBAL_POSITION_INT", 20.0)

@@ -14,7 +14,7 @@ import json
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +22,7 @@ import pytest
 from fleet import HOME, SimFleet
 from hypothesis import given
 from hypothesis import strategies as st
-from link_peer import ARDUPILOT, PX4, free_udp_block, run
+from link_peer import ARDUPILOT, PX4, Connect, free_udp_block, run
 
 from ground_station.links import (
     AltitudeFrame,
@@ -134,40 +134,29 @@ def test_a_blocking_mavsdk_call_is_bounded_and_its_error_reraised() -> None:
     run(body())
 
 
-# --- MAVSDK's own repeats ---------------------------------------------------------------------
+# --- MAVSDK's own repeats, MAVSDK's own state ------------------------------------------------
 FAILED = 4
+LOITER = (4 << 16) | (3 << 24)  # PX4 AUTO.LOITER
 
 
 @pytest.mark.integration
-def test_a_refused_repeat_of_a_takeoff_that_worked_is_success(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_a_refused_repeat_of_a_takeoff_that_worked_is_success(connected: Connect) -> None:
     """MAVSDK re-sends a command whose ACK was lost by itself; ArduCopter answers the
     repeat of a NAV_TAKEOFF that worked with FAILED ("already flying")."""
     config = LinkConfig(command_timeout_s=0.3, heartbeat_period_s=0.1, confirm_timeout_s=1.0)
 
     async def body() -> None:
-        async with (
-            MavsdkConnection(f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(config, backend="mavsdk", autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             v.armed, v.custom_mode = True, 4  # armed in GUIDED
-            original = peer._on_command_long
 
             def takeoff_once(v: Any, msg: Any) -> None:
-                if msg.command != 22:
-                    original(v, msg)
-                    return
-                v.commands.append((22, msg.confirmation))
                 if v.landed_state == 1:  # it works; its ACK is lost
                     v.landed_state, v.alt_rel_m = 2, 10.0
-                    return
-                peer.send(v, v.mav.command_ack_encode(22, FAILED, 0, 0, 255, 0))
-                peer.send(v, v.mav.statustext_encode(2, b"Takeoff: already flying"))
+                else:
+                    peer.ack(v, msg, FAILED, b"Takeoff: already flying")
 
-            peer._on_command_long = takeoff_once  # type: ignore[method-assign]
+            peer.command_handlers[22] = takeoff_once
             link = conn.link(1)
             await link.wait_until(lambda t: t.armed, timeout_s=3, what="armed")
             await link.takeoff(10.0)
@@ -178,43 +167,29 @@ def test_a_refused_repeat_of_a_takeoff_that_worked_is_success(
 
 
 @pytest.mark.integration
-def test_a_refused_repeat_without_the_effect_is_a_refusal(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_a_refused_repeat_without_the_effect_is_a_refusal(connected: Connect) -> None:
     config = LinkConfig(command_timeout_s=0.3, heartbeat_period_s=0.1, confirm_timeout_s=0.5)
 
     async def body() -> None:
-        async with (
-            MavsdkConnection(f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(config, backend="mavsdk", autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
-            original = peer._on_command_long
-            arms: list[int] = []
 
             def lost_then_refused(v: Any, msg: Any) -> None:
-                if msg.command != 400:
-                    original(v, msg)
-                    return
-                arms.append(msg.confirmation)
-                if len(arms) > 1:  # the first copy is lost on the way; the repeat refused
-                    peer.send(v, v.mav.command_ack_encode(400, FAILED, 0, 0, 255, 0))
+                if [c for c, _ in v.commands].count(400) > 1:  # the first copy was lost
+                    peer.ack(v, msg, FAILED)
 
-            peer._on_command_long = lost_then_refused  # type: ignore[method-assign]
+            peer.command_handlers[400] = lost_then_refused
             with pytest.raises(CommandRejectedError) as info:
                 await conn.link(1).arm()
             assert (info.value.command, info.value.sysid, info.value.result) == ("arm", 1, "FAILED")
-            assert len(arms) == 2
+            assert [c for c in v.commands if c[0] == 400] == [(400, 0), (400, 0)]
             assert not v.armed
 
     run(body())
 
 
 @pytest.mark.integration
-def test_back_to_offboard_after_a_failsafe_with_a_plugin_setpoint(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_back_to_offboard_after_a_failsafe_with_a_plugin_setpoint(connected: Connect) -> None:
     """MAVSDK drops its offboard setpoint once a HEARTBEAT shows the vehicle out of OFFBOARD
     more than 3 s after the start; going back must not fail with NO_SETPOINT_SET."""
     # a period far longer than the test: no repeat re-arms the plugin by chance
@@ -222,17 +197,13 @@ def test_back_to_offboard_after_a_failsafe_with_a_plugin_setpoint(
                         velocity_hold_s=60.0)  # fmt: skip
 
     async def body() -> None:
-        async with (
-            MavsdkConnection(f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(config, backend="mavsdk", autopilot=PX4) as (conn, peer):
             link = conn.link(1)
             await link.wait_until(lambda t: t.position is not None, timeout_s=3, what="position")
             await link.goto_global(HOME[0], HOME[1], 10.0, frame=AltitudeFrame.RELATIVE_HOME)
             await link.set_mode("OFFBOARD")
             await asyncio.sleep(3.2)  # MAVSDK's own grace after a start (wall clock)
-            peer.vehicles[1].custom_mode = (4 << 16) | (3 << 24)  # AUTO.LOITER: a failsafe
+            peer.vehicles[1].custom_mode = LOITER  # a failsafe
             await link.wait_until(lambda t: t.mode == "AUTO.LOITER", timeout_s=3, what="loiter")
             sent = link.setpoints_sent
             await link.set_mode("OFFBOARD")

@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import struct
-from collections.abc import Callable
-from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, PX4, run
+from link_peer import ARDUPILOT, PX4, Connect, run
 
 from ground_station.links import (
     AltitudeFrame,
     LinkConfig,
     LinkTimeoutError,
-    MavlinkConnection,
     MissionItem,
     MissionRejectedError,
     MissionType,
@@ -34,21 +31,13 @@ FAST = LinkConfig(
 INT8, INT32, REAL32 = 2, 6, 9
 
 
-def _url(port: int) -> str:
-    return f"udpin://127.0.0.1:{port}"
-
-
-def test_px4_int_params_are_bytewise(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_px4_int_params_are_bytewise(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
+        async with connected(FAST, autopilot=PX4) as (conn, peer):
             v = peer.vehicles[1]
             v.param("COM_OF_LOSS_T", 1.0, REAL32)
             v.param("COM_OBL_RC_ACT", 0, INT32)
             v.param("MAV_SYS_ID", 1, INT32)
-            await conn.wait_vehicles(1, 5)
             async with conn.link(1) as link:
                 assert await link.param_get("MAV_SYS_ID") == 1  # not 1.4e-45
                 assert await link.param_get("COM_OF_LOSS_T") == pytest.approx(1.0)
@@ -62,15 +51,11 @@ def test_px4_int_params_are_bytewise(make_peer: Callable[..., Any], udp_port: in
     run(body())
 
 
-def test_ardupilot_int_params_are_c_cast(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_ardupilot_int_params_are_c_cast(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             v.param("FS_GCS_ENABLE", 0, INT8)
-            await conn.wait_vehicles(1, 5)
             async with conn.link(1) as link:
                 assert await link.param_get("FS_GCS_ENABLE") == 0
                 assert await link.param_set("FS_GCS_ENABLE", 1) == 1
@@ -81,16 +66,12 @@ def test_ardupilot_int_params_are_c_cast(make_peer: Callable[..., Any], udp_port
     run(body())
 
 
-def test_refused_and_unknown_params(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_refused_and_unknown_params(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([2], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
+        async with connected(FAST, [2], autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[2]
             v.param("STAT_RUNTIME", 100, INT32)
             v.read_only.add("STAT_RUNTIME")
-            await conn.wait_vehicles(1, 5)
             async with conn.link(2) as link:
                 with pytest.raises(ParamRejectedError) as rejected:
                     await link.param_set("STAT_RUNTIME", 5)
@@ -105,17 +86,11 @@ def test_refused_and_unknown_params(make_peer: Callable[..., Any], udp_port: int
     run(body())
 
 
-def test_params_survive_lost_requests_and_echoes(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_params_survive_lost_requests_and_echoes(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
+        async with connected(FAST, autopilot=PX4) as (conn, peer):
             v = peer.vehicles[1]
             v.param("GF_ACTION", 1, INT32)
-            await conn.wait_vehicles(1, 5)
             peer.inbound.drop_next["PARAM_REQUEST_READ"] = 1
             peer.outbound.drop_next["PARAM_VALUE"] = 1
             async with conn.link(1) as link:
@@ -137,13 +112,9 @@ WAYPOINTS = [
 
 
 @pytest.mark.parametrize("autopilot", [PX4, ARDUPILOT])
-def test_mission_upload(make_peer: Callable[..., Any], udp_port: int, autopilot: int) -> None:
+def test_mission_upload(connected: Connect, autopilot: int) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=autopilot, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=autopilot) as (conn, peer):
             async with conn.link(1) as link:
                 await link.wait_until(lambda t: t.home is not None, timeout_s=3, what="home")
                 await link.upload_mission(WAYPOINTS)
@@ -159,15 +130,11 @@ def test_mission_upload(make_peer: Callable[..., Any], udp_port: int, autopilot:
     run(body())
 
 
-def test_fence_upload_and_refusal(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_fence_upload_and_refusal(connected: Connect) -> None:
     async def body() -> None:
         fence = [MissionItem.fence_circle(47.3977, 8.5456, 300.0)]
         fence += MissionItem.fence_polygon([(47.39, 8.54), (47.40, 8.54), (47.40, 8.55)])
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1, 2], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(2, 5)
+        async with connected(FAST, [1, 2], autopilot=ARDUPILOT) as (conn, peer):
             await conn.link(1).upload_mission(fence, mission_type=MissionType.FENCE)
             got = peer.vehicles[1].missions[1]
             assert [it.command for it in got] == [5003, 5001, 5001, 5001]  # no home slot
@@ -183,17 +150,13 @@ def test_fence_upload_and_refusal(make_peer: Callable[..., Any], udp_port: int) 
     run(body())
 
 
-def test_mission_upload_over_a_lossy_link(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_mission_upload_over_a_lossy_link(connected: Connect) -> None:
     async def body() -> None:
         items = [
             MissionItem.waypoint(47.39 + i * 1e-4, 8.54, 30.0, frame=AltitudeFrame.RELATIVE_HOME)
             for i in range(12)
         ]
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port, seed=7) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=PX4, seed=7) as (conn, peer):
             peer.inbound.loss = peer.outbound.loss = 0.25
             await conn.link(1).upload_mission(items)
             got = peer.vehicles[1].missions[0]
@@ -203,17 +166,11 @@ def test_mission_upload_over_a_lossy_link(make_peer: Callable[..., Any], udp_por
 
 
 @pytest.mark.parametrize("px4_style", [False, True])
-def test_a_lost_item_is_resent_not_restarted(
-    make_peer: Callable[..., Any], udp_port: int, px4_style: bool
-) -> None:
+def test_a_lost_item_is_resent_not_restarted(connected: Connect, px4_style: bool) -> None:
     """Restarting mid-transfer would make PX4 cancel: the missing item goes out again."""
 
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=PX4) as (conn, peer):
             v = peer.vehicles[1]
             v.cancel_on_busy_count = px4_style
             peer.inbound.drop_next["MISSION_ITEM_INT"] = 1  # the only item is lost once
@@ -225,15 +182,9 @@ def test_a_lost_item_is_resent_not_restarted(
 
 
 @pytest.mark.parametrize("stray_item_error", [False, True])
-def test_a_lost_final_ack_restarts_the_upload(
-    make_peer: Callable[..., Any], udp_port: int, stray_item_error: bool
-) -> None:
+def test_a_lost_final_ack_restarts_the_upload(connected: Connect, stray_item_error: bool) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             v.error_on_stray_item = stray_item_error
             peer.outbound.drop_next["MISSION_ACK"] = 1
@@ -245,15 +196,9 @@ def test_a_lost_final_ack_restarts_the_upload(
     run(body())
 
 
-def test_content_refusals_are_final_even_after_a_resend(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_content_refusals_are_final_even_after_a_resend(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             peer.inbound.drop_next["MISSION_COUNT"] = 1  # forces one resend first
             v.mission_result[0] = 4  # MAV_MISSION_NO_SPACE
@@ -264,16 +209,10 @@ def test_content_refusals_are_final_even_after_a_resend(
     run(body())
 
 
-def test_mission_upload_to_a_silent_vehicle_times_out(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_mission_upload_to_a_silent_vehicle_times_out(connected: Connect) -> None:
     async def body() -> None:
         config = LinkConfig(mission_timeout_s=0.1, mission_retries=2)
-        async with (
-            MavlinkConnection(_url(udp_port), config=config) as conn,
-            make_peer([1], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(config) as (conn, peer):
             peer.vehicles[1].silent = True
             with pytest.raises(LinkTimeoutError) as info:
                 await conn.link(1).upload_mission(WAYPOINTS)

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, eventually, run
+from link_peer import ARDUPILOT, Connect, eventually, run
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ground_station.links import LinkConfig, MavlinkConnection, PacketDirection
@@ -23,15 +23,10 @@ def _url(port: int) -> str:
     return f"udpin://127.0.0.1:{port}"
 
 
-def test_multiplexed_sysids_behind_one_address(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_multiplexed_sysids_behind_one_address(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1, 2, 3], autopilot=ARDUPILOT, gcs_port=udp_port) as mux,
-        ):
-            assert await conn.wait_vehicles(3, timeout_s=5) == [1, 2, 3]
+        async with connected(FAST, [1, 2, 3], autopilot=ARDUPILOT) as (conn, mux):
+            assert conn.vehicles() == [1, 2, 3]
             async with conn.link(2) as link:
                 await link.arm()
             assert [v.armed for v in mux.vehicles.values()] == [False, True, False]
@@ -64,15 +59,9 @@ def test_each_vehicle_is_answered_at_its_own_address(
     run(body())
 
 
-def test_loss_duplicates_and_reordering_are_counted_and_ignored(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_loss_duplicates_and_reordering_are_counted_and_ignored(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], gcs_port=udp_port, period_s=0.01, seed=3) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, period_s=0.01, seed=3) as (conn, peer):
             peer.outbound.loss = 0.2
             peer.outbound.duplicate = 0.2
             peer.outbound.jitter_s = 0.03  # later packets overtake earlier ones
@@ -156,24 +145,17 @@ def test_reflected_own_packets_and_other_ground_stations_are_not_vehicles(udp_po
     run(body())
 
 
-def test_telemetry_iterator_yields_fresh_snapshots(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_telemetry_iterator_yields_fresh_snapshots(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([5], gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
-            async with conn.link(5) as link:
-                it = aiter(link.telemetry())
-                first = await anext(it)
-                assert first.sysid == 5
-                peer.vehicles[5].armed = True
-                while not (snap := await anext(it)).armed:
-                    pass
-                assert snap.armed
-                assert link.latest().link.received >= snap.link.received
+        async with connected(FAST, [5]) as (conn, peer), conn.link(5) as link:
+            it = aiter(link.telemetry())
+            first = await anext(it)
+            assert first.sysid == 5
+            peer.vehicles[5].armed = True
+            while not (snap := await anext(it)).armed:
+                pass
+            assert snap.armed
+            assert link.latest().link.received >= snap.link.received
 
     run(body())
 

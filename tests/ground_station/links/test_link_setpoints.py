@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable
-from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, PX4, eventually, run
+from link_peer import ARDUPILOT, PX4, Connect, eventually, run
 
-from ground_station.links import AltitudeFrame, CommandRejectedError, LinkConfig, MavlinkConnection
+from ground_station.links import AltitudeFrame, CommandRejectedError, LinkConfig
 
 pytestmark = pytest.mark.integration
 
@@ -23,19 +21,9 @@ FAST = LinkConfig(
 )
 
 
-def _url(port: int) -> str:
-    return f"udpin://127.0.0.1:{port}"
-
-
-def test_position_setpoint_is_streamed_until_land(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_position_setpoint_is_streamed_until_land(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             async with conn.link(1) as link:
                 await link.goto_global(47.4, 8.55, 35.0, frame=AltitudeFrame.RELATIVE_HOME)
@@ -58,13 +46,9 @@ def test_position_setpoint_is_streamed_until_land(
     run(body())
 
 
-def test_velocity_setpoint_decays_to_hover(make_peer: Callable[..., Any], udp_port: int) -> None:
+def test_velocity_setpoint_decays_to_hover(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=PX4) as (conn, peer):
             v = peer.vehicles[1]
             async with conn.link(1) as link:
                 await link.set_velocity_ned(2.0, -1.0, 0.0)
@@ -80,15 +64,9 @@ def test_velocity_setpoint_decays_to_hover(make_peer: Callable[..., Any], udp_po
     run(body())
 
 
-def test_px4_streams_setpoints_before_offboard_then_arms(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_px4_streams_setpoints_before_offboard_then_arms(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=PX4) as (conn, peer):
             v = peer.vehicles[1]
             async with conn.link(1) as link:
                 t = await link.start_offboard_control(25.0, timeout_s=5)
@@ -107,15 +85,9 @@ def test_px4_streams_setpoints_before_offboard_then_arms(
     run(body())
 
 
-def test_ardupilot_guided_arm_takeoff_then_targets(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_ardupilot_guided_arm_takeoff_then_targets(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             async with conn.link(1) as link:
                 t = await link.start_offboard_control(12.0, timeout_s=5)
@@ -128,15 +100,9 @@ def test_ardupilot_guided_arm_takeoff_then_targets(
     run(body())
 
 
-def test_lost_setpoints_are_covered_by_the_stream(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_lost_setpoints_are_covered_by_the_stream(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=ARDUPILOT, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
             v = peer.vehicles[1]
             v.armed = True
             async with conn.link(1) as link:
@@ -153,15 +119,9 @@ def test_lost_setpoints_are_covered_by_the_stream(
     run(body())
 
 
-def test_a_refused_disarm_keeps_the_stream_alive(
-    make_peer: Callable[..., Any], udp_port: int
-) -> None:
+def test_a_refused_disarm_keeps_the_stream_alive(connected: Connect) -> None:
     async def body() -> None:
-        async with (
-            MavlinkConnection(_url(udp_port), config=FAST) as conn,
-            make_peer([1], autopilot=PX4, gcs_port=udp_port) as peer,
-        ):
-            await conn.wait_vehicles(1, 5)
+        async with connected(FAST, autopilot=PX4) as (conn, peer):
             v = peer.vehicles[1]
             async with conn.link(1) as link:
                 await link.goto_global(47.4, 8.55, 30.0, frame=AltitudeFrame.RELATIVE_HOME)
