@@ -134,7 +134,7 @@ def _observe(ctx: StepContext, observations: Sequence[Observation]) -> None:
                 ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m)
             continue
         if not obs.available:
-            lose(ctx, replace(u, position_m=obs.position_m), _dispatch_one)
+            lose(ctx, replace(u, position_m=obs.position_m), _dispatch_one, flying=obs.flying)
             continue
         if not obs.contact:  # cut off: its last known state stays as it is
             if u.contact:

@@ -96,9 +96,10 @@ class Observation:
     """What is known of one vehicle at the step's time.
 
     ``available=False``: lost for good (``position_m`` its last known position, kept
-    clear while it may still fly). ``contact=False``: out of contact for now (cut off
-    beyond a broken chain): the UAV keeps its state and its clocks stand still, no
-    decision is taken for it until it is heard again.
+    clear while it may still fly there; ``flying=False``: it cannot, e.g. it disarmed).
+    ``contact=False``: out of contact for now (cut off beyond a broken chain): the UAV
+    keeps its state and its clocks stand still, no decision is taken for it until it is
+    heard again.
     """
 
     uav_id: int
@@ -106,6 +107,7 @@ class Observation:
     velocity_mps: FloatArray
     available: bool = True
     contact: bool = True
+    flying: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position_m", frozen_point(self.position_m, "position_m"))

@@ -23,6 +23,7 @@ from planner.deployment_types import (
     Phase,
     UavState,
 )
+from planner.repair import airborne as above_ground
 
 _ZERO = np.zeros(3)
 _ZERO.setflags(write=False)
@@ -88,7 +89,7 @@ def commands_for(state: DeploymentState) -> tuple[Command, ...]:
         u
         for u in state.uavs
         if u.phase in (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)
-        or (u.phase is Phase.LOST and u.hazard)
+        or (u.phase is Phase.LOST and u.hazard and above_ground(cfg, u.position_m))
     ]
     positions = np.array([u.position_m for u in airborne]) if airborne else _EMPTY_OTHERS
     commands: list[Command] = []

@@ -16,8 +16,9 @@ clearance filter keeps) of the node, the replacement holds at an offset point in
   that the UAVs beyond it are regained through it), stay inside the altitude band and
   outside every obstacle's planning radius, and keep the separation from the lost UAV;
 * the first that passes is the new node; when none does, the node itself, no longer kept
-  clear of the lost UAV (its failsafe takes it away: PX4 holds ``COM_DL_LOSS_T + COM_FAIL_ACT_T`` = 15 s, ArduCopter
-  ``FS_GCS_TIMEOUT`` = 5 s, and a replacement needs longer than that to arrive).
+  clear of the lost UAV (its failsafe takes it away: PX4 holds ``COM_DL_LOSS_T +
+  COM_FAIL_ACT_T`` = 15 s, ArduCopter ``FS_GCS_TIMEOUT`` = 5 s, and a replacement needs
+  longer than that to arrive). A lost UAV known to be down (it disarmed) is no hazard.
 
 A lost UAV whose last position is kept clear is a *hazard*: every flying UAV keeps its
 separation from that position (:mod:`planner.flight`).
@@ -133,15 +134,16 @@ def _fits(
     return float(np.linalg.norm(c - previous)) <= cfg.uav.comm_range + 1e-6
 
 
-def lose(ctx: StepContext, u: UavState, dispatch: Dispatch) -> None:
+def lose(ctx: StepContext, u: UavState, dispatch: Dispatch, *, flying: bool = True) -> None:
     """``u`` is lost for good: if it held a node, or flew to take one over, a spare goes
     there (``dispatch(ctx, Task.REPLACE, index)``), to an offset point if ``u`` may still
-    hover at the node."""
+    hover at the node (``flying=False``: it cannot)."""
     ctx.emit(EventKind.UAV_LOST, u.uav_id, phase=u.phase.value, chain_index=u.chain_index)
     index = u.chain_index
     holds = 1 <= index <= len(ctx.owner) and ctx.owner[index - 1] == u.uav_id
     replacing = u.phase is Phase.ASSIGNED and u.task is Task.REPLACE
-    ctx.set_phase(u, Phase.LOST, leg=Leg.HOLD, route=None, hazard=airborne(ctx.cfg, u.position_m))
+    hazard = flying and airborne(ctx.cfg, u.position_m)
+    ctx.set_phase(u, Phase.LOST, leg=Leg.HOLD, route=None, hazard=hazard)
     if holds or replacing:
         if holds:
             ctx.owner[index - 1] = None
@@ -157,6 +159,8 @@ def offset_node(ctx: StepContext, index: int, lost: UavState) -> None:
     node = ctx.nodes[index - 1]
     previous = ctx.node(index - 1)
     nxt = ctx.nodes[index] if index < len(ctx.nodes) else None
+    if not lost.hazard:
+        return  # it cannot be there any more (it disarmed, or lies on the ground)
     new, hazard = replacement_node(cfg, node, previous, nxt, lost.position_m)
     ctx.uavs[lost.uav_id] = replace(lost, hazard=hazard)
     if new is node:
