@@ -3,6 +3,7 @@
     skyrelay gcs MISSION --vehicle URL [--vehicle URL ...] [--out DIR] [--mqtt URL]
                  [--speedup S] [--seed N] [--heartbeat-timeout S]
                  [--backend pymavlink|mavsdk] [--real [--yes]]
+                 [--linger S] [--emulator-port PORT] [--sil]
     skyrelay gcs MISSION --dry-run [--out DIR] [--seed N] [--firmware generic|px4|ardupilot]
 
 Discovers the mission's ``uav.count`` vehicles by HEARTBEAT on the given endpoints (one
@@ -19,6 +20,12 @@ executor/preflight_checks.py), the table is printed, the mission's geofence uplo
 the operator confirms on the terminal (``--yes`` skips the question); a failed check is
 exit code 2. ``--dry-run`` plans offline, prints the nodes and the order of dispatch and
 writes ``<out>/<mission name>.plan`` (QGroundControl's format) without any vehicle.
+
+``--linger S`` keeps the complete chain on station for S seconds of mission time before
+the run ends, repairing it meanwhile: a relay lost then is replaced by a spare, and the
+UAVs beyond it, cut off from the ground station, are taken back when the route returns
+(see executor/executor.py). ``--emulator-port`` names the network emulator's control
+port: its counters go to the MQTT network topic and report.json's ``network.emulator``.
 
 SIGINT (Ctrl-C) or SIGTERM sends the fleet home (RTL) and waits until it has landed; a
 second one exits at once. MQTT ``command`` messages: abort, pause, resume, rtl.
@@ -43,6 +50,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
+from ground_station.executor.network_view import network_lines
 from ground_station.executor.plan_export import (
     FIRMWARE_TYPES,
     PlanError,
@@ -153,7 +161,42 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    "<out>/<mission name>.plan (QGroundControl); nothing is armed")  # fmt: skip
     p.add_argument("--firmware", choices=sorted(FIRMWARE_TYPES), default="generic",
                    help="the .plan's firmwareType (with --dry-run; default generic)")  # fmt: skip
+    p.add_argument("--linger", type=_non_negative("linger"), default=0.0, metavar="S",
+                   help="keep the complete chain on station S seconds of mission time, "
+                   "repairing losses meanwhile, before the run ends (default 0)")  # fmt: skip
+    p.add_argument("--emulator-port", type=_port, metavar="PORT",
+                   help="the network emulator's control port (skyrelay netem "
+                   "--control-port): its counters go to MQTT and report.json")  # fmt: skip
+    p.add_argument(
+        "--sil",
+        action="store_true",
+        help="the vehicles are simulated (skyrelay sil says so): a SIL run",
+    )
     return p
+
+
+def _non_negative(name: str) -> Any:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not (math.isfinite(value) and value >= 0):
+            raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
+        return value
+
+    parse.__name__ = name
+    return parse
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number") from None
+    if not 1 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be within 1..65535, got {value}")
+    return value
 
 
 def config_from_args(args: argparse.Namespace) -> GcsConfig:
@@ -166,7 +209,7 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
         raise BadInputError("the following arguments are required: --vehicle (or --dry-run)")
     gate = _preflight_gate(args, mission)
     try:
-        params = ExecutorParams(heartbeat_timeout_s=args.heartbeat_timeout)
+        params = ExecutorParams(heartbeat_timeout_s=args.heartbeat_timeout, linger_s=args.linger)
         return GcsConfig(
             mission=mission,
             endpoints=tuple(args.vehicle),
@@ -178,6 +221,8 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             progress=args.progress,
             backend=args.backend,
             preflight=gate,
+            run_kind="SIL" if args.sil else "live",
+            emulator_port=args.emulator_port,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None
@@ -307,13 +352,17 @@ def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:
     code = outcome.exit_code
     if outcome.result is not None:
         try:
-            report = write_report(outcome.result, out)
+            report = write_report(
+                outcome.result, out, run_kind=config.run_kind, emulator=summary.emulator
+            )
             pictures = write_plots(outcome.result, report, out)
         except OSError as exc:
             print(f"{prog}: cannot write the results to {out}: {exc.strerror or exc}",
                   file=sys.stderr)  # fmt: skip
             return 3
         _summary(report, out, pictures, summary)
+        for line in network_lines(report):
+            print(line)
     print(f"tlog:     {summary.tlog_path}  ({summary.packets_in} packets in, "
           f"{summary.packets_out} out)")  # fmt: skip
     if outcome.status == "complete":

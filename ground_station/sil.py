@@ -1,15 +1,23 @@
-"""``skyrelay sil MISSION``: the simulated fleet and the ground station, in one command.
+"""``skyrelay sil MISSION``: the simulated fleet, the radio and the ground station, at once.
 
     skyrelay sil MISSION [--out DIR] [--speedup S] [--flavor px4|ardupilot] [--seed N]
                  [--mqtt URL] [--base-port P] [--control-port C] [--heartbeat-timeout S]
+                 [--direct] [--linger S]
 
 Starts ``skyrelay sim`` (the mission's ``uav.count`` vehicles, homes at its base
-station, vehicle i sending to 127.0.0.1:P+i-1 like PX4 SITL) and ``skyrelay gcs`` (one
-``udpin`` endpoint per vehicle) as two separate processes that talk real UDP, shows the
-ground station's progress (per-UAV state, the chain so far) on a terminal, and exits
-with the ground station's code: 0 the destination is reached, 1 the mission failed, 2
-bad input, 3 a runtime fault (a child that cannot start or dies). The fleet's log goes
-to ``DIR/fleet.log``, next to the report and ``mission.tlog``.
+station, vehicle i sending to 127.0.0.1:P+i-1 like PX4 SITL), the network emulator
+(``python -m ground_station.netem``: the mission's multihop radio, so that the ground
+station reaches a UAV only through a route of usable links from the base station) and
+``skyrelay gcs`` (one ``udpin`` endpoint per vehicle, on the emulator's far side) as
+separate processes that talk real UDP, shows the ground station's progress (per-UAV
+state, the chain so far) on a terminal, and exits with the ground station's code: 0 the
+destination is reached, 1 the mission failed, 2 bad input, 3 a runtime fault (a child
+that cannot start or dies). ``--direct`` leaves the emulator out: the ground station
+talks to every vehicle directly. ``--linger S`` keeps the complete chain on station for
+S seconds of mission time, repairing it (``skyrelay gcs --linger``). The fleet's log
+goes to ``DIR/fleet.log``, the emulator's to ``DIR/netem.log`` and its counters to
+``DIR/netem.json`` (and report.json's ``network.emulator``), next to the report and
+``mission.tlog``.
 
 No process is left behind: each child runs in its own process group (so the terminal's
 Ctrl-C reaches only us), dies with us on Linux (PR_SET_PDEATHSIG), and is stopped with
@@ -32,7 +40,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
 from typing import Any, NoReturn
@@ -95,6 +103,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the fleet's fault-injection port (default: free, printed)")  # fmt: skip
     p.add_argument("--heartbeat-timeout", type=_number("timeout", low=0.01, high=3600),
                    metavar="S", help="passed to skyrelay gcs")  # fmt: skip
+    p.add_argument("--direct", action="store_true",
+                   help="no network emulator: the ground station talks to every vehicle "
+                   "directly")  # fmt: skip
+    p.add_argument("--linger", type=_number("linger", low=0, high=86400), metavar="S",
+                   help="keep the complete chain on station S mission seconds, repairing "
+                   "losses, before the run ends (skyrelay gcs --linger; default 0)")  # fmt: skip
     p.add_argument("--log-level", default="warning",
                    choices=["debug", "info", "warning", "error"])  # fmt: skip
     return p
@@ -199,10 +213,11 @@ def _tail(path: Path, lines: int = 5) -> str:
 
 
 class Supervisor:
-    """Runs the two children; Ctrl-C handling; always stops both."""
+    """Runs the children; Ctrl-C handling; always stops every one."""
 
     def __init__(self) -> None:
         self.fleet: Child | None = None
+        self.netem: Child | None = None
         self.gcs: Child | None = None
         self.interrupts = 0
 
@@ -214,7 +229,7 @@ class Supervisor:
             self.gcs.signal(signal.SIGINT)
 
     def stop_all(self) -> None:
-        for child in (self.gcs, self.fleet):
+        for child in (self.gcs, self.fleet, self.netem):
             if child is not None:
                 child.stop()
 
@@ -239,9 +254,18 @@ def run(args: argparse.Namespace) -> int:
     base = args.base_port if args.base_port is not None else free_ports(count)
     if base + count - 1 > 65535:
         raise BadInputError(f"--base-port: ports {base}..{base + count - 1} do not fit")
+    used = set(range(base, base + count))
     control = args.control_port
     if control is None:
-        control = free_ports(1, avoid=set(range(base, base + count)))
+        control = free_ports(1, avoid=used)
+    used.add(control)
+    # with the emulator the ground station listens on a block of its own, the far side
+    net = None if args.direct else Network(gcs_base=free_ports(count, avoid=used))
+    if net is not None:
+        used |= set(range(net.gcs_base, net.gcs_base + count))
+        net.control = free_ports(1, avoid=used)
+        net.log = out / "netem.log"
+        net.log.write_bytes(b"")
     fleet_log = out / "fleet.log"
     fleet_log.write_bytes(b"")
     py = sys.executable
@@ -251,9 +275,23 @@ def run(args: argparse.Namespace) -> int:
         "--control-port", str(control), "--no-status", "--log-level", args.log_level,
     ]  # fmt: skip
     gcs_cmd = [py, "-m", "ground_station.cli", "gcs", str(args.mission), "--out", str(out),
-               "--speedup", f"{args.speedup:g}", "--log-level", args.log_level]  # fmt: skip
+               "--speedup", f"{args.speedup:g}", "--log-level", args.log_level,
+               "--sil"]  # fmt: skip
+    listen = base if net is None else net.gcs_base
     for i in range(count):
-        gcs_cmd += ["--vehicle", f"udpin://127.0.0.1:{base + i}"]
+        gcs_cmd += ["--vehicle", f"udpin://127.0.0.1:{listen + i}"]
+    if net is not None:
+        net.cmd = [
+            py, "-m", "ground_station.netem", str(args.mission), "--count", str(count),
+            "--vehicles", f"udpin://127.0.0.1:{base}", "--gcs", f"udpout://127.0.0.1:{listen}",
+            "--speedup", f"{args.speedup:g}", "--control-port", str(net.control),
+            "--stats", str(out / "netem.json"), "--log-level", args.log_level,
+        ]  # fmt: skip
+        if args.seed is not None:
+            net.cmd += ["--seed", str(args.seed)]
+        gcs_cmd += ["--emulator-port", str(net.control)]
+    if args.linger is not None:
+        gcs_cmd += ["--linger", f"{args.linger:g}"]
     if args.seed is not None:
         gcs_cmd += ["--seed", str(args.seed)]
     if args.mqtt is not None:
@@ -272,6 +310,7 @@ def run(args: argparse.Namespace) -> int:
             base=base,
             count=count,
             args=args,
+            net=net,
         )
     finally:
         sup.stop_all()
@@ -289,7 +328,13 @@ def _supervise(
     base: int,
     count: int,
     args: argparse.Namespace,
+    net: Network | None,
 ) -> int:
+    if net is not None:  # first: the fleet's first packets find the radio there
+        sup.netem = spawn("network emulator", net.cmd, log=net.log)
+        _wait_ready(sup, sup.netem, net.control, net.log)
+        if sup.interrupts:
+            return 1
     fleet = sup.fleet = spawn("fleet", fleet_cmd, log=fleet_log)
     deadline = time.monotonic() + FLEET_READY_S
     while (reply := fleet_status(control)) is None or not reply.get("ok"):
@@ -304,6 +349,13 @@ def _supervise(
     print(f"{PROG}: fleet of {count} {args.flavor} vehicles on UDP 127.0.0.1:{base}.."
           f"{base + count - 1} at {args.speedup:g}x (fault injection: UDP 127.0.0.1:{control}, "
           f"log {fleet_log})", file=sys.stderr, flush=True)  # fmt: skip
+    if net is not None:
+        print(f"{PROG}: network emulator between the fleet and the ground station (UDP "
+              f"127.0.0.1:{net.gcs_base}..{net.gcs_base + count - 1}; status: UDP 127.0.0.1:"
+              f"{net.control}, log {net.log})", file=sys.stderr, flush=True)  # fmt: skip
+    else:
+        print(f"{PROG}: --direct: no network emulator, every vehicle in reach",
+              file=sys.stderr, flush=True)  # fmt: skip
     gcs = sup.gcs = spawn("ground station", gcs_cmd, log=None)
     forced = False
     while True:
@@ -314,6 +366,11 @@ def _supervise(
             gcs.stop()
             raise SilError(f"the fleet exited with code {fleet.process.returncode} during the "
                            f"mission: {_tail(fleet_log)}")  # fmt: skip
+        if net is not None and sup.netem is not None and not sup.netem.alive():
+            gcs.stop()
+            raise SilError(f"the network emulator exited with code "
+                           f"{sup.netem.process.returncode} during the mission: "
+                           f"{_tail(net.log)}")  # fmt: skip
         if sup.interrupts >= 2 and not forced:
             forced = True
             gcs.signal(signal.SIGINT)  # the ground station's "second Ctrl-C": quit now
@@ -322,10 +379,36 @@ def _supervise(
             gcs.stop()
         time.sleep(POLL_S)
     fleet.stop()
+    if sup.netem is not None:
+        sup.netem.stop()
     if code < 0:
         print(f"{PROG}: the ground station was killed by signal {-code}", file=sys.stderr)
         return 3
     return code
+
+
+@dataclass
+class Network:
+    """The emulator's ports and command (``skyrelay sil`` without ``--direct``)."""
+
+    gcs_base: int  # the ground station listens on gcs_base + k - 1 for vehicle k
+    control: int = 0
+    log: Path = Path("netem.log")
+    cmd: list[str] = field(default_factory=list)
+
+
+def _wait_ready(sup: Supervisor, child: Child, port: int, log: Path) -> None:
+    """Until ``child`` answers a status question on ``port`` (or fails, or Ctrl-C)."""
+    deadline = time.monotonic() + FLEET_READY_S
+    while (reply := fleet_status(port)) is None or not reply.get("ok"):
+        if not child.alive():
+            raise SilError(f"the {child.name} exited with code {child.process.returncode} "
+                           f"before it was ready: {_tail(log)}")  # fmt: skip
+        if time.monotonic() > deadline:
+            raise SilError(f"the {child.name} did not answer on its control port {port} "
+                           f"within {FLEET_READY_S:g} s: {_tail(log)}")  # fmt: skip
+        if sup.interrupts:
+            return
 
 
 def main(argv: list[str] | None = None) -> int:

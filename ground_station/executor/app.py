@@ -25,6 +25,7 @@ from typing import Any
 from ground_station.executor.clock import Clock, ScaledClock
 from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import FleetError, FleetVehicle, discover
+from ground_station.executor.network_view import EmulatorStatus, emulator_summary
 from ground_station.executor.preflight import PreflightGate
 from ground_station.executor.progress import Progress
 from ground_station.executor.publish import MqttGlue
@@ -46,7 +47,7 @@ from ground_station.links import (
 )
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
 from ground_station.tlog import TlogError, TlogWriter
-from planner import Mission
+from planner import LinkModel, Mission
 
 log = logging.getLogger(__name__)
 MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
@@ -76,6 +77,8 @@ class GcsConfig:
     backend: str = "pymavlink"  # the links: "pymavlink" or "mavsdk" (links.BACKENDS)
     # --real: checks, table and confirmation between discovery and arming (preflight.py)
     preflight: PreflightGate | None = None
+    run_kind: str = "live"  # what report.json calls the run: "live" or "SIL"
+    emulator_port: int | None = None  # the network emulator's control port (network_view.py)
 
     def __post_init__(self) -> None:
         if not self.endpoints:
@@ -147,6 +150,7 @@ class RunSummary:
     packets_out: int
     tlog_error: str | None
     vehicles: tuple[FleetVehicle, ...]
+    emulator: dict[str, Any] | None = None  # the network emulator's counters at the end
 
 
 class GcsApp:
@@ -155,6 +159,9 @@ class GcsApp:
         self.clock = clock or ScaledClock(config.speedup)
         self.executor: MissionExecutor | None = None
         self._pending: list[Control] = []
+        self.emulator: EmulatorStatus | None = None
+        if config.emulator_port is not None:
+            self.emulator = EmulatorStatus(config.emulator_port)
 
     def control(self, command: Control | str) -> None:
         """An operator command (SIGINT, MQTT); before the executor exists, kept for it."""
@@ -182,6 +189,7 @@ class GcsApp:
         return RunSummary(
             outcome, tlog_path, sink.packets_in, sink.packets_out,
             None if sink.error is None else str(sink.error), tuple(vehicles),
+            emulator=await self._emulator_report(vehicles),
         )  # fmt: skip
 
     async def _run(self, sink: TlogSink) -> tuple[Outcome, list[FleetVehicle]]:
@@ -219,7 +227,8 @@ class GcsApp:
                 await cfg.preflight.run(mission, vehicles, self.clock)
             glue = (
                 MqttGlue(mqtt, comm_range_m=mission.uav.comm_range, clock_now=self.clock.now,
-                         speedup=cfg.speedup)
+                         speedup=cfg.speedup, link_model=LinkModel.from_mission(mission),
+                         emulator=self.emulator)
                 if mqtt is not None else None
             )  # fmt: skip
             progress = Progress(mission.name, tty=cfg.progress)
@@ -237,6 +246,8 @@ class GcsApp:
                         conn = conns[v.extra["endpoint_index"]]
                         helpers.append(tg.create_task(glue.pump(v, conn), name=f"pump {v.sysid}"))
                     helpers.append(tg.create_task(_commands(mqtt, executor), name="mqtt commands"))
+                if self.emulator is not None:
+                    helpers.append(tg.create_task(self.emulator.poll(), name="emulator status"))
                 try:
                     outcome = await executor.run()
                 except ExecutorError as exc:
@@ -268,6 +279,14 @@ class GcsApp:
             vehicles.append(v)
         log.info("fleet: system ids %s", [v.sysid for v in vehicles])
         return vehicles
+
+    async def _emulator_report(self, vehicles: Sequence[FleetVehicle]) -> dict[str, Any] | None:
+        """The emulator's counters at the end, for report.json (None without one)."""
+        if self.emulator is None:
+            return None
+        with contextlib.suppress(OSError):
+            await self.emulator.ask()
+        return emulator_summary(self.emulator.latest, {v.sysid: v.uav_id for v in vehicles})
 
 
 async def _commands(mqtt: MqttPublisher, executor: MissionExecutor) -> None:

@@ -1,6 +1,7 @@
 """Commands to the fleet as a whole, each one quiet about its failures (an event, a log line,
 never an exception): hold, return to launch, wait until landed, back into the setpoint
-mode after a slip, and the background tasks that do them."""
+mode after a slip, a vehicle regained after a broken chain taken back under control, and
+the background tasks that do them."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from typing import Any
 
 from ground_station.executor.clock import Clock
 from ground_station.executor.fleet import FleetVehicle
+from ground_station.executor.prepare import at_station, takeoff_plan
 from ground_station.links import LandedState, LinkError
 
 MAX_MODE_RECOVERIES = 5  # per vehicle: asked back into its setpoint mode at most this often
@@ -122,6 +124,49 @@ class FleetCommands:
                        slipped_to=slipped_to)  # fmt: skip
         finally:
             v.extra["recovering"] = False
+
+    def regain(self, v: FleetVehicle, *, base_z_m: float, timeout_s: float) -> None:
+        """Take ``v``, heard again after it was cut off, back under control in the
+        background: from a hold, RTL or LAND back into its setpoint mode (the executor
+        streams a hold-here setpoint meanwhile, which PX4's OFFBOARD needs); landed
+        (its failsafe's RTL ended), armed and taken off again up to its hover station over
+        its home. ``v.extra["regaining"]`` stays set until it is done; on failure
+        ``v.extra["regain_failed"]`` says why. ``timeout_s`` in mission seconds."""
+        v.extra["regaining"] = True
+        v.extra.pop("regain_failed", None)
+        self.spawn(self._regain(v, base_z_m, timeout_s))
+
+    async def _regain(self, v: FleetVehicle, base_z_m: float, timeout_s: float) -> None:
+        snap = v.latest()
+        mode = v.extra.get("control_mode")
+        wall_s = timeout_s / self.clock.speedup
+        try:
+            if not snap.armed or snap.landed_state is LandedState.ON_GROUND:
+                alt_m = takeoff_plan(v, base_z_m)
+                v.extra["taking_off"] = True  # no setpoint from the executor meanwhile
+                try:
+                    snap = await v.link.start_offboard_control(alt_m, timeout_s=wall_s)
+                finally:
+                    v.extra.pop("taking_off", None)
+                v.extra["control_mode"] = snap.mode
+                v.extra["relaunch"] = True  # the executor lifts it to its station now
+                deadline = self.clock.now() + timeout_s
+                while not at_station(v):
+                    if self.clock.now() > deadline:
+                        raise TimeoutError("did not climb back to its station")
+                    await self.clock.sleep(0.5)
+            elif mode and snap.mode != mode:
+                await v.link.set_mode(mode)
+        except (LinkError, ValueError, TimeoutError) as exc:
+            self.log.warning("%s: not back under control: %s", v.label, exc)
+            v.extra["regain_failed"] = f"not back under control after it was regained: {exc}"
+        else:
+            after = v.latest()
+            self._emit("control_regained", sysid=v.sysid, uav_id=v.uav_id, mode=after.mode,
+                       relaunched=bool(v.extra.get("relaunch")))  # fmt: skip
+            v.extra["regaining"] = False
+        finally:
+            v.extra.pop("relaunch", None)
 
     def lose(self, v: FleetVehicle, reason: str, *, send_home: bool = True) -> None:
         """Mark ``v`` lost (if not yet), say so, and send it home if it may still hear us."""

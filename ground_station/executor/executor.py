@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ground_station.executor.chain_watch import ChainWatch
 from ground_station.executor.clock import Clock
 from ground_station.executor.commands import FleetCommands
 from ground_station.executor.events import live_event, planner_event
@@ -56,7 +57,7 @@ from ground_station.executor.prepare import (
     takeoff_plan,
 )
 from ground_station.executor.setpoints import GlobalSetpoint, Target, stations, to_global
-from ground_station.executor.steering import may_search, settled, targets_for
+from ground_station.executor.steering import may_search, regain_targets, settled, targets_for
 from ground_station.executor.types import (
     Control,
     ExecutorError,
@@ -74,6 +75,7 @@ from planner import (
     Event,
     EventKind,
     GeoOrigin,
+    LinkModel,
     LocalFrame,
     Mission,
     SearchFn,
@@ -86,6 +88,7 @@ from planner import (
 )
 
 LATE_WALL_S = 0.05  # a control step this late (wall time) judges no vehicle lost
+KEEP_RESPONSE_S = 0.1  # a vehicle's reaction to a new setpoint, in range keeping's lag
 __all__ = ["LATE_WALL_S", "MissionExecutor", "origin_for"]
 
 
@@ -102,6 +105,7 @@ class _Run:
     pause: _Pause = field(default_factory=_Pause)
     settle_until_s: float | None = None
     outage_since_s: float | None = None  # every vehicle silent: the clock stops as in a pause
+    linger_until_s: float | None = None  # --linger: the complete chain on station until then
 
 
 class MissionExecutor:
@@ -143,6 +147,12 @@ class MissionExecutor:
         self._by_uav: dict[int, FleetVehicle] = {}
         self._stations: dict[int, np.ndarray] = {}
         self._stations_key: tuple[object, ...] = ()
+        self.link_model = LinkModel.from_mission(mission)
+        self._keep_m = self.link_model.reach_m - self.params.keep_margin_m
+        self.chain = ChainWatch(
+            self.vehicles, self.fleet, model=self.link_model, base_m=self.config.base_m,
+            params=self.params, clock=clock, emit=self._emit,
+        )  # fmt: skip
 
     # --- the operator's side ------------------------------------------------------------------
     def control(self, command: Control | str) -> None:
@@ -315,8 +325,8 @@ class MissionExecutor:
             run.outage_since_s = None
             self._emit("link_restored")
         t = self.mission_time()
-        for loss in losses:
-            self.fleet.lose(loss.vehicle, loss.reason)
+        self.chain.losses(losses, observations)  # lost, or only cut off beyond a break
+        self.chain.watch(observations)  # the cut-off ones heard again, or given up
         self.fleet.recover_modes()
         dt = 0.0 if first else max(0.0, t - run.state.time_s)
         if (
@@ -339,18 +349,24 @@ class MissionExecutor:
 
     async def _verdict(self, run: _Run, t: float) -> Outcome | None:
         state = run.state
+        p = self.params
         if state.status is Status.COMPLETE:
             if run.settle_until_s is None:
-                run.settle_until_s = t + self.params.settle_s
+                run.settle_until_s = t + p.settle_s
             if t < run.settle_until_s and not settled(
-                state, self._by_uav, self._stations, self.params.settle_tolerance_m
+                state, self._by_uav, self._stations, p.settle_tolerance_m
             ):
                 return None
+            if p.linger_s > 0 and run.linger_until_s is None:
+                run.linger_until_s = t + p.linger_s
+                self._emit("linger", linger_s=p.linger_s, until_s=run.linger_until_s)
+            if run.linger_until_s is not None and t < run.linger_until_s:
+                return None  # on station, repairing any loss, until the time is up
             return await self._finish(run, "complete", "the chain reaches the destination", 0)
         run.settle_until_s = None
         if state.status is Status.FAILED:
             return await self._finish(run, "failed", state.reason, 1)
-        limit = self.mission.simulation.max_time
+        limit = self.mission.simulation.max_time + p.linger_s
         if t > limit:
             reason = f"mission time ran out ({limit:g} s, simulation.max_time)"
             self._emit("mission_failed", reason=reason)
@@ -370,11 +386,13 @@ class MissionExecutor:
                 agl_band_m=(cfg.uav.min_agl_m, cfg.uav.max_agl_m),
                 ground_m=cfg.terrain.height_at_point,
             )
-        return targets_for(
+        targets = targets_for(
             state, commands, self._by_uav, self._stations, now_s=self.clock.now(),
             lead_s=self.params.carrot_lead_s,
             stale_after_s=5 * self.params.control_period_s + 0.5,
+            keep_m=self._keep_m, lag_s=self.params.control_period_s + KEEP_RESPONSE_S,
         )  # fmt: skip
+        return regain_targets(targets, self.vehicles)
 
     async def _send(self, targets: list[Target]) -> None:
         """Setpoints to the links, holds included: the executor's schedule is absolute

@@ -22,6 +22,14 @@ When *every* vehicle falls silent at once, the ground station has lost its own l
 radio unplugged, its host stalled), not the fleet: that is an *outage*, during which no
 vehicle is given up, until it has lasted ``outage_timeout_s``. A single vehicle fleet
 has no such evidence and is judged alone.
+
+A silence is only a candidate loss (``Loss.silent``): whether the vehicle is lost or only
+cut off beyond a broken chain is the executor's call (chain_watch.py). A vehicle cut
+off is not judged here at all (``Observation(contact=False)`` at its last position);
+one being taken back under control after it (``extra["regaining"]``) is judged only
+for silence, since its failsafe has put it in a hold, a return or on the ground.
+A lost vehicle that still reports keeps its position up to date (the planner keeps
+clear of it).
 """
 
 from __future__ import annotations
@@ -43,10 +51,12 @@ _HOMING = ("RTL", "LAND", "RETURN")
 
 @dataclass(frozen=True, slots=True)
 class Loss:
-    """A vehicle that became unavailable at this step, and why."""
+    """A vehicle that became unavailable at this step, and why; ``silent``: nothing heard
+    of it (lost or cut off: the executor decides, ``vehicle.lost`` is not set yet)."""
 
     vehicle: FleetVehicle
     reason: str
+    silent: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -85,6 +95,8 @@ def loss_reason(
         return f"no HEARTBEAT for {age:.1f} s, no position for {silent:.1f} s (timeout {limit:g} s)"
     if v.airborne and silent > limit and silent >= params.min_silence_wall_s * params.speedup:
         return f"no position for {silent:.1f} s (timeout {limit:g} s)"
+    if v.extra.get("regaining"):  # its failsafe's mode, or landed: commands.py takes it back
+        return None
     if v.airborne and not snap.armed:
         return "disarmed in flight"
     control_mode = v.extra.get("control_mode")
@@ -133,20 +145,38 @@ def observe(
         judge = False
     for v in live:
         snap = snaps[v.sysid]
+        if v.extra.get("cut_off_s") is not None:
+            continue  # beyond a broken chain: chain_watch.py waits for it
         reason = loss_reason(v, snap, now_s, params)
         if reason is not None and judge:
-            v.lost, v.lost_reason = True, reason
-            losses.append(Loss(v, reason))
+            silent = reason.startswith("no ")
+            if not silent:
+                v.lost, v.lost_reason = True, reason
+            losses.append(Loss(v, reason, silent=silent))
             continue
         if snap.position is not None and outage is None:
             fixes.append((v, snap))
     for v in vehicles:
+        zero = np.zeros(3)
         if v.lost:
-            zero = np.zeros(3)
-            observations.append(Observation(v.uav_id, _last_position(v), zero, available=False))
+            pos = v.latest().position
+            if pos is not None:  # still heard: the planner keeps clear of where it is
+                v.extra["position_m"] = np.array(
+                    frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m)
+                )
+            down = v.latest().armed is False  # disarmed: it cannot hover in anyone's way
+            observations.append(
+                Observation(v.uav_id, _last_position(v), zero, available=False, flying=not down)
+            )
+        elif v.extra.get("cut_off_s") is not None or v.extra.get("regaining"):
+            observations.append(Observation(v.uav_id, _last_position(v), zero, contact=False))
     for v, snap in fixes:
         pos = snap.position
-        if pos is not None:
+        if pos is not None and v.extra.get("regaining"):
+            v.extra["position_m"] = np.array(
+                frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m)
+            )
+        elif pos is not None:
             position = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
             vn, ve, vd = snap.velocity_ned_mps or (0.0, 0.0, 0.0)
             velocity = np.array([ve, vn, -vd])

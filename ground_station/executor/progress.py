@@ -8,7 +8,8 @@ On a terminal the block below is redrawn in place at most four times a wall seco
       ...
 
 Elsewhere (a pipe, a CI log) it prints one line per notable event instead: state
-changes, losses, operator commands and the end.
+changes, nodes occupied, losses, vehicles cut off beyond a broken chain and regained,
+operator commands, the chain complete and the end.
 """
 
 from __future__ import annotations
@@ -40,6 +41,14 @@ _NOTABLE = frozenset(
         "mission_end",
         "mission_failed",
         "command_failed",
+        "mission_complete",
+        "linger",
+        "uav_lost",
+        "vehicle_cut_off",
+        "vehicle_regained",
+        "control_regained",
+        "node_left",
+        "node_occupied",
     }
 )
 

@@ -8,7 +8,9 @@ on every mode, arming or deployment-state change, and otherwise at most every 0.
 mission time (and never faster than 20 Hz of wall time per vehicle, whatever the
 speedup). ``network`` is the chain (base, then the relays in hop order, at their
 observed positions) with link lengths, on every change of the chain and at least
-every 1 s of mission time.
+every 1 s of mission time; with the mission's link model it also carries the route from
+the base to every UAV (``routes``, ``hop_counts``, ``unreachable``) and each chain link's
+quality, and with the network emulator's status its counters (``emulator``).
 
 Nothing here blocks: the publisher stores the latest value per topic and queues events.
 """
@@ -24,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
+from ground_station.executor.network_view import EmulatorStatus, emulator_summary
 from ground_station.executor.types import StepView
 from ground_station.mqtt import (
     HANDLED_TYPES,
@@ -31,12 +34,13 @@ from ground_station.mqtt import (
     NetworkNode,
     VehicleState,
     network_payload,
+    network_routes,
     state_events,
     state_payload,
     statustext_event,
     update_state,
 )
-from planner import GeoOrigin, Phase
+from planner import GeoOrigin, LinkModel, Phase
 
 STATE_EVERY_S = 0.5  # mission time between state messages of one vehicle
 STATE_MIN_WALL_S = 0.05
@@ -49,10 +53,19 @@ class MqttGlue:
     """ExecutorListener that publishes the mission; its ``pump`` tasks feed vehicle states."""
 
     def __init__(
-        self, mqtt: MqttPublisher, *, comm_range_m: float, clock_now: Any, speedup: float
+        self,
+        mqtt: MqttPublisher,
+        *,
+        comm_range_m: float,
+        clock_now: Any,
+        speedup: float,
+        link_model: LinkModel | None = None,
+        emulator: EmulatorStatus | None = None,
     ) -> None:
         self.mqtt = mqtt
         self.comm_range_m = comm_range_m
+        self.link_model = link_model
+        self.emulator = emulator
         self._now = clock_now  # mission clock (simulated seconds)
         self._speedup = speedup
         self.origin: GeoOrigin | None = None
@@ -180,9 +193,18 @@ class MqttGlue:
                                 sysid=v.sysid if v else None, state=u.phase.value)
                 )  # fmt: skip
         target = state.config.target_m
+        routes = quality = None
+        if self.link_model is not None:  # the radio's view: routes over whoever is up there
+            held = [n for n in chain if n.id != "lost"]
+            routes, quality = network_routes([*held, *others], self.link_model)
+        emulator = None
+        if self.emulator is not None:
+            uav_of = {v.sysid: v.uav_id for v in view.vehicles}
+            emulator = emulator_summary(self.emulator.latest, uav_of)
         payload = network_payload(
-            chain, comm_range_m=self.comm_range_m, time_s=round(view.time_s, 3), others=others
-        )
+            chain, comm_range_m=self.comm_range_m, time_s=round(view.time_s, 3), others=others,
+            routes=routes, link_quality=quality, emulator=emulator,
+        )  # fmt: skip
         payload["target_m"] = [float(target[0]), float(target[1]), float(target[2])]
         payload["complete"] = state.status.value == "complete"
         with contextlib.suppress(ValueError):

@@ -23,9 +23,12 @@ class ExecutorError(Exception):
     """A runtime fault before or outside the mission logic (no vehicle could take off, ...)."""
 
 
+_MAY_BE_ZERO = frozenset({"linger_s"})
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ExecutorParams:
-    """Timings in simulated seconds (mission time)."""
+    """Timings in simulated seconds (mission time); distances in metres."""
 
     control_period_s: float = 0.08
     # the links re-send the latest setpoint this long after the last one: only when a step
@@ -39,12 +42,21 @@ class ExecutorParams:
     takeoff_timeout_s: float = 300.0
     landing_timeout_s: float = 900.0  # after SIGINT's RTL
     carrot_lead_s: float = 0.1
+    # flying UAVs stay this far inside their predecessor's radio reach (steering.py)
+    keep_margin_m: float = 2.0
+    # after the chain is complete: keep it on station this long, repairing it meanwhile
+    linger_s: float = 0.0
+    cut_off_timeout_s: float = 120.0  # a vehicle cut off beyond a break, not heard again
+    regain_grace_s: float = 60.0  # a regained vehicle back in its setpoint mode (chain_watch)
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
+            if name in _MAY_BE_ZERO and math.isfinite(value) and value == 0:
+                continue
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be a positive number of seconds, got {value}")
+                unit = "metres" if name.endswith("_m") else "seconds"
+                raise ValueError(f"{name} must be a positive number of {unit}, got {value}")
         if self.control_period_s > 0.1:
             raise ValueError(
                 f"control_period_s must be at most 0.1 s (10 Hz), got {self.control_period_s}"

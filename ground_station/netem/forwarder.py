@@ -15,10 +15,10 @@ peer per port, as PX4 SITL instances are.
 
 Every datagram is a packet of the radio: the network (``ground_station.netem.network``)
 says whether and when it arrives; the vehicle's own datagrams also tell the network
-where the vehicle is. As an audit of that rule, each datagram handed over is checked
-against the network once more at that moment: ``delivered_without_route`` counts those
-for a vehicle that had no route then (one whose route broke during the packet's
-latency); it stays 0 on a network that does not change faster than its latency.
+where the vehicle is. A datagram is handed over only if the vehicle still has a route
+when its latency is over (one whose route broke meanwhile is dropped, and recounted for
+that reason); ``delivered_without_route`` audits the hand-over itself: datagrams sent to
+a side for a vehicle without a route at that moment, which must stay 0.
 Simulated time runs ``speedup`` times faster than the wall clock, so a latency of L
 simulated seconds is L / speedup on the wall. This module is the only one here with
 sockets or clocks.
@@ -201,14 +201,21 @@ class Emulator:
         out = (self._gcs if direction is Direction.UP else self._vehicle)[k - 1]
         delay = verdict.delay_s / self.config.speedup
         if delay <= 0.0:
-            self._hand(k, out, data)
+            self._hand(k, direction, out, data, checked=True)
         else:
-            asyncio.get_running_loop().call_later(delay, self._hand, k, out, data)
+            loop = asyncio.get_running_loop()
+            loop.call_later(delay, self._hand, k, direction, out, data)
 
-    def _hand(self, k: int, out: _Side, data: bytes) -> None:
+    def _hand(
+        self, k: int, direction: Direction, out: _Side, data: bytes, *, checked: bool = False
+    ) -> None:
+        now = self.now_s()
+        if not checked and not self.network.has_route(k, now):
+            self.network.revoke(k, direction, len(data), now)  # the route broke in flight
+            return
         if not out.send(data):
             self.unsent += 1
-        elif not self.network.has_route(k, self.now_s()):
+        elif not self.network.has_route(k, now):
             self.delivered_without_route += 1
 
     def snapshot(self) -> dict[str, Any]:

@@ -15,7 +15,8 @@ it has landed, or it fell after a kill -- relays nobody: the base can still reac
 an end of a route), never through it. A killed relay's wreck does not carry the chain.
 
 A packet to or from vehicle k is delivered only when the graph has a route from the
-base to k, after the route's latency, and survives its loss (one seeded draw per hop);
+base to k, both when it is sent and after the route's latency when it arrives (a route
+that breaks in between loses it), and survives its loss (one seeded draw per hop);
 otherwise it is dropped and counted by why: ``no_position`` (never placed, or stale),
 ``range`` (no route even if sight did not matter), ``line_of_sight`` (out of sight
 somewhere that matters), ``loss`` (the radio lost it).
@@ -263,6 +264,18 @@ class Network:
             verdict = Verdict(Outcome.LOSS, 0.0, known[0].hops)
         node.counters[direction].add(verdict.outcome, size)
         return verdict
+
+    def revoke(self, k: int, direction: Direction, size: int, now_s: float) -> Outcome:
+        """A packet judged delivered whose route broke before it arrived: recounted as
+        dropped, for the reason vehicle ``k`` has no route now."""
+        index = k - 1
+        counters = self.nodes[index].counters[direction]
+        counters.packets[Outcome.DELIVERED] -= 1
+        counters.bytes_delivered -= size
+        self._refresh(now_s)
+        reason = self._reason(index, now_s)
+        counters.packets[reason] += 1
+        return reason
 
     def has_route(self, k: int, now_s: float) -> bool:
         """Whether vehicle ``k`` (1-based) has a route from the base right now."""

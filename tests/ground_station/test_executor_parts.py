@@ -199,8 +199,18 @@ def test_losses_say_why(changes: dict[str, object], reason: str) -> None:
     v, _ = vehicle(**changes)
     obs, losses, _ = observe([v], FRAME, 10.0, ObserveParams())
     assert [loss.reason[: len(reason)] for loss in losses] == [reason]
-    assert v.lost
+    if reason.startswith("no "):
+        # a silence: lost or only cut off beyond a broken chain, the executor decides
+        assert losses[0].silent
+        assert not v.lost
+        assert obs == []
+        v.lost = True  # what the executor does when nothing explains the silence
+        obs, _, _ = observe([v], FRAME, 10.0, ObserveParams())
+    else:
+        assert not losses[0].silent
+        assert v.lost
     assert obs[0].available is False
+    assert obs[0].flying is (reason != "disarmed in flight")
     # once lost, always unavailable, and the loss is reported once
     obs, losses, _ = observe([v], FRAME, 11.0, ObserveParams())
     assert not losses

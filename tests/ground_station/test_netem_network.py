@@ -284,6 +284,18 @@ def test_a_vehicle_whose_flight_is_over_relays_nobody() -> None:
     assert not net.has_route(2, 2.0)
 
 
+def test_a_packet_whose_route_breaks_in_flight_is_recounted_as_dropped() -> None:
+    net = network(mission(), refresh_s=0.0)
+    base = net.base_m
+    net.place(1, base + np.array([250.0, 0.0, 0.0]), 0.0)
+    net.place(2, base + np.array([500.0, 0.0, 0.0]), 0.0)
+    assert net.verdict(2, Direction.DOWN, 40, 0.0).outcome is Outcome.DELIVERED
+    net.place(1, base + np.array([0.0, 250.0, 0.0]), 0.004)  # the relay moves off meanwhile
+    assert net.revoke(2, Direction.DOWN, 40, 0.004) is Outcome.RANGE
+    down = net.snapshot(0.004)["vehicles"][1]["down"]
+    assert (down["delivered"], down["range"], down["bytes"]) == (0, 1, 0)
+
+
 def test_the_snapshot_goes_into_the_network_payload() -> None:
     net = network(mission(los=True, model="log_distance"))
     base = net.base_m
