@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import random
 import shutil
+import signal
 import socket
 import subprocess
 import time
@@ -18,6 +19,18 @@ from pathlib import Path
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # SIGTERM (e.g. from `timeout`) would end pytest without running fixture teardowns and
+    # leave the vehicles, brokers and ground stations the tests started running; as an
+    # interrupt, pytest stops them on the way out.
+    def _interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
 SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
 MISSIONS = REPO_ROOT / "missions"
 
