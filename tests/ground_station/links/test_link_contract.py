@@ -8,8 +8,9 @@ stopped here, also when a test fails.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import AsyncIterator, Callable, Iterator
 from contextlib import AbstractAsyncContextManager, AsyncExitStack
 from dataclasses import replace
 from pathlib import Path
@@ -99,6 +100,17 @@ async def _vehicles(conn: LinkConnection, count: int, fleet: SimFleet) -> list[i
         pytest.fail(f"fleet did not come up; its log:\n{fleet.log()[-3000:]}")
 
 
+@contextlib.asynccontextmanager
+async def _one_link(
+    open_connection: Opener, fleet: SimFleet, sysid: int = 1
+) -> AsyncIterator[VehicleLink]:
+    """Vehicle ``sysid`` of ``fleet`` on its own port: heard (and only it), its link open."""
+    async with open_connection(_url(fleet.base_port + sysid - 1), _config()) as conn:
+        assert await _vehicles(conn, 1, fleet) == [sysid]
+        async with conn.link(sysid) as link:
+            yield link
+
+
 def _near(t: Telemetry, lat: float, lon: float, alt_rel_m: float, tol_m: float) -> bool:
     p = t.position
     if p is None:
@@ -114,30 +126,28 @@ def test_connect_heartbeat_and_telemetry(
     fleet = fleets(1, flavor)
 
     async def body() -> None:
-        async with open_connection(_url(fleet.base_port), _config()) as conn:
-            assert await _vehicles(conn, 1, fleet) == [1]
-            async with conn.link(1) as link:
-                assert isinstance(link, VehicleLink)
-                await link.wait_heartbeat(5)
-                assert link.flavour is FLAVOURS[flavor]
-                t = await link.wait_until(
-                    lambda t: None not in (t.position, t.home, t.gps, t.battery, t.health),
-                    timeout_s=10,
-                    what="full telemetry",
-                )
-                assert t.position is not None
-                assert t.home is not None
-                assert t.gps is not None
-                assert t.battery is not None
-                assert t.position.lat_deg == pytest.approx(HOME[0], abs=1e-4)
-                assert t.position.lon_deg == pytest.approx(HOME[1], abs=1e-4)
-                assert t.home.alt_amsl_m == pytest.approx(HOME[2], abs=2.0)
-                assert t.gps.has_3d_fix
-                assert t.battery.remaining_pct is None or t.battery.remaining_pct > 50
-                assert not t.armed
-                assert t.landed_state in (LandedState.ON_GROUND, LandedState.UNDEFINED)
-                assert t.heartbeat_age_s is not None
-                assert t.heartbeat_age_s < 2.0
+        async with _one_link(open_connection, fleet) as link:
+            assert isinstance(link, VehicleLink)
+            await link.wait_heartbeat(5)
+            assert link.flavour is FLAVOURS[flavor]
+            t = await link.wait_until(
+                lambda t: None not in (t.position, t.home, t.gps, t.battery, t.health),
+                timeout_s=10,
+                what="full telemetry",
+            )
+            assert t.position is not None
+            assert t.home is not None
+            assert t.gps is not None
+            assert t.battery is not None
+            assert t.position.lat_deg == pytest.approx(HOME[0], abs=1e-4)
+            assert t.position.lon_deg == pytest.approx(HOME[1], abs=1e-4)
+            assert t.home.alt_amsl_m == pytest.approx(HOME[2], abs=2.0)
+            assert t.gps.has_3d_fix
+            assert t.battery.remaining_pct is None or t.battery.remaining_pct > 50
+            assert not t.armed
+            assert t.landed_state in (LandedState.ON_GROUND, LandedState.UNDEFINED)
+            assert t.heartbeat_age_s is not None
+            assert t.heartbeat_age_s < 2.0
 
     run(body())
 
@@ -148,29 +158,27 @@ def test_fly_takeoff_goto_land(
     fleet = fleets(1, flavor)
 
     async def body() -> None:
-        async with open_connection(_url(fleet.base_port), _config()) as conn:
-            await _vehicles(conn, 1, fleet)
-            async with conn.link(1) as link:
-                t = await link.start_offboard_control(20.0, timeout_s=30)
-                assert t.armed
-                assert t.mode == {"px4": "OFFBOARD", "ardupilot": "GUIDED"}[flavor]
-                lat, lon = HOME[0] + 60 / 111_320.0, HOME[1]  # 60 m north
-                await link.goto_global(lat, lon, 25.0, frame=AltitudeFrame.RELATIVE_HOME)
-                await link.wait_until(
-                    lambda t: _near(t, lat, lon, 25.0, 3.0), timeout_s=60, what="goto reached"
-                )
-                # The same point in the AMSL frame: the vehicle stays where it is.
-                await link.goto_global(lat, lon, HOME[2] + 25.0, frame=AltitudeFrame.AMSL)
-                await link.land()
-                await link.wait_until(
-                    lambda t: (
-                        t.landed_state is LandedState.ON_GROUND
-                        and t.position is not None
-                        and t.position.alt_rel_m < 1.0
-                    ),
-                    timeout_s=60,
-                    what="landed",
-                )
+        async with _one_link(open_connection, fleet) as link:
+            t = await link.start_offboard_control(20.0, timeout_s=30)
+            assert t.armed
+            assert t.mode == {"px4": "OFFBOARD", "ardupilot": "GUIDED"}[flavor]
+            lat, lon = HOME[0] + 60 / 111_320.0, HOME[1]  # 60 m north
+            await link.goto_global(lat, lon, 25.0, frame=AltitudeFrame.RELATIVE_HOME)
+            await link.wait_until(
+                lambda t: _near(t, lat, lon, 25.0, 3.0), timeout_s=60, what="goto reached"
+            )
+            # The same point in the AMSL frame: the vehicle stays where it is.
+            await link.goto_global(lat, lon, HOME[2] + 25.0, frame=AltitudeFrame.AMSL)
+            await link.land()
+            await link.wait_until(
+                lambda t: (
+                    t.landed_state is LandedState.ON_GROUND
+                    and t.position is not None
+                    and t.position.alt_rel_m < 1.0
+                ),
+                timeout_s=60,
+                what="landed",
+            )
 
     run(body(), timeout_s=120)
 
@@ -252,19 +260,17 @@ def test_param_get_and_set(
     }[flavor]
 
     async def body() -> None:
-        async with open_connection(_url(fleet.base_port + 1), _config()) as conn:
-            assert await _vehicles(conn, 1, fleet) == [2]
-            async with conn.link(2) as link:
-                assert await link.param_get(SYSID_PARAM[flavor]) == 2
-                old = await link.param_get(int_param)
-                assert isinstance(old, int)
-                new = 2 if old != 2 else 1
-                assert await link.param_set(int_param, new) == new
-                assert await link.param_get(int_param) == new
-                assert await link.param_set(float_param, 123.5) == pytest.approx(123.5)
-                with pytest.raises(LinkTimeoutError) as info:
-                    await link.param_get("NO_SUCH_PARAM")
-                assert info.value.sysid == 2
+        async with _one_link(open_connection, fleet, 2) as link:
+            assert await link.param_get(SYSID_PARAM[flavor]) == 2
+            old = await link.param_get(int_param)
+            assert isinstance(old, int)
+            new = 2 if old != 2 else 1
+            assert await link.param_set(int_param, new) == new
+            assert await link.param_get(int_param) == new
+            assert await link.param_set(float_param, 123.5) == pytest.approx(123.5)
+            with pytest.raises(LinkTimeoutError) as info:
+                await link.param_get("NO_SUCH_PARAM")
+            assert info.value.sysid == 2
 
     run(body(), timeout_s=60)
 
@@ -276,20 +282,18 @@ def test_mission_and_fence_upload(
     north = 1 / 111_320.0
 
     async def body() -> None:
-        async with open_connection(_url(fleet.base_port), _config()) as conn:
-            await _vehicles(conn, 1, fleet)
-            async with conn.link(1) as link:
-                await link.wait_until(lambda t: t.home is not None, timeout_s=10, what="home")
-                mission = [
-                    MissionItem.takeoff(HOME[0], HOME[1], 15.0, frame=AltitudeFrame.RELATIVE_HOME),
-                    MissionItem.waypoint(
-                        HOME[0] + 40 * north, HOME[1], 20.0, frame=AltitudeFrame.RELATIVE_HOME
-                    ),
-                    MissionItem.land(HOME[0] + 40 * north, HOME[1]),
-                ]
-                await link.upload_mission(mission)
-                fence = [MissionItem.fence_circle(HOME[0], HOME[1], 500.0)]
-                await link.upload_mission(fence, mission_type=MissionType.FENCE)
+        async with _one_link(open_connection, fleet) as link:
+            await link.wait_until(lambda t: t.home is not None, timeout_s=10, what="home")
+            mission = [
+                MissionItem.takeoff(HOME[0], HOME[1], 15.0, frame=AltitudeFrame.RELATIVE_HOME),
+                MissionItem.waypoint(
+                    HOME[0] + 40 * north, HOME[1], 20.0, frame=AltitudeFrame.RELATIVE_HOME
+                ),
+                MissionItem.land(HOME[0] + 40 * north, HOME[1]),
+            ]
+            await link.upload_mission(mission)
+            fence = [MissionItem.fence_circle(HOME[0], HOME[1], 500.0)]
+            await link.upload_mission(fence, mission_type=MissionType.FENCE)
 
     run(body(), timeout_s=60)
 
@@ -331,28 +335,26 @@ def test_refused_command_names_the_result(
     fleet = fleets(1, flavor)
 
     async def body() -> None:
-        async with open_connection(_url(fleet.base_port), _config()) as conn:
-            await _vehicles(conn, 1, fleet)
-            async with conn.link(1) as link:
-                if flavor == "px4":  # OFFBOARD without a setpoint stream
-                    refused = link.set_mode("OFFBOARD")
-                else:  # NAV_TAKEOFF while disarmed
-                    await link.set_mode("GUIDED")
-                    refused = link.takeoff(10.0)
-                with pytest.raises(CommandRejectedError) as info:
-                    await refused
-                err = info.value
-                assert err.sysid == 1
-                if flavor == "px4":
-                    assert (err.command, err.result) == (
-                        "set_mode(OFFBOARD)",
-                        "TEMPORARILY_REJECTED",
-                    )
-                else:
-                    assert (err.command, err.result) == ("takeoff(10 m)", "FAILED")
-                assert str(err).startswith(
-                    f"{err.command} on vehicle 1: {err.result}; the vehicle said: "
+        async with _one_link(open_connection, fleet) as link:
+            if flavor == "px4":  # OFFBOARD without a setpoint stream
+                refused = link.set_mode("OFFBOARD")
+            else:  # NAV_TAKEOFF while disarmed
+                await link.set_mode("GUIDED")
+                refused = link.takeoff(10.0)
+            with pytest.raises(CommandRejectedError) as info:
+                await refused
+            err = info.value
+            assert err.sysid == 1
+            if flavor == "px4":
+                assert (err.command, err.result) == (
+                    "set_mode(OFFBOARD)",
+                    "TEMPORARILY_REJECTED",
                 )
+            else:
+                assert (err.command, err.result) == ("takeoff(10 m)", "FAILED")
+            assert str(err).startswith(
+                f"{err.command} on vehicle 1: {err.result}; the vehicle said: "
+            )
 
     run(body(), timeout_s=60)
 
@@ -363,23 +365,21 @@ def test_vehicle_that_stops_answering_times_out(
     fleet = fleets(1, flavor)
 
     async def body() -> None:
-        async with open_connection(_url(fleet.base_port), _config()) as conn:
-            await _vehicles(conn, 1, fleet)
-            async with conn.link(1) as link:
-                await link.wait_heartbeat(5)
-                fleet.pause()
-                try:
-                    with pytest.raises(LinkTimeoutError) as info:
-                        await link.arm()
-                    assert (info.value.command, info.value.sysid) == ("arm", 1)
-                    assert info.value.result == "TIMEOUT"
-                    with pytest.raises(LinkTimeoutError):
-                        await link.wait_heartbeat(1.0)
-                    age = link.latest().heartbeat_age_s
-                    assert age is not None
-                    assert age > 1.0
-                finally:
-                    fleet.resume()
-                await link.wait_heartbeat(10)  # and back
+        async with _one_link(open_connection, fleet) as link:
+            await link.wait_heartbeat(5)
+            fleet.pause()
+            try:
+                with pytest.raises(LinkTimeoutError) as info:
+                    await link.arm()
+                assert (info.value.command, info.value.sysid) == ("arm", 1)
+                assert info.value.result == "TIMEOUT"
+                with pytest.raises(LinkTimeoutError):
+                    await link.wait_heartbeat(1.0)
+                age = link.latest().heartbeat_age_s
+                assert age is not None
+                assert age > 1.0
+            finally:
+                fleet.resume()
+            await link.wait_heartbeat(10)  # and back
 
     run(body(), timeout_s=60)
