@@ -204,3 +204,75 @@ class Subscriber:
     def close(self) -> None:
         self.client.loop_stop()
         self.client.disconnect()
+
+
+EVENT_LINE = re.compile(r"^\[t\s+([\d.]+) s\](?: UAV (\d+))?(?: \(sysid (\d+)\))?: (.*)$")
+
+
+@dataclass(frozen=True)
+class Line:
+    """One event line of ``skyrelay sil``'s output (mission time, UAV, kind, the rest)."""
+
+    index: int
+    time_s: float
+    uav_id: int | None
+    sysid: int | None
+    kind: str
+    text: str
+
+
+def event_lines(lines: list[str]) -> list[Line]:
+    """The progress printer's event lines, in order; state changes have kind ``state``
+    and text ``from -> to``."""
+    out = []
+    for i, raw in enumerate(lines):
+        m = EVENT_LINE.match(raw)
+        if m is None:
+            continue
+        t, uav, sysid, body = m.groups()
+        if re.fullmatch(r"\w+ -> \w+", body):
+            kind, text = "state", body
+        else:
+            kind, _, text = body.partition(": ")
+        out.append(
+            Line(i, float(t), int(uav) if uav else None, int(sysid) if sysid else None,
+                 kind, text)
+        )  # fmt: skip
+    return out
+
+
+def heard_without_a_route(
+    tlog: Path, model: Any, base_m: Any, origin: Any, *, slack_m: float
+) -> tuple[int, list[str]]:
+    """Every GLOBAL_POSITION_INT the ground station received, checked on its own: at
+    that moment (the latest position heard of every vehicle), a chain of hops no longer
+    than the radio's reach (plus ``slack_m`` for the others' positions' age) must join the
+    sender to the base. Returns (positions checked, the ones that fail)."""
+    import numpy as np  # noqa: PLC0415
+
+    from ground_station.tlog import TlogReader  # noqa: PLC0415
+    from planner import best_routes, geodetic_to_mission  # noqa: PLC0415
+
+    reach = float(model.reach_m) + slack_m
+    latest: dict[int, Any] = {}
+    checked = 0
+    bad: list[str] = []
+    base = np.asarray(base_m, dtype=float)
+    for rec in TlogReader(tlog, decode={"GLOBAL_POSITION_INT"}).messages({"GLOBAL_POSITION_INT"}):
+        sysid = rec.sysid
+        if sysid == 255 or rec.msg is None:
+            continue
+        m = rec.msg
+        p = np.array(geodetic_to_mission(m.lat * 1e-7, m.lon * 1e-7, m.alt * 1e-3, origin))
+        latest[sysid] = p
+        ids = sorted(latest)
+        nodes = np.array([base, *(latest[s] for s in ids)], dtype=float)
+        d = np.linalg.norm(nodes[:, None, :] - nodes[None, :, :], axis=2)
+        routes = best_routes(d <= reach)
+        checked += 1
+        k = ids.index(sysid) + 1
+        if k not in routes:
+            gap = min(float(d[k, j]) for j in range(len(nodes)) if j != k)
+            bad.append(f"t {rec.timestamp_s:.3f}: sysid {sysid} at {np.round(p, 1)}, nearest "
+                       f"node {gap:.1f} m away")  # fmt: skip
+    return checked, bad
