@@ -121,7 +121,9 @@ def test_demo_over_mqtt_with_an_abort(tmp_path: Path, mosquitto: Any) -> None:
 
 
 def test_demo_survives_a_broker_restart(tmp_path: Path, mosquitto: Any) -> None:
-    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url)
+    # --direct: the sequence-gap check below is of the tlog writer; the network emulator's
+    # own (counted) drops would hide a lost record among them
+    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url, "--direct")
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): explore -> occupied", RUN_S)
         mosquitto.stop()
