@@ -37,12 +37,16 @@ from mavsdk.plugins.offboard import (  # type: ignore[import-untyped]
 
 from ground_station.links import messages
 from ground_station.links.channel_state import is_airborne
-from ground_station.links.errors import LinkError
+from ground_station.links.errors import CommandRejectedError, LinkError
 from ground_station.links.flavours import Flavour
 from ground_station.links.link_base import Done
 from ground_station.links.mavsdk_requests import MavsdkRequests
 from ground_station.links.setpoints import SetpointRepeater
 from ground_station.links.types import AltitudeFrame, Telemetry
+
+# A HEARTBEAT still on its way when we hand MAVSDK our setpoint can make it forget that
+# setpoint again before its start() looks (NO_SETPOINT_SET): a fresh setpoint, a new start.
+OFFBOARD_START_ATTEMPTS = 3
 
 if TYPE_CHECKING:
     from ground_station.links.mavsdk_connection import MavsdkConnection
@@ -99,7 +103,13 @@ class MavsdkLink(MavsdkRequests):
     async def _switch_mode(self, mode: str, label: str, snap: Telemetry, done: Done) -> None:
         s = self.strategy
         if mode == s.setpoint_mode and self._stream.active and self._plugin_setpoint:
-            await self._action(label, self._start_offboard, done=done)
+            for attempt in range(OFFBOARD_START_ATTEMPTS):
+                try:
+                    await self._action(label, self._start_offboard, done=done)
+                    return
+                except CommandRejectedError as e:
+                    if e.result != "NO_SETPOINT_SET" or attempt == OFFBOARD_START_ATTEMPTS - 1:
+                        raise
         elif mode == s.land_mode:
             await self._action(label, lambda p, cb: p.action.land_async(cb), done=done)
         elif mode == s.rtl_mode:
