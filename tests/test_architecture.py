@@ -88,3 +88,25 @@ def test_no_relative_imports() -> None:
             for node in ast.walk(ast.parse(path.read_text())):
                 if isinstance(node, ast.ImportFrom):
                     assert node.level == 0, f"{path.relative_to(ROOT)}:{node.lineno}"
+
+
+# The planner's public face is its package (STYLE.md rule 2); ``planner.plots`` is the one
+# module other packages may name, as it pulls in matplotlib that a planner import should not.
+PLANNER_PUBLIC = {"planner", "planner.plots"}
+
+
+@pytest.mark.parametrize("package", ["vehicle_sim", "ground_station"])
+def test_other_packages_use_the_planners_public_api(package: str) -> None:
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.module:
+                named = [node.module]
+            elif isinstance(node, ast.Import):
+                named = [alias.name for alias in node.names]
+            else:
+                continue
+            for module in named:
+                if module.split(".")[0] == "planner":
+                    assert module in PLANNER_PUBLIC, (
+                        f"{path.relative_to(ROOT)}:{node.lineno} imports {module}"
+                    )

@@ -6,7 +6,7 @@ face turns bytes into intents and state into bytes; only the server touches sock
 and clocks.
 """
 
-from planner.geo import LocalFrame
+from planner import LocalFrame
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.dynamics import Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.errors import SimConfigError, SimError

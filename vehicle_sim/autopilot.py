@@ -15,7 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from planner.geo import LocalFrame
+from planner import LocalFrame
 from vehicle_sim import failsafe
 from vehicle_sim.dynamics import IDLE, Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory

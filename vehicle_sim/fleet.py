@@ -13,8 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner import GeoOrigin, Obstacles, load_mission
-from planner.geo import LocalFrame
+from planner import GeoOrigin, LocalFrame, Obstacles, load_mission
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.dynamics import DynamicsParams
 from vehicle_sim.errors import SimConfigError
