@@ -54,6 +54,9 @@ class VehicleSeries:
     gps: list[tuple[float, int, float, float]] = field(default_factory=list)  # t fix sats hdop
     landed: list[tuple[float, int]] = field(default_factory=list)
     home: tuple[float, float, float] | None = None  # lat, lon, alt AMSL
+    # t, the vehicle's own clock (GLOBAL_POSITION_INT time_boot_ms) in s: a SIL fleet's
+    # clock runs --speedup times faster than the log's
+    clock: list[tuple[float, float]] = field(default_factory=list)
 
     def positions(self) -> FloatArray:
         """(n, 7) array: t, lat_deg, lon_deg, alt_amsl_m, alt_rel_m, vn_mps, ve_mps."""
@@ -193,6 +196,7 @@ def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> No
                     m.vy / 100.0,
                 )
             )
+        vehicle.clock.append((t, m.time_boot_ms / 1e3))
     elif kind == "SYS_STATUS":  # 0 V: no battery monitor (ArduPilot sends 0, not UINT16_MAX)
         vehicle.sys_status.append(
             (

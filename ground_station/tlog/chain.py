@@ -1,13 +1,24 @@
 """Rebuild the relay chain over time from a mission and the vehicles' logged positions.
 
 A tlog does not carry the planner's deployment states, so "Occupied" is inferred the
-way it looks from outside: a UAV airborne and holding still (horizontal speed below
-``SETTLE_SPEED_MPS``) for at least ``SETTLE_S``, Occupied from the moment it stopped.
-The chain at time t is the base station, then the Occupied UAVs in the order they
-first settled (the deployment sends them out one after another, each extending the
-chain). A hop is within range when its 3-D length is
-at most the mission's R_C; the chain is connected when every hop is, and it is *broken*
-while some UAV is Occupied but a hop is out of range.
+way it looks from outside: a UAV airborne and armed, away from where it took off
+(``LAUNCH_RADIUS_M``; spares and UAVs waiting for their turn hover there) and holding
+still (horizontal speed below ``SETTLE_SPEED_MPS``) for at least ``SETTLE_S``, Occupied
+from the moment it stopped. The chain at time t starts at the base station and goes on
+to the nearest Occupied UAV not yet in it, hop after hop (a chain repaired by a spare
+keeps its geometric order). A hop is usable when its 3-D length is within the radio's
+reach (R_C plus ``[radio] range_margin_m``, as the network emulator judges); the chain is
+connected when every hop is, and it is *broken* from when some UAV is Occupied but a hop
+is out of reach until it is connected again (UAVs beyond a break fly their failsafes, so
+a chain of no UAV at all keeps a break open). It is *complete* once it is connected and a
+UAV occupies the destination itself (within ``TARGET_TOLERANCE_M``); the final chain is
+the last complete one (else the last with the most UAVs), as the run's own report
+describes the chain it built.
+
+Times are on the vehicles' clock (GLOBAL_POSITION_INT ``time_boot_ms``), fitted against
+the log's: a SIL run at ``--speedup`` 20 logs 20 simulated seconds per second, and its
+report speaks in mission seconds. Metrics use the run's report names
+(``mean_link_length_m`` excludes the last link, to the destination).
 
 Positions are put in the mission frame with the mission's geodetic origin, or, when the
 mission has none (the paper's pixel-frame scenarios), with the first vehicle's home
@@ -25,15 +36,27 @@ import numpy.typing as npt
 
 from ground_station.mqtt.payloads import NetworkNode, chain_links
 from ground_station.tlog.analysis import VehicleSeries
-from ground_station.tlog.flight import airborne_mask, num
-from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
+from ground_station.tlog.flight import airborne_mask, armed_mask, num
+from planner import (
+    GeoOrigin,
+    LinkModel,
+    Mission,
+    geodetic_to_mission,
+    mission_to_geodetic,
+    segment_distances,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
 GRID_S = 0.5  # the planner's path sampling (DESIGN.md report.json "path")
 SETTLE_SPEED_MPS = 0.5
 SETTLE_S = 5.0
+END_SETTLE_S = 1.0
 STALE_S = 5.0  # a position older than this is unknown
+LAUNCH_RADIUS_M = 10.0
+TARGET_TOLERANCE_M = 10.0
+NODE_TOLERANCE_M = 10.0
+CLOCK_RATIO_SNAP = 0.02  # within 2 % of the log's pace: a real-time clock
 
 
 def mission_origin(
@@ -77,33 +100,67 @@ def _origin_placing(lat_deg: float, lon_deg: float, xy_m: FloatArray) -> GeoOrig
     return origin
 
 
+def clock_ratio(vehicles: dict[int, VehicleSeries]) -> float:
+    """Vehicle seconds per log second: the median over vehicles of the slope of their
+    clock against the log's (a reboot's jump is one outlier among many steps)."""
+    slopes = []
+    for v in vehicles.values():
+        c = np.asarray(v.clock, np.float64).reshape(-1, 2)
+        if len(c) < 3:
+            continue
+        dt, dc = np.diff(c[:, 0]), np.diff(c[:, 1])
+        ok = (dt > 0) & (dc > 0)
+        if ok.sum() >= 2 and c[-1, 0] - c[0, 0] >= 1.0:
+            # summed over the steps, so that the log's timestamp jitter averages out
+            slopes.append(float(dc[ok].sum() / dt[ok].sum()))
+    if not slopes:
+        return 1.0
+    ratio = float(np.median(slopes))
+    return 1.0 if abs(ratio - 1.0) <= CLOCK_RATIO_SNAP else ratio
+
+
 def _on_grid(
-    v: VehicleSeries, origin: GeoOrigin, grid: FloatArray
-) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
-    """(len(grid), 4) x, y, z, speed on the grid (NaN when stale); settled flags."""
+    v: VehicleSeries, origin: GeoOrigin, grid: FloatArray, ratio: float
+) -> tuple[FloatArray, npt.NDArray[np.bool_], float | None]:
+    """(len(grid), 4) x, y, z, speed on the grid (NaN when stale); settled flags (away
+    from the launch point); when it set off from there (None: never)."""
     pos = v.positions()
     out = np.full((len(grid), 4), np.nan)
     if len(pos) < 2:
-        return out, np.zeros(len(grid), bool)
+        return out, np.zeros(len(grid), bool), None
     order = np.argsort(pos[:, 0], kind="stable")
     pos = pos[order]
-    t = pos[:, 0]
+    # on the log's clock, as its states; a disarmed vehicle still falling relays nobody
+    air = (airborne_mask(v, pos) & armed_mask(v, pos[:, 0])).astype(np.float64)
+    t = pos[:, 0] * ratio
     x, y, z = geodetic_to_mission(pos[:, 1], pos[:, 2], pos[:, 3], origin)
     speed = np.hypot(pos[:, 5], pos[:, 6])
-    air = airborne_mask(v, pos).astype(np.float64)
     idx = np.clip(np.searchsorted(t, grid, side="right") - 1, 0, len(t) - 1)
     fresh = (grid >= t[0]) & (grid - t[idx] <= STALE_S)
     for col, series in enumerate((x, y, z, speed)):
         out[:, col] = np.where(fresh, np.interp(grid, t, series), np.nan)
-    still = fresh & (air[idx] > 0) & (out[:, 3] < SETTLE_SPEED_MPS)
+    flying = fresh & (air[idx] > 0)
+    if not flying.any():
+        return out, np.zeros(len(grid), bool), None
+    launch = out[int(np.argmax(flying)), :2]
+    away = np.hypot(out[:, 0] - launch[0], out[:, 1] - launch[1]) > LAUNCH_RADIUS_M
+    departed = None
+    if (flying & away).any():  # the start of the move that first took it away
+        first_away = int(np.argmax(flying & away))
+        resting = np.flatnonzero(flying[:first_away] & (out[:first_away, 3] < SETTLE_SPEED_MPS))
+        departed = float(grid[resting[-1] if len(resting) else first_away])
+    still = flying & away & (out[:, 3] < SETTLE_SPEED_MPS)
     # Looking back on the whole log, a UAV is Occupied for the whole of every run of
-    # "still" that lasts SETTLE_S, from the moment it stopped.
+    # "still" that lasts SETTLE_S, from the moment it stopped; a hold the end of its data
+    # cut short (a run ends soon after its chain is complete) counts from END_SETTLE_S.
+    last_fresh = int(np.flatnonzero(fresh)[-1])
     edges = np.diff(np.r_[0, still.astype(np.int8), 0])
     settled = np.zeros(len(grid), bool)
     for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
-        if (stop - start) * GRID_S >= SETTLE_S:
+        need = END_SETTLE_S if stop > last_fresh else SETTLE_S
+        if (stop - start) * GRID_S >= need:
             settled[start:stop] = True
-    return out, settled
+    return out, settled, departed
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -116,31 +173,40 @@ class ChainResult:
 def rebuild_chain(
     mission: Mission, vehicles: dict[int, VehicleSeries], *, end_s: float
 ) -> ChainResult:
-    """The chain over the whole log, or a section that says why there is none."""
+    """The chain over the whole log (``end_s``: its length in log seconds), or a section
+    that says why there is none."""
     anchor = mission_origin(mission, vehicles)
     if anchor is None or not vehicles:
         section = {"rebuilt": False, "reason": "no vehicle position in the log"}
         return ChainResult(section, {}, np.zeros(0))
     origin, origin_source = anchor
     r_c = float(mission.uav.comm_range)
-    grid = np.arange(0.0, end_s + GRID_S, GRID_S)
+    # whether two nodes talk: the radio's reach (R_C plus [radio] range_margin_m), as the
+    # network emulator judges; the run's constraint "within range" stays R_C itself
+    reach = LinkModel.from_mission(mission).reach_m
+    ratio = clock_ratio(vehicles)
+    grid = np.arange(0.0, end_s * ratio + GRID_S, GRID_S)
     tracks: dict[int, FloatArray] = {}
     settled: dict[int, npt.NDArray[np.bool_]] = {}
+    departed: dict[int, float | None] = {}
     for sysid, v in vehicles.items():
-        tracks[sysid], settled[sysid] = _on_grid(v, origin, grid)
-    first_settled = {s: int(np.argmax(m)) for s, m in settled.items() if m.any()}
-    order = sorted(first_settled, key=lambda s: (first_settled[s], s))
+        tracks[sysid], settled[sysid], departed[sysid] = _on_grid(v, origin, grid, ratio)
     bx, by, bz = (float(c) for c in mission.base_m)
     base = NetworkNode("base", bx, by, bz)
     tx, ty, tz = (float(c) for c in mission.target_m)
     target = NetworkNode("target", tx, ty, tz)
 
     def chain_at(k: int) -> list[NetworkNode]:
+        left = [
+            NetworkNode(f"uav{s}", *(float(c) for c in tracks[s][k, :3]), sysid=s)
+            for s in sorted(settled)
+            if settled[s][k]
+        ]
         nodes = [base]
-        for s in order:
-            if settled[s][k]:
-                x, y, z, _ = tracks[s][k]
-                nodes.append(NetworkNode(f"uav{s}", float(x), float(y), float(z), sysid=s))
+        while left:  # the nearest next: a relay chain's order, whatever the arrivals'
+            nxt = min(left, key=lambda n: (nodes[-1].distance_m(n), n.sysid))
+            left.remove(nxt)
+            nodes.append(nxt)
         return nodes
 
     timeline: list[dict[str, Any]] = []
@@ -148,13 +214,19 @@ def rebuild_chain(
     series_t, series_max, series_ok = [], [], []
     last_key: tuple[Any, ...] | None = None
     open_break: dict[str, Any] | None = None
-    final: list[NetworkNode] = [base]
+    longest: list[NetworkNode] = [base]
+    complete: list[NetworkNode] | None = None
+    complete_at: float | None = None
     for k, t in enumerate(grid):
         chain = chain_at(k)
-        links = chain_links(chain, r_c)
+        links = chain_links(chain, reach)
         connected = all(link["within_range"] for link in links)
         if len(chain) > 1:
-            final = chain
+            if len(chain) >= len(longest) and complete is None:
+                longest = chain
+            if connected and chain[-1].distance_m(target) <= TARGET_TOLERANCE_M:
+                complete = chain
+                complete_at = float(t) if complete_at is None else complete_at
             series_t.append(float(t))
             series_max.append(max(link["length_m"] for link in links))
             series_ok.append(connected)
@@ -169,7 +241,8 @@ def rebuild_chain(
                 }
             )
             last_key = key
-        is_broken = len(chain) > 1 and not connected
+        # no UAV holding still (those beyond a break fly their failsafes) keeps a break open
+        is_broken = not connected if len(chain) > 1 else open_break is not None
         if is_broken and open_break is None:
             worst = max(links, key=lambda link: link["length_m"])
             open_break = {
@@ -182,32 +255,37 @@ def rebuild_chain(
             open_break = None
     if open_break is not None:
         broken.append({**open_break, "end_s": num(grid[-1])})
+    final = complete if complete is not None else longest
     final_links = chain_links(final, r_c)
     lengths = [link["length_m"] for link in final_links]
     to_target = final[-1].distance_m(target)
-    takeoff = min(
-        (
-            float(grid[np.argmax(np.isfinite(tr[:, 0]))])
-            for tr in tracks.values()
-            if np.isfinite(tr[:, 0]).any()
-        ),
-        default=0.0,
-    )
+    starts = [d for d in departed.values() if d is not None]
+    first_departure = min(starts, default=None)
     uavs = []
     for hop, node in enumerate(final[1:]):
         assert node.sysid is not None
+        # from its first hold where it is in the final chain (a pause on its way to
+        # the node is not its Occupied moment; leaving the node and coming back keeps it)
+        track = tracks[node.sysid]
+        near = np.hypot(track[:, 0] - node.x_m, track[:, 1] - node.y_m) <= NODE_TOLERANCE_M
+        occupied_at = float(grid[int(np.argmax(settled[node.sysid] & near))])
+        dep = departed[node.sysid]
         uavs.append(
             {
                 "id": node.sysid,
                 "name": node.id,
                 "actual_position": [num(node.x_m, 2), num(node.y_m, 2), num(node.z_m, 2)],
                 "link_length_m": num(lengths[hop], 2),
-                "occupied_at_s": num(grid[first_settled[node.sysid]]),
-                "deployment_time_s": num(grid[first_settled[node.sysid]] - takeoff, 1),
+                "occupied_at_s": num(occupied_at),
+                "deployment_time_s": None if dep is None else num(occupied_at - dep, 1),
             }
         )
-    deploy_s = [float(grid[first_settled[s]] - takeoff) for s in order if settled[s][-1]]
-    clearance = _min_clearance(mission, tracks)
+    deployment_s = (
+        None
+        if complete_at is None or first_departure is None
+        else num(complete_at - first_departure, 1)
+    )
+    clearance = _min_clearance(mission, vehicles, origin)
     section = {
         "rebuilt": True,
         "origin": {
@@ -217,8 +295,14 @@ def rebuild_chain(
             "source": origin_source,
         },
         "comm_range_m": r_c,
+        "reach_m": reach,
+        "clock_ratio": num(ratio, 4),
         "grid_s": GRID_S,
-        "settle": {"speed_mps": SETTLE_SPEED_MPS, "duration_s": SETTLE_S},
+        "settle": {
+            "speed_mps": SETTLE_SPEED_MPS,
+            "duration_s": SETTLE_S,
+            "launch_radius_m": LAUNCH_RADIUS_M,
+        },
         "uav_count": len(final) - 1,
         "uavs": uavs,
         "links": [
@@ -226,17 +310,17 @@ def rebuild_chain(
             for lk in final_links
         ],
         "totals": {
-            "deployment_time_s": max(deploy_s, default=None),
-            "mean_link_length_m": num(np.mean(lengths), 2) if lengths else None,
-            "mean_link_length_excl_last_m": num(np.mean(lengths[:-1]), 2)
-            if len(lengths) > 1
-            else None,
+            "deployment_time_s": deployment_s,
+            "mean_link_length_m": num(np.mean(lengths[:-1]), 2) if len(lengths) > 1 else None,
+            "mean_link_length_all_m": num(np.mean(lengths), 2) if lengths else None,
             "max_link_length_m": num(max(lengths), 2) if lengths else None,
         },
         "constraints": {
             "all_links_within_range": bool(lengths) and max(lengths) <= r_c,
             "min_obstacle_clearance_m": clearance,
         },
+        "complete": complete is not None,
+        "complete_at_s": num(complete_at) if complete_at is not None else None,
         "reaches_target": to_target <= r_c,
         "last_node_to_target_m": num(to_target, 1),
         "broken": broken,
@@ -246,20 +330,26 @@ def rebuild_chain(
     return ChainResult(section, {f"uav{s}": tr[:, :2] for s, tr in tracks.items()}, grid)
 
 
-def _min_clearance(mission: Mission, tracks: dict[int, FloatArray]) -> float | None:
-    """Closest horizontal approach of any airborne track to an obstacle wall it is under."""
+def _min_clearance(
+    mission: Mission, vehicles: dict[int, VehicleSeries], origin: GeoOrigin
+) -> float | None:
+    """As the run's own report: the smallest horizontal gap to any obstacle's R + D over
+    every segment between two consecutive positions of every airborne vehicle."""
     obstacles = mission.obstacles
     if len(obstacles) == 0:
         return None
+    walls = obstacles.radii_m + float(mission.uav.size)
     best = np.inf
-    for tr in tracks.values():
-        ok = np.isfinite(tr[:, 0])
-        if not ok.any():
+    for v in vehicles.values():
+        pos = v.positions()
+        if len(pos) < 2:
             continue
-        xy, z = tr[ok, :2], tr[ok, 2]
-        ground = mission.terrain.height_at(xy[:, 0], xy[:, 1])
-        gaps = obstacles.center_distances(xy) - obstacles.radii_m[None, :]
-        below = (z - ground)[:, None] <= obstacles.heights_m[None, :]  # inf: every height
-        if below.any():
-            best = min(best, float(np.where(below, gaps, np.inf).min()))
+        pos = pos[np.argsort(pos[:, 0], kind="stable")]
+        air = airborne_mask(v, pos)
+        x, y, _ = geodetic_to_mission(pos[:, 1], pos[:, 2], pos[:, 3], origin)
+        xy = np.column_stack([x, y])
+        both = air[:-1] & air[1:]
+        if both.any():
+            gaps = segment_distances(xy[:-1][both], xy[1:][both], obstacles.centers_m) - walls
+            best = min(best, float(gaps.min()))
     return num(best, 2) if np.isfinite(best) else None

@@ -199,8 +199,10 @@ def main(argv: list[str] | None = None) -> int:
     if report["chain"] and report["chain"].get("rebuilt"):
         c = report["chain"]
         print(
-            f"  chain: {c['uav_count']} UAVs, mean link {c['totals']['mean_link_length_m']} m, "
-            f"broken {len(c['broken'])} time(s), reaches target {c['reaches_target']}"
+            f"  chain: {c['uav_count']} UAVs, mean link {c['totals']['mean_link_length_m']} m "
+            f"(last excluded), complete {c['complete']} after "
+            f"{c['totals']['deployment_time_s']} s, broken {len(c['broken'])} time(s), "
+            f"reaches target {c['reaches_target']}; times x{c['clock_ratio']:g} (vehicle clock)"
         )
     print(
         f"wrote {out / 'report.json'}, {out / 'report.md'} and {len(report['pictures'])} pictures"

@@ -134,9 +134,10 @@ def _chain_lines(c: dict[str, Any]) -> list[str]:
     t = c["totals"]
     lines += [
         f"- UAVs in the final chain: {c['uav_count']}; mean link "
-        f"{_v(t['mean_link_length_m'], ' m')} (excluding the last: "
-        f"{_v(t['mean_link_length_excl_last_m'], ' m')}), "
-        f"longest {_v(t['max_link_length_m'], ' m')}",
+        f"{_v(t['mean_link_length_m'], ' m')} excluding the last "
+        f"({_v(t['mean_link_length_all_m'], ' m')} with it), "
+        f"longest {_v(t['max_link_length_m'], ' m')}; complete: {c['complete']} "
+        f"(deployment {_v(t['deployment_time_s'], ' s')})",
         f"- All links within range: {c['constraints']['all_links_within_range']}; reaches the "
         f"target: {c['reaches_target']} (last node {_v(c['last_node_to_target_m'], ' m')} away)",
         f"- Chain broken: {len(c['broken'])} time(s)"

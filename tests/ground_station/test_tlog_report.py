@@ -271,7 +271,10 @@ def test_chain_rebuilt_from_mission_and_positions(tmp_path: Path) -> None:
     hops = [np.r_[base[:2], base[2]]] + [np.r_[plan["posts"][s], plan["z"]] for s in (1, 2, 3, 4)]
     expected = [float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(hops)]
     assert [lk["length_m"] for lk in c["links"]] == pytest.approx(expected, abs=0.5)
-    assert c["totals"]["mean_link_length_m"] == pytest.approx(np.mean(expected), abs=0.5)
+    # the run's report's names: the mean excludes the last link, "all" includes it
+    assert c["totals"]["mean_link_length_m"] == pytest.approx(np.mean(expected[:-1]), abs=0.5)
+    assert c["totals"]["mean_link_length_all_m"] == pytest.approx(np.mean(expected), abs=0.5)
+    assert c["clock_ratio"] == 1.0
     assert c["constraints"]["all_links_within_range"]
     assert c["reaches_target"]
     for u in c["uavs"]:  # occupied from its arrival at the post
