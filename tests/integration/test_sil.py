@@ -29,7 +29,7 @@ from siltools import (
 
 from ground_station.executor.tlog_check import check_tlog
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.heavy]
 
 SPEEDUP = 20.0
 RUN_S = 180.0  # wall seconds a whole run may take on a loaded 2-core machine
@@ -198,6 +198,14 @@ def test_paper_scenario_1_meets_the_offline_bands(tmp_path: Path, flavor: str) -
     assert c["min_obstacle_clearance_m"] > 0
     assert 4 <= report["uav_count"] <= 5
     assert t["mean_link_length_m"] >= 285.0
+    # through the emulator with the paper's pure-range radio: the chain hop by hop
+    net = report["network"]
+    assert net["model"] == "range"
+    assert not net["line_of_sight"]
+    chain = {u["id"]: u["chain_index"] for u in report["uavs"] if u["chain_index"] is not None}
+    assert {int(k): v for k, v in net["hop_counts"].items()} == chain
+    assert [r["hops"] for r in net["routes"]] == list(range(1, len(chain) + 1))
+    assert net["emulator"]["delivered_without_route"] == 0
     for name in ("report.md", "top_view.png", "convergence.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
     check = check_tlog(tmp_path / "out" / "mission.tlog")

@@ -1,14 +1,21 @@
 """``skyrelay sil`` through the network emulator (its default): the ground station reaches
-a UAV only along the chain, and the chain survives the loss of a relay.
+a UAV only along the chain, the chain survives the loss of a relay, and the run's tlog
+alone gives the run's own chain metrics.
 
-What is checked comes from three independent places: the emulator's counters (report.json),
-the ground station's event lines, and the tlog of what the ground station actually heard.
+One run serves every test here (CI time): the demo with one spare, the chain kept on
+station (``--linger``) and, once it is complete, the relay nearest the base killed.
+What is checked comes from independent places: the emulator's counters (report.json),
+the ground station's event lines, and the tlog of what the ground station heard.
 """
 
 from __future__ import annotations
 
 import json
 import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -17,19 +24,12 @@ from siltools import MISSIONS, Line, SilRun, event_lines, free_port, heard_witho
 
 from planner import LinkModel, load_mission
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.heavy]
 
 SPEEDUP = 20.0
 RUN_S = 240.0  # wall seconds a whole run may take on a loaded 2-core machine
-EMULATOR_LINE = r"^emulator: (\d+) packets delivered, .*delivered without a route: (\d+)$"
-
-
-def sil(tmp_path: Path, mission: str, *extra: str) -> SilRun:
-    base = free_port(socket.SOCK_DGRAM, block=6)
-    return SilRun.start(
-        str(MISSIONS / mission), "--out", str(tmp_path / "out"), "--speedup", f"{SPEEDUP:g}",
-        "--base-port", str(base), *extra,
-    )  # fmt: skip
+LINGER_S = 200.0  # mission seconds on station after completion: the repair fits in
+ON_STATION_S = 20.0  # simulated seconds the complete chain holds before the kill
 
 
 def control(port: int, request: dict[str, Any]) -> dict[str, Any]:
@@ -41,6 +41,58 @@ def control(port: int, request: dict[str, Any]) -> dict[str, Any]:
     return reply
 
 
+@dataclass(frozen=True)
+class RepairRun:
+    out: Path
+    code: int
+    lines: list[str]
+    killed: int  # the sysid of the relay nearest the base
+    kill_index: int  # the first output line after the kill
+
+    @property
+    def output(self) -> str:
+        return "\n".join(self.lines)
+
+    @property
+    def report(self) -> dict[str, Any]:
+        report: dict[str, Any] = json.loads((self.out / "report.json").read_text())
+        return report
+
+    def events_after_the_kill(self) -> list[Line]:
+        return [e for e in event_lines(self.lines) if e.index >= self.kill_index]
+
+
+@pytest.fixture(scope="module")
+def repair_run(tmp_path_factory: pytest.TempPathFactory) -> RepairRun:
+    tmp = tmp_path_factory.mktemp("repair")
+    control_port = free_port(socket.SOCK_DGRAM)
+    run = SilRun.start(
+        str(MISSIONS / "demo.toml"), "--out", str(tmp / "out"), "--speedup", f"{SPEEDUP:g}",
+        "--base-port", str(free_port(socket.SOCK_DGRAM, block=6)),
+        "--linger", f"{LINGER_S:g}", "--control-port", str(control_port),
+    )  # fmt: skip
+    try:
+        run.wait_line(r"mission_complete: nodes \d+", RUN_S)
+        relay = run.wait_line(r"UAV \d+ \(sysid (\d+)\): node_occupied: chain_index 1,", 1.0)
+        killed = int(relay.group(1))
+        # the chain on station a while first (the UAV at the destination has just arrived):
+        # ON_STATION_S of the vehicles' own clock, read from the fleet
+        start = control(control_port, {"cmd": "status", "sysid": killed})["vehicle"]["time_s"]
+        deadline = time.monotonic() + 60.0
+        while (
+            control(control_port, {"cmd": "status", "sysid": killed})["vehicle"]["time_s"]
+            < start + ON_STATION_S
+        ):
+            assert time.monotonic() < deadline, "the fleet's clock stands still"
+            time.sleep(0.1)
+        assert control(control_port, {"cmd": "kill", "sysid": killed})["ok"]
+        kill_index = len(run.lines)
+        code = run.wait(RUN_S)
+    finally:
+        run.kill()
+    return RepairRun(tmp / "out", code, list(run.lines), killed, kill_index)
+
+
 def first(lines: list[Line], kind: str, *, sysid: int | None = None, text: str = "") -> Line:
     for line in lines:
         if line.kind == kind and (sysid is None or line.sysid == sysid) and text in line.text:
@@ -49,98 +101,130 @@ def first(lines: list[Line], kind: str, *, sysid: int | None = None, text: str =
                          f"containing {text!r}")  # fmt: skip
 
 
-def assert_reached_only_through_the_chain(out: Path, mission_file: str) -> dict[str, Any]:
-    report = json.loads((out / "report.json").read_text())
-    net = report["network"]
+def report_of(tlog: Path, out: Path, mission: str) -> dict[str, Any]:
+    """``skyrelay report TLOG --mission MISSION`` as a user runs it."""
+    done = subprocess.run(
+        [sys.executable, "-m", "ground_station.cli", "report", str(tlog), "--mission",
+         str(MISSIONS / mission), "--out", str(out)],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    report: dict[str, Any] = json.loads((out / "report.json").read_text())
+    return report
+
+
+def test_the_run_ends_with_the_chain_complete(repair_run: RepairRun) -> None:
+    assert repair_run.code == 0, repair_run.output
+    assert "mission complete: the chain reaches the destination" in repair_run.output
+    assert "Traceback" not in repair_run.output
+    report = repair_run.report
+    assert report["run_kind"] == "SIL"
+    assert report["status"] == "complete"
+    assert report["reached_target"]
+    assert report["constraints"]["all_links_within_range"]
+
+
+def test_every_uav_is_reached_only_through_the_chain(repair_run: RepairRun) -> None:
+    net = repair_run.report["network"]
     emulator = net["emulator"]
     assert emulator["delivered_without_route"] == 0
     # the final chain, hop by hop: the k-th relay is k hops from the base
-    chain = {u["id"]: u["chain_index"] for u in report["uavs"] if u["chain_index"] is not None}
+    uavs = repair_run.report["uavs"]
+    chain = {u["id"]: u["chain_index"] for u in uavs if u["chain_index"] is not None}
     hops = {int(k): v for k, v in net["hop_counts"].items()}
     assert hops == chain
     assert sorted(hops.values()) == list(range(1, len(hops) + 1)), hops
     assert net["connected"]
     assert not net["unreachable"]
-    # the far UAVs were heard although the base cannot reach them directly
-    far = [v for v in emulator["vehicles"] if v["hops"] is not None and v["hops"] >= 2]
-    assert far, emulator["vehicles"]
-    assert all(v["up"]["delivered"] > 0 and v["down"]["delivered"] > 0 for v in far)
+    # the far UAVs were heard although the base cannot reach them directly, and while the
+    # chain was broken nothing got through to them: dropped for want of a route in range
+    far = [v for v in emulator["vehicles"] if chain.get(v["id"], 0) >= 2]
+    assert len(far) == len(chain) - 1, emulator["vehicles"]
+    for v in far:
+        assert v["up"]["delivered"] > 0
+        assert v["down"]["delivered"] > 0
+        assert v["down"]["range"] > 0, v
+        assert v["up"]["range"] > 0, v
     # the tlog, read on its own: every position the ground station heard came from a UAV
     # joined to the base by hops within the radio's reach at that moment
-    mission = load_mission(MISSIONS / mission_file)
+    mission = load_mission(MISSIONS / "demo.toml")
     checked, bad = heard_without_a_route(
-        out / "mission.tlog", LinkModel.from_mission(mission), mission.base_m,
+        repair_run.out / "mission.tlog", LinkModel.from_mission(mission), mission.base_m,
         mission.origin, slack_m=25.0,
     )  # fmt: skip
     assert checked > 1000
     assert bad == [], bad[:10]
-    return report
 
 
-@pytest.mark.slow
-def test_demo_through_the_emulator_reaches_every_uav_only_through_the_chain(
-    tmp_path: Path,
+def test_a_killed_relay_is_replaced_by_the_spare_and_the_events_tell_it_in_order(
+    repair_run: RepairRun,
 ) -> None:
-    run = sil(tmp_path, "demo.toml")
-    try:
-        code = run.wait(RUN_S)
-    finally:
-        run.kill()
-    assert code == 0, run.output
-    assert "mission complete: the chain reaches the destination" in run.output
-    assert "Traceback" not in run.output
-    report = assert_reached_only_through_the_chain(tmp_path / "out", "demo.toml")
-    assert report["run_kind"] == "SIL"
-    assert report["reached_target"]
-    assert report["constraints"]["all_links_within_range"]
-
-
-@pytest.mark.slow
-def test_a_killed_relay_is_replaced_by_the_spare_and_the_chain_is_whole_again(
-    tmp_path: Path,
-) -> None:
-    control_port = free_port(socket.SOCK_DGRAM)
-    run = sil(tmp_path, "demo.toml", "--linger", "200", "--control-port", str(control_port))
-    try:
-        run.wait_line(r"mission_complete: nodes \d+", RUN_S)
-        # the relay nearest the base: chain index 1
-        relay = run.wait_line(r"UAV (\d+) \(sysid (\d+)\): node_occupied: chain_index 1,", 1.0)
-        killed = int(relay.group(2))
-        assert control(control_port, {"cmd": "kill", "sysid": killed})["ok"]
-        kill_index = len(run.lines)
-        code = run.wait(RUN_S)
-    finally:
-        run.kill()
-    assert code == 0, run.output
-    assert "Traceback" not in run.output
-    events = [e for e in event_lines(run.lines) if e.index >= kill_index]
+    events = repair_run.events_after_the_kill()
+    killed = repair_run.killed
     lost = first(events, "vehicle_lost", sysid=killed)
-    assert first(events, "state", sysid=killed, text="-> lost").time_s >= lost.time_s
+    assert first(events, "state", sysid=killed, text="-> lost").index > lost.index
     spare = first(events, "dispatched", text="task replace, chain_index 1")
     assert spare.sysid != killed
-    assert spare.time_s >= lost.time_s
+    assert spare.index > lost.index
     retaken = first(events, "node_occupied", sysid=spare.sysid, text="chain_index 1,")
     # the UAVs beyond the break lost the ground station, then had it back through the spare
     cut_off = [e for e in events if e.kind == "vehicle_cut_off"]
-    assert cut_off, "\n".join(run.lines[kill_index:])
+    assert len(cut_off) >= 2, "\n".join(repair_run.lines[repair_run.kill_index :])
     for c in cut_off:
-        assert c.time_s >= lost.time_s
+        assert c.index > lost.index
         regained = first(events, "vehicle_regained", sysid=c.sysid)
         assert regained.index > c.index
-        back = first([e for e in events if e.index > regained.index], "node_occupied",
-                     sysid=c.sysid)  # fmt: skip
-        assert back.time_s >= regained.time_s
+        after = [e for e in events if e.index > regained.index]
+        assert first(after, "control_regained", sysid=c.sysid).time_s >= regained.time_s
+        assert first(after, "node_occupied", sysid=c.sysid).time_s >= regained.time_s
     complete = first(events, "mission_complete")
-    assert complete.time_s >= max(retaken.time_s, *(
-        first(events, "node_occupied", sysid=c.sysid).time_s for c in cut_off))  # fmt: skip
+    back = [first(events, "node_occupied", sysid=c.sysid) for c in cut_off]
+    assert complete.index > max(e.index for e in [retaken, *back])
     end = first(events, "mission_end")
+    assert end.index > complete.index
     assert "status complete" in end.text
     assert "exit_code 0" in end.text
-    assert end.index > complete.index
-    # while cut off, packets to and from the far UAVs were dropped for want of a route
-    report = assert_reached_only_through_the_chain(tmp_path / "out", "demo.toml")
-    by_sysid = {v["sysid"]: v for v in report["network"]["emulator"]["vehicles"]}
-    for c in cut_off:
-        assert by_sysid[c.sysid]["down"]["range"] > 0, by_sysid[c.sysid]
-    assert report["status"] == "complete"
-    assert report["reached_target"]
+    assert f"lost: UAV {lost.uav_id} (sysid {killed}): disarmed in flight" in repair_run.output
+
+
+def test_the_runs_tlog_reports_the_same_chain_as_the_run_itself(
+    repair_run: RepairRun, tmp_path: Path
+) -> None:
+    """Issue 5's round trip: ``skyrelay report`` rebuilds the chain from the tlog alone
+    (positions on the vehicles' clock, 20 simulated seconds per logged second)."""
+    run = repair_run.report
+    chain = report_of(repair_run.out / "mission.tlog", tmp_path, "demo.toml")["chain"]
+    assert chain["rebuilt"]
+    assert chain["clock_ratio"] == pytest.approx(SPEEDUP, rel=0.01)
+    assert run["reached_target"]
+    assert chain["complete"]
+    assert [lk["length_m"] for lk in chain["links"]] == pytest.approx(
+        [lk["length_m"] for lk in run["links"]], abs=1.0
+    )
+    relays = sorted((u for u in run["uavs"] if u["chain_index"] is not None),
+                    key=lambda u: u["chain_index"])  # fmt: skip
+    assert chain["uav_count"] == len(chain["uavs"]) == len(relays)  # the lost one is in
+    # the run's uav_count (UAVs dispatched), not in its chain
+    for rebuilt, flown in zip(chain["uavs"], relays, strict=True):
+        assert rebuilt["actual_position"] == pytest.approx(flown["actual_position"], abs=1.0)
+        # Occupied is inferred from stillness; the run knows its own events
+        assert rebuilt["deployment_time_s"] == pytest.approx(flown["deployment_time_s"], abs=10)
+    t, c = chain["totals"], chain["constraints"]
+    assert t["mean_link_length_m"] == pytest.approx(run["totals"]["mean_link_length_m"], abs=0.5)
+    assert t["mean_link_length_all_m"] == pytest.approx(
+        run["totals"]["mean_link_length_all_m"], abs=0.5
+    )
+    assert t["deployment_time_s"] == pytest.approx(run["totals"]["deployment_time_s"], rel=0.05)
+    assert c["all_links_within_range"] == run["constraints"]["all_links_within_range"]
+    assert c["min_obstacle_clearance_m"] == pytest.approx(
+        run["constraints"]["min_obstacle_clearance_m"], abs=0.5
+    )
+    # the break: one, from the relay's loss to the spare on its node (mission seconds)
+    events = repair_run.events_after_the_kill()
+    lost = first(events, "vehicle_lost", sysid=repair_run.killed)
+    spare = first(events, "dispatched", text="task replace, chain_index 1")
+    retaken = first(events, "node_occupied", sysid=spare.sysid, text="chain_index 1,")
+    (broken,) = chain["broken"]
+    assert broken["end_s"] - broken["start_s"] == pytest.approx(
+        retaken.time_s - lost.time_s, abs=5.0
+    )
