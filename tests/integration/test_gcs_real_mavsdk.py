@@ -1,7 +1,13 @@
 """``skyrelay gcs --backend mavsdk``: the links through MAVSDK-Python (its native binding,
 real MAVSDK on the ground station's socket) fly the demo against the PX4-flavour fleet,
 pre-flight checks included (``--real``: parameters through MAVSDK's Param plugin, the
-geofence through MissionRaw, arming through Action)."""
+geofence through MissionRaw, arming through Action).
+
+Sped up so far that MAVSDK's own 20 Hz (wall) setpoint resend would be 2 Hz of simulated
+time, far below the 10 Hz checked here: the link's repeater has to keep the stream. Not
+further: PX4 leaves OFFBOARD after COM_OF_LOSS_T (1 s) without a setpoint, 100 ms of wall
+time at 10x, a stall a loaded 2-core machine may give either process.
+"""
 
 from __future__ import annotations
 
@@ -10,11 +16,12 @@ from pathlib import Path
 import pytest
 from gcs_real_kit import MISSIONS, Fleet, arm_commands, gcs_command, run_gcs, sent_types, table_rows
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+from ground_station.executor.tlog_check import check_tlog
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.heavy]
 
 DEMO = MISSIONS / "demo.toml"
-# PX4's OFFBOARD loss (COM_OF_LOSS_T 1 s of mission time) is 100 ms of wall time at 10x:
-# what a loaded 2-core machine may stall a process for (the links tests' choice too)
+PX4_COM_OF_LOSS_T_S = 1.0  # vehicle_sim's default, as PX4's
 SPEEDUP = 10.0
 
 
@@ -38,3 +45,12 @@ def test_the_mavsdk_backend_flies_the_demo_against_px4(tmp_path: Path) -> None:
     fences = [m for m in sent_types(tlog, {"MISSION_COUNT"}) if m.mission_type == 1]
     assert {m.target_system for m in fences} == {1, 2, 3, 4, 5, 6}
     assert not any(v["crashed"] for v in status)
+    # every airborne vehicle's setpoints at >= 10 Hz of simulated time, never a gap
+    # PX4 would leave OFFBOARD for
+    check = check_tlog(tlog)
+    assert not check.stats.damaged
+    assert len(check.streams) == 6
+    for stream in check.streams.values():
+        assert stream.time_ratio == pytest.approx(SPEEDUP, rel=0.02)
+        assert stream.rate_hz >= 10.0, stream
+        assert stream.max_gap_s < PX4_COM_OF_LOSS_T_S, stream
