@@ -39,6 +39,9 @@ from ground_station.links import (
 from planner import Mission, load_mission, mission_to_geodetic
 
 MISSION = load_mission(Path(__file__).resolve().parents[2] / "missions" / "demo.toml")
+# the gate judges pacing at 50x: run with nothing else on the cores
+pytestmark = pytest.mark.heavy
+
 SPEEDUP = 50.0  # mission seconds per wall second: the 2 s watch is 40 ms
 ALL = 0x3FFFFFF | SENSOR_PREARM_CHECK
 PX4_PARAMS = {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 10, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0,

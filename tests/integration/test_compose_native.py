@@ -51,6 +51,8 @@ import pytest
 import yaml
 from paho.mqtt.enums import CallbackAPIVersion
 
+pytestmark = pytest.mark.heavy
+
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker-compose.yml"
 DOCKERFILE = REPO / "Dockerfile"
@@ -331,6 +333,7 @@ def test_compose_stack_runs_natively_the_mission_completes_and_the_acl_holds(
 ) -> None:
     variables = {var: str(free_port(kind)) for var, (kind, _) in PORTS.items()}
     variables["SKYRELAY_REPLAY_SPEED"] = "max"  # the replay check need not take 45 s
+    variables["SKYRELAY_SPEEDUP"] = "20"  # as skyrelay sil's tests fly the demo (CI time)
     plan = native_plan(tmp_path, variables, profiles={"replay"})
     print(plan.describe())
     for svc in plan.services.values():

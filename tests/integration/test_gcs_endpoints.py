@@ -17,7 +17,7 @@ from siltools import MISSIONS, REPO_ROOT, free_port, wait_gone
 
 from ground_station.tlog import TlogReader
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.heavy]
 
 SPEEDUP = 20.0
 

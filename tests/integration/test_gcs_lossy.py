@@ -22,7 +22,7 @@ from siltools import MISSIONS, REPO_ROOT, free_port, wait_gone
 
 from ground_station.executor.tlog_check import check_tlog
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.heavy]
 
 LOSS = 0.10
 MAX_DELAY_S = 0.020

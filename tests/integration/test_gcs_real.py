@@ -25,7 +25,7 @@ from gcs_real_kit import (
     table_rows,
 )
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.heavy]
 
 DEMO = MISSIONS / "demo.toml"
 CHECKS = ("link", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe",

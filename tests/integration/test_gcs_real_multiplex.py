@@ -24,11 +24,11 @@ from siltools import free_port
 
 from ground_station.tlog import TlogReader
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow]
+pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.heavy]
 
 DEMO4 = TEST_MISSIONS / "demo4.toml"
-SPEEDUP = 5.0  # ArduPilot's GCS failsafe: 5 s of mission time, 1 s of wall time here (a
-# loaded 2-core machine stalls a process for half a second now and then)
+SPEEDUP = 10.0  # ArduPilot's GCS failsafe: 5 s of mission time, 0.5 s of wall time here
+# (the heavy tests run one at a time; skyrelay sil's ArduPilot runs at 20x)
 
 
 def sysid_of(datagram: bytes) -> int | None:

@@ -30,7 +30,7 @@ from siltools import free_port
 
 from ground_station.tlog import TlogReader
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.heavy]
 
 PHOENIX = REPO_ROOT.parent / "shared" / "data" / "tlogs" / "phoenix_2018-09-17_16-44-06.tlog"
 ONE = TEST_MISSIONS / "demo_one.toml"  # the demo for one vehicle: the tlog has one

@@ -8,13 +8,17 @@
   obstacle's R + D, and no trapped UAV (no watchdog trip ending a leg, no failure);
 * the same seed gives the same report.json, byte for byte.
 
-Each run is ``skyrelay plan`` itself (``planner.cli.main``, in this process to spare
-the interpreter start-up), writing into a temporary folder.
+Each run is ``skyrelay plan`` itself (``planner.cli.main``), writing into a temporary
+folder; the 20 runs share out over the machine's cores (worker processes, each paying the
+interpreter start-up once).
 """
 
 from __future__ import annotations
 
 import json
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -32,15 +36,23 @@ R_C = 300.0
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dict]:
     out = tmp_path_factory.mktemp("acceptance")
-    reports: dict[tuple[str, int], dict] = {}
-    for name in SCENARIOS:
-        for seed in SEEDS:
-            folder = out / f"{name}-{seed}"
-            rc = plan([str(MISSIONS / f"{name}.toml"), "--out", str(folder), "--seed", str(seed)])
+    jobs = {
+        (name, seed): out / f"{name}-{seed}" for name in SCENARIOS for seed in SEEDS
+    }  # fmt: skip
+    workers = max(1, min(len(os.sched_getaffinity(0)), 4))
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        codes = {
+            key: pool.submit(plan, [str(MISSIONS / f"{key[0]}.toml"), "--out", str(folder),
+                                     "--seed", str(key[1])])
+            for key, folder in jobs.items()
+        }  # fmt: skip
+        reports: dict[tuple[str, int], dict] = {}
+        for key, folder in jobs.items():
+            rc = codes[key].result()
             report = json.loads((folder / "report.json").read_text())
             report["_rc"] = rc
             report["_folder"] = str(folder)
-            reports[name, seed] = report
+            reports[key] = report
     return reports
 
 

@@ -36,7 +36,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from ground_station.tlog import TlogReader, TlogWriter
 from vehicle_sim.flavours import ARDUPILOT
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
+pytestmark = [pytest.mark.integration, pytest.mark.heavy, pytest.mark.timeout(240)]
 LOGS = {
     "phoenix_2018-09-17_16-44-06.tlog": "copter",
     "phoenix_2018-09-25_15-36-53.tlog": "copter",
