@@ -8,7 +8,8 @@ axes. It is written to be the numpy backend's twin, operation for operation and 
 same order (the same bilinear height formula as ``Terrain.height_at``, distances as
 ``sqrt(dx*dx + dy*dy)``, terms summed in order), and it takes its random numbers from
 the caller (drawn from the injected Generator in the order the numpy backend draws
-them), so both backends give the same result for one seed.
+them), so both backends give the same result for one seed (costs agree to rounding:
+1e-12 relative; numba's libm may round a last bit differently).
 
 Compiled lazily on first call and cached on disk (``cache=True``: once per install);
 ``planner.pso`` imports this module only when the compiled backend is used, so

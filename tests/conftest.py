@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -30,6 +31,11 @@ def pytest_configure(config: pytest.Config) -> None:
 
     signal.signal(signal.SIGTERM, _interrupt)
 
+
+# No per-example deadline: the suite runs beside other work (xdist workers, idle priority),
+# where a slow example says nothing about the code under test.
+settings.register_profile("skyrelay", deadline=None)
+settings.load_profile("skyrelay")
 
 SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
 MISSIONS = REPO_ROOT / "missions"

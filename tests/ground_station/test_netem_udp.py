@@ -361,7 +361,9 @@ async def _two_hops(
         delivered = v(2)["up"]["delivered"]
         heard_from_1 = sum(v(1)["up"][o] for o in OUTCOMES)
         await until(lambda: v(2)["up"]["range"] >= 20, "vehicle 2's packets dropped")
-        assert v(2)["up"]["delivered"] == delivered  # none without a route
+        # none without a route; one judged delivered before the break but still in flight
+        # when it broke is recounted as dropped, so the count may fall, never rise
+        assert v(2)["up"]["delivered"] <= delivered
         assert sum(v(1)["up"][o] for o in OUTCOMES) == heard_from_1  # silent means silent
         # every datagram the ground station got was one the emulator delivered
         await until(lambda: gcs.count(2) == v(2)["up"]["delivered"], "the last datagrams")
