@@ -1,6 +1,10 @@
 """How fast can a SIL mission run? ``skyrelay sil`` on the paper's scenario 1 at rising speedups.
 
     .venv/bin/python bench/sil.py [--speedups 20,30,40,60,80,100] [--flavor px4] [--repeat 1]
+                                  [--direct]
+
+``--direct`` runs the SIL without the network emulator between fleet and ground station
+(``skyrelay sil --direct``), to see what the emulator costs.
 
 For each speedup it runs the whole one-command SIL (fleet and ground station as two
 processes over UDP) and counts it as passing when the mission completes (exit 0, every
@@ -51,9 +55,10 @@ def offline(out: Path) -> tuple[float, float]:
     return wall, float(report["totals"]["simulated_time_s"])
 
 
-def sil_once(speedup: float, flavor: str, out: Path) -> dict[str, object]:
+def sil_once(speedup: float, flavor: str, out: Path, *, direct: bool) -> dict[str, object]:
     cmd = [sys.executable, "-m", "ground_station.cli", "sil", str(MISSION), "--out", str(out),
-           "--speedup", f"{speedup:g}", "--flavor", flavor]  # fmt: skip
+           "--speedup", f"{speedup:g}", "--flavor", flavor,
+           *(["--direct"] if direct else [])]  # fmt: skip
     timeout = 120 + 3600 / speedup
     code, wall, text = run(cmd, timeout)
     row: dict[str, object] = {"speedup": speedup, "code": code, "wall_s": wall}
@@ -90,6 +95,7 @@ def main() -> int:
     p.add_argument("--speedups", default="20,30,40,60,80,100")
     p.add_argument("--flavor", default="px4", choices=["px4", "ardupilot"])
     p.add_argument("--repeat", type=int, default=1)
+    p.add_argument("--direct", action="store_true", help="without the network emulator")
     args = p.parse_args()
     speedups = [float(s) for s in args.speedups.split(",")]
     with tempfile.TemporaryDirectory() as tmp:
@@ -104,7 +110,9 @@ def main() -> int:
         best = None
         for speedup in speedups:
             for k in range(args.repeat):
-                row = sil_once(speedup, args.flavor, base / f"sil-{speedup:g}-{k}")
+                row = sil_once(
+                    speedup, args.flavor, base / f"sil-{speedup:g}-{k}", direct=args.direct
+                )
                 mission_s = float(row.get("mission_s", 0.0) or 0.0)
                 wall = float(row["wall_s"])  # type: ignore[arg-type]
                 per_min = 60 * wall / mission_s if mission_s else float("nan")
@@ -118,7 +126,10 @@ def main() -> int:
                 if row["passed"] and (best is None or speedup > best):
                     best = speedup
         shown = "none" if best is None else f"{best:g}x"
-        print(f"highest passing speedup: {shown} ({args.flavor}, repeat {args.repeat})")
+        print(
+            f"highest passing speedup: {shown} ({args.flavor}, repeat {args.repeat}, "
+            f"{'direct' if args.direct else 'through the network emulator'})"
+        )
     return 0
 
 
