@@ -47,8 +47,9 @@ import math
 import signal
 import sys
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
+from ground_station.cli_args import BadInputError, RaisingParser, endpoint
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
 from ground_station.executor.network_view import network_lines
 from ground_station.executor.plan_export import (
@@ -66,21 +67,12 @@ from ground_station.executor.preflight import (
 )
 from ground_station.executor.preflight_checks import PreflightParams
 from ground_station.executor.types import Control, ExecutorParams
-from ground_station.links import BACKENDS, Endpoint, LinkConfig, parse_endpoint
+from ground_station.links import BACKENDS, LinkConfig
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, MissionError, load_mission, simulate, write_report
 from planner.plots import write_plots
 
 PROG = "skyrelay gcs"
-
-
-class BadInputError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise BadInputError(message)
 
 
 def _positive(name: str, *, upper: float = math.inf) -> Any:
@@ -108,13 +100,6 @@ def _seed(text: str) -> int:
     return value
 
 
-def _endpoint(text: str) -> Endpoint:
-    try:
-        return parse_endpoint(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def _mqtt(text: str) -> MqttSettings:
     try:
         return parse_mqtt_url(text)
@@ -123,13 +108,13 @@ def _mqtt(text: str) -> MqttSettings:
 
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
-    p = _Parser(
+    p = RaisingParser(
         prog=prog,
         description="Fly a relay-chain mission live over MAVLink: discover the fleet, take "
         "off, drive the planner's deployment from telemetry, write the report and mission.tlog.",
     )
     p.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/demo.toml")
-    p.add_argument("--vehicle", action="append", type=_endpoint, metavar="URL",
+    p.add_argument("--vehicle", action="append", type=endpoint, metavar="URL",
                    help="MAVLink endpoint, e.g. udpin://0.0.0.0:14540 (repeat; one URL may "
                    "carry several system ids)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")

@@ -31,7 +31,6 @@ import argparse
 import contextlib
 import ctypes
 import json
-import math
 import os
 import random
 import signal
@@ -39,12 +38,12 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import FrameType
-from typing import Any, NoReturn
+from typing import Any
 
+from ground_station.cli_args import BadInputError, RaisingParser, number
 from planner import MissionError, load_mission
 
 PROG = "skyrelay sil"
@@ -55,58 +54,34 @@ _PORTS = (20000, 32000)  # below the ephemeral range, like the tests' free ports
 PR_SET_PDEATHSIG = 1
 
 
-class BadInputError(Exception):
-    pass
-
-
 class SilError(Exception):
     """A runtime fault (exit 3)."""
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise BadInputError(message)
-
-
-def _number(name: str, *, low: float, high: float, integer: bool = False) -> Callable[[str], Any]:
-    def parse(text: str) -> float | int:
-        try:
-            value: float | int = int(text) if integer else float(text)
-        except ValueError:
-            kind = "a whole number" if integer else "a number"
-            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
-        if not (math.isfinite(value) and low <= value <= high):
-            raise argparse.ArgumentTypeError(f"must be within {low:g}..{high:g}, got {text!r}")
-        return value
-
-    parse.__name__ = name
-    return parse
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(
+    p = RaisingParser(
         prog=PROG,
         description="Software in the loop: the simulated fleet (skyrelay sim) and the ground "
         "station (skyrelay gcs) as two processes over real UDP; exits with the mission's code.",
     )
     p.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/demo.toml")
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
-    p.add_argument("--speedup", type=_number("speedup", low=1e-3, high=1000), default=1.0,
+    p.add_argument("--speedup", type=number("speedup", low=1e-3, high=1000), default=1.0,
                    help="simulated seconds per wall second (default 1)")  # fmt: skip
     p.add_argument("--flavor", "--flavour", choices=["px4", "ardupilot"], default="px4")
-    p.add_argument("--seed", type=_number("seed", low=0, high=2**63 - 1, integer=True),
+    p.add_argument("--seed", type=number("seed", low=0, high=2**63 - 1, integer=True),
                    help="overrides the mission's [mission] seed")  # fmt: skip
     p.add_argument("--mqtt", metavar="URL", help="mqtt://[user:pass@]host:port")
-    p.add_argument("--base-port", type=_number("port", low=1, high=65535, integer=True),
+    p.add_argument("--base-port", type=number("port", low=1, high=65535, integer=True),
                    help="vehicle i uses UDP port P+i-1 (default: a free block)")  # fmt: skip
-    p.add_argument("--control-port", type=_number("port", low=1, high=65535, integer=True),
+    p.add_argument("--control-port", type=number("port", low=1, high=65535, integer=True),
                    help="the fleet's fault-injection port (default: free, printed)")  # fmt: skip
-    p.add_argument("--heartbeat-timeout", type=_number("timeout", low=0.01, high=3600),
+    p.add_argument("--heartbeat-timeout", type=number("timeout", low=0.01, high=3600),
                    metavar="S", help="passed to skyrelay gcs")  # fmt: skip
     p.add_argument("--direct", action="store_true",
                    help="no network emulator: the ground station talks to every vehicle "
                    "directly")  # fmt: skip
-    p.add_argument("--linger", type=_number("linger", low=0, high=86400), metavar="S",
+    p.add_argument("--linger", type=number("linger", low=0, high=86400), metavar="S",
                    help="keep the complete chain on station S mission seconds, repairing "
                    "losses, before the run ends (skyrelay gcs --linger; default 0)")  # fmt: skip
     p.add_argument("--log-level", default="warning",

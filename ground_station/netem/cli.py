@@ -1,6 +1,6 @@
-"""``python -m ground_station.netem MISSION``: the multihop radio between ground station and fleet.
+"""``skyrelay netem MISSION``: the multihop radio between ground station and fleet.
 
-    python -m ground_station.netem MISSION [--count N]
+    skyrelay netem MISSION [--count N]      (or python -m ground_station.netem, as sil runs it)
         [--vehicles udpin://127.0.0.1:14540] [--gcs udpout://127.0.0.1:14640]
         [--speedup S] [--seed N] [--origin LAT,LON[,ALT]] [--stale-after S]
         [--stats FILE] [--stats-interval S] [--control-port P] [--duration S]
@@ -21,94 +21,52 @@ import asyncio
 import contextlib
 import json
 import logging
-import math
 import os
 import signal
 import sys
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn, cast
+from typing import Any, cast
 
-from ground_station.links import Endpoint, parse_endpoint
+from ground_station.cli_args import BadInputError, RaisingParser, endpoint, geo_origin, number
+from ground_station.links import parse_endpoint
 from ground_station.netem.forwarder import Emulator, NetemConfig
-from planner import GeoOrigin, MissionError, load_mission
+from planner import MissionError, load_mission
 
-PROG = "python -m ground_station.netem"
+PROG = "skyrelay netem"  # also run as python -m ground_station.netem (by skyrelay sil)
 log = logging.getLogger(__name__)
 
 
-class BadInputError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise BadInputError(message)
-
-
-def _number(name: str, *, low: float, high: float, integer: bool = False) -> Callable[[str], Any]:
-    def parse(text: str) -> float | int:
-        try:
-            value: float | int = int(text) if integer else float(text)
-        except ValueError:
-            kind = "a whole number" if integer else "a number"
-            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
-        if not (math.isfinite(value) and low <= value <= high):
-            raise argparse.ArgumentTypeError(f"must be within {low:g}..{high:g}, got {text!r}")
-        return value
-
-    parse.__name__ = name
-    return parse
-
-
-def _endpoint(text: str) -> Endpoint:
-    try:
-        return parse_endpoint(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def _origin(text: str) -> GeoOrigin:
-    try:
-        values = [float(v) for v in text.split(",")]
-        if len(values) not in (2, 3):
-            raise ValueError("expected LAT,LON or LAT,LON,ALT")
-        return GeoOrigin(*values)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Emulate the relay chain's multihop radio between a "
+    p = RaisingParser(prog=PROG, description="Emulate the relay chain's multihop radio between a "
                 "ground station and a fleet: a UDP forwarder that delivers a packet to or "
                 "from UAV k only while a route reaches k from the base station.")  # fmt: skip
     p.add_argument("mission", type=Path, help="mission file: base station, terrain, [radio]")
-    p.add_argument("--count", type=_number("count", low=1, high=250, integer=True),
+    p.add_argument("--count", type=number("count", low=1, high=250, integer=True),
                    help="vehicles, a port pair each (default: uav.count)")  # fmt: skip
-    p.add_argument("--vehicles", type=_endpoint, default=parse_endpoint("udpin://127.0.0.1:14540"),
+    p.add_argument("--vehicles", type=endpoint, default=parse_endpoint("udpin://127.0.0.1:14540"),
                    metavar="URL", help="vehicle side, port of vehicle 1 (default "
                    "udpin://127.0.0.1:14540: vehicle k sends to 14540+k-1; udpout:// if the "
                    "vehicles listen)")  # fmt: skip
-    p.add_argument("--gcs", type=_endpoint, default=parse_endpoint("udpout://127.0.0.1:14640"),
+    p.add_argument("--gcs", type=endpoint, default=parse_endpoint("udpout://127.0.0.1:14640"),
                    metavar="URL", help="ground-station side, port of vehicle 1 (default "
                    "udpout://127.0.0.1:14640: the ground station listens on 14640+k-1; "
                    "udpin:// if it connects out)")  # fmt: skip
-    p.add_argument("--speedup", type=_number("speedup", low=1e-3, high=1000), default=1.0,
+    p.add_argument("--speedup", type=number("speedup", low=1e-3, high=1000), default=1.0,
                    help="simulated seconds per wall second, the fleet's (default 1)")  # fmt: skip
-    p.add_argument("--seed", type=_number("seed", low=0, high=2**63 - 1, integer=True),
+    p.add_argument("--seed", type=number("seed", low=0, high=2**63 - 1, integer=True),
                    help="seed of the loss draws (default: the mission's)")  # fmt: skip
-    p.add_argument("--origin", type=_origin, metavar="LAT,LON[,ALT]",
+    p.add_argument("--origin", type=geo_origin, metavar="LAT,LON[,ALT]",
                    help="geodetic anchor of a mission frame that has none (default: the "
                    "first home of vehicle 1 is the base station)")  # fmt: skip
-    p.add_argument("--stale-after", type=_number("stale", low=0.01, high=3600), default=3.0,
+    p.add_argument("--stale-after", type=number("stale", low=0.01, high=3600), default=3.0,
                    metavar="S", help="simulated seconds without a position before a vehicle "
                    "leaves the network (default 3)")  # fmt: skip
     p.add_argument("--stats", type=Path, metavar="FILE", help="write the counters (JSON) here")
-    p.add_argument("--stats-interval", type=_number("interval", low=0.05, high=3600),
+    p.add_argument("--stats-interval", type=number("interval", low=0.05, high=3600),
                    default=1.0, metavar="S", help="wall seconds between writes")  # fmt: skip
-    p.add_argument("--control-port", type=_number("port", low=1, high=65535, integer=True),
+    p.add_argument("--control-port", type=number("port", low=1, high=65535, integer=True),
                    help="loopback UDP port answering {\"cmd\": \"status\"}")  # fmt: skip
-    p.add_argument("--duration", type=_number("duration", low=0.01, high=1e7), metavar="S",
+    p.add_argument("--duration", type=number("duration", low=0.01, high=1e7), metavar="S",
                    help="stop after this many wall seconds")  # fmt: skip
     p.add_argument("--log-level", default="warning",
                    choices=["debug", "info", "warning", "error"])  # fmt: skip

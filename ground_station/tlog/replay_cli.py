@@ -17,11 +17,10 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import NoReturn
 
 from tqdm import tqdm  # type: ignore[import-untyped]
 
-from ground_station.links import Endpoint, parse_endpoint
+from ground_station.cli_args import BadInputError, RaisingParser, endpoint
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError, parse_mqtt_url
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.reader import TlogRecord
@@ -31,15 +30,6 @@ from planner import GeoOrigin, MissionError, load_mission
 
 PROG = "skyrelay replay"
 log = logging.getLogger("ground_station.tlog.replay")
-
-
-class _BadInputError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise _BadInputError(message)
 
 
 def parse_time(text: str) -> float:
@@ -70,13 +60,6 @@ def parse_speed(text: str) -> float:
     return speed
 
 
-def _endpoint(text: str) -> Endpoint:
-    try:
-        return parse_endpoint(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def _mqtt(text: str) -> MqttSettings:
     try:
         return parse_mqtt_url(text)
@@ -95,13 +78,13 @@ def _sysid(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Re-send a tlog's packets at their recorded pace.")
+    p = RaisingParser(prog=PROG, description="Re-send a tlog's packets at their recorded pace.")
     p.add_argument("tlog", type=Path, help="the tlog to replay")
     p.add_argument(
         "--to",
         dest="to",
         action="append",
-        type=_endpoint,
+        type=endpoint,
         default=[],
         metavar="URL",
         help="UDP endpoint: udpout://HOST:PORT (or udpout:HOST:PORT), or udpin://HOST:PORT "
@@ -190,17 +173,17 @@ async def _run(args: argparse.Namespace, origin: GeoOrigin | None, name: str) ->
         return 2
     async with contextlib.AsyncExitStack() as stack:
         sinks: list[Callable[[TlogRecord], None]] = []
-        for endpoint in args.to:
+        for target in args.to:
             try:
-                udp = await UdpSink.open(endpoint, peer_timeout_s=args.peer_wait)
+                udp = await UdpSink.open(target, peer_timeout_s=args.peer_wait)
             except TimeoutError:
                 print(
-                    f"{PROG}: no peer talked to {endpoint} within {args.peer_wait:g} s",
+                    f"{PROG}: no peer talked to {target} within {args.peer_wait:g} s",
                     file=sys.stderr,
                 )
                 return 3
             except OSError as exc:
-                print(f"{PROG}: cannot open {endpoint}: {exc.strerror or exc}", file=sys.stderr)
+                print(f"{PROG}: cannot open {target}: {exc.strerror or exc}", file=sys.stderr)
                 return 3
             stack.callback(udp.close)
             sinks.append(udp)
@@ -247,11 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = parser.parse_args(sys.argv[1:] if argv is None else argv)
         if not args.to and args.mqtt is None:
-            raise _BadInputError("nothing to replay to: give --to URL and/or --mqtt URL")
+            raise BadInputError("nothing to replay to: give --to URL and/or --mqtt URL")
         if not args.max_gap > 0:
-            raise _BadInputError(f"--max-gap must be positive, got {args.max_gap:g}")
+            raise BadInputError(f"--max-gap must be positive, got {args.max_gap:g}")
         ReplayWindow(args.from_s, args.to_s, frozenset(args.sysid))
-    except _BadInputError as exc:
+    except BadInputError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except ValueError as exc:

@@ -14,10 +14,11 @@ import math
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import numpy as np
 
+from ground_station.cli_args import BadInputError, RaisingParser
 from ground_station.tlog.analysis import TlogAnalysis, analyse
 from ground_station.tlog.chain import ChainResult, rebuild_chain
 from ground_station.tlog.errors import TlogError
@@ -34,17 +35,8 @@ from planner import Mission, MissionError, load_mission
 PROG = "skyrelay report"
 
 
-class _BadInputError(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:
-        raise _BadInputError(message)
-
-
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog=PROG, description="Analyse a tlog: flights, modes, battery, GPS, link.")
+    p = RaisingParser(prog=PROG, description="Analyse a tlog: flights, modes, battery, GPS, link.")
     p.add_argument("tlog", type=Path)
     p.add_argument("--mission", type=Path, help="mission file: rebuild the relay chain over it")
     p.add_argument("--out", type=Path, help="output directory (default: report-<tlog name>)")
@@ -151,7 +143,7 @@ def _jsonable(x: Any) -> Any:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    except _BadInputError as exc:
+    except BadInputError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except SystemExit as exc:  # --help

@@ -1,0 +1,62 @@
+"""Command-line values shared by the ground station's commands (gcs, sil, netem, replay,
+report).
+
+Each command reports a bad value as one line and exit 2: argparse's own ``error`` prints
+the usage and exits, so these parsers raise ``BadInputError`` instead and each ``main``
+says it in its own words.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Any, NoReturn
+
+from ground_station.links import Endpoint, parse_endpoint
+from planner import GeoOrigin
+
+
+class BadInputError(Exception):
+    """A bad command-line value: exit 2 with this one line."""
+
+
+class RaisingParser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        raise BadInputError(message)
+
+
+def number(name: str, *, low: float, high: float, integer: bool = False) -> Callable[[str], Any]:
+    """An argparse ``type`` for a finite number within ``low..high``."""
+
+    def parse(text: str) -> float | int:
+        try:
+            value: float | int = int(text) if integer else float(text)
+        except ValueError:
+            kind = "a whole number" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"{text!r} is not {kind}") from None
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"must be within {low:g}..{high:g}, got {text!r}")
+        return value
+
+    parse.__name__ = name  # argparse names the option's type in its message
+    return parse
+
+
+def endpoint(text: str) -> Endpoint:
+    """An argparse ``type`` for a MAVLink endpoint URL (udpin://, udpout://)."""
+    try:
+        return parse_endpoint(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def geo_origin(text: str) -> GeoOrigin:
+    """An argparse ``type`` for ``LAT,LON`` or ``LAT,LON,ALT``."""
+    try:
+        values = [float(v) for v in text.split(",")]
+        if len(values) not in (2, 3):
+            raise ValueError("expected LAT,LON or LAT,LON,ALT")
+        return GeoOrigin(*values)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
