@@ -9,9 +9,11 @@ upload is idempotent). After ``mission_retries`` silent periods in a row the upl
 fails with TIMEOUT. A MISSION_ACK ACCEPTED before the last item was requested is a stale
 answer to an earlier upload and is ignored; an ERROR / OPERATION_CANCELLED that follows
 one of our resends may be the vehicle's answer to the resend itself, and restarts the
-upload (bounded) rather than failing it. The same code uploads fences and rally points
-(``mission_type``). ArduPilot keeps home at seq 0 of the mission, so its strategy has
-us send a home placeholder first, as Mission Planner and QGroundControl do.
+upload (bounded) rather than failing it; so does an OPERATION_CANCELLED at any time (the
+vehicle's own upload timeout ran out after lost items: ArduPilot answers so). The same code
+uploads fences and rally points (``mission_type``). ArduPilot keeps home at seq 0 of the
+mission, so its strategy has us send a home placeholder first, as Mission Planner and
+QGroundControl do.
 """
 
 from __future__ import annotations
@@ -161,7 +163,14 @@ class _Upload:
                 if self.n == 0 or (self.n - 1) in self.requested:
                     return
                 continue  # stale ACK of an earlier upload
-            if msg.type in _PROVOKABLE and self.nudged and self.restarts < cfg.mission_retries:
+            # OPERATION_CANCELLED unprovoked: the vehicle gave up waiting for an item (its own
+            # timeout, after our answers to its requests were lost): start over, bounded.
+            gave_up = msg.type == mavlink.MAV_MISSION_OPERATION_CANCELLED
+            if (
+                msg.type in _PROVOKABLE
+                and (self.nudged or gave_up)
+                and self.restarts < cfg.mission_retries
+            ):
                 self.restarts += 1
                 self._count()
                 continue

@@ -106,6 +106,7 @@ class Vehicle:
     mission_result: dict[int, int] = field(default_factory=dict)  # mission_type -> MAV_MISSION_*
     cancel_on_busy_count: bool = False  # a COUNT mid-transfer: ACK OPERATION_CANCELLED (PX4)
     error_on_stray_item: bool = False  # an item outside any transfer: ACK ERROR
+    gives_up: int = 0  # so many uploads cancelled at once (its item timeout after lost items)
     commands: list[tuple[int, int]] = field(default_factory=list)  # (command, confirmation)
     setpoints: list[Any] = field(default_factory=list)
     events: list[str] = field(default_factory=list)  # "cmd 176", "sp", in arrival order
@@ -346,6 +347,10 @@ class ScriptedPeer:
         src = msg.get_srcSystem()
         if mt in v.mission_result:
             self.send(v, v.mav.mission_ack_encode(src, 0, v.mission_result[mt], mt))
+            return
+        if v.gives_up > 0:
+            v.gives_up -= 1
+            self.send(v, v.mav.mission_ack_encode(src, 0, 15, mt))  # OPERATION_CANCELLED
             return
         if v.cancel_on_busy_count and mt in v._upload:
             del v._upload[mt]

@@ -196,6 +196,32 @@ def test_a_lost_final_ack_restarts_the_upload(connected: Connect, stray_item_err
     run(body())
 
 
+@pytest.mark.parametrize(("gives_up", "uploaded"), [(2, True), (99, False)])
+def test_a_vehicle_that_gave_up_waiting_gets_the_upload_again(
+    connected: Connect, gives_up: int, uploaded: bool
+) -> None:
+    """OPERATION_CANCELLED that we did not provoke: the vehicle's item timeout ran out (seen
+    over a lossy radio); the upload starts over, at most mission_retries times."""
+
+    async def body() -> None:
+        async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
+            v = peer.vehicles[1]
+            v.gives_up = gives_up
+            fence = [MissionItem.fence_circle(47.3977, 8.5456, 250.0)]
+            upload = conn.link(1).upload_mission(fence, mission_type=MissionType.FENCE)
+            if uploaded:
+                await upload
+                assert [it.param1 for it in v.missions[1]] == [250.0]
+                assert v.received["MISSION_COUNT"] == gives_up + 1
+            else:
+                with pytest.raises(MissionRejectedError) as info:
+                    await upload
+                assert info.value.result == "OPERATION_CANCELLED"
+                assert v.received["MISSION_COUNT"] == FAST.mission_retries + 1
+
+    run(body())
+
+
 def test_content_refusals_are_final_even_after_a_resend(connected: Connect) -> None:
     async def body() -> None:
         async with connected(FAST, autopilot=ARDUPILOT) as (conn, peer):
