@@ -105,6 +105,7 @@ class _Run:
     pause: _Pause = field(default_factory=_Pause)
     settle_until_s: float | None = None
     outage_since_s: float | None = None  # every vehicle silent: the clock stops as in a pause
+    judge_from_s: float | None = None  # after an outage: silence counts only from its end
     linger_until_s: float | None = None  # --linger: the complete chain on station until then
 
 
@@ -310,8 +311,14 @@ class MissionExecutor:
     async def _step(self, run: _Run, *, first: bool, judge: bool = True) -> Outcome | None:
         assert self.frame is not None
         now = self.clock.now()
+        # Out of an outage the vehicles are heard again one by one (a lossy radio takes a
+        # while to bring each one's news): none is judged on its silence during the outage,
+        # each gets a heartbeat timeout from its end.
+        recovering = run.outage_since_s is not None or (
+            run.judge_from_s is not None and now < run.judge_from_s
+        )
         observations, losses, outage = observe(
-            self.vehicles, self.frame, now, self._observe, judge=judge
+            self.vehicles, self.frame, now, self._observe, judge=judge and not recovering
         )
         if outage is not None:  # every vehicle silent: our link is down, not the fleet
             if run.outage_since_s is None:
@@ -323,6 +330,7 @@ class MissionExecutor:
         if run.outage_since_s is not None:
             run.pause.total_s += now - run.outage_since_s
             run.outage_since_s = None
+            run.judge_from_s = now + self._observe.heartbeat_timeout_s
             self._emit("link_restored")
         t = self.mission_time()
         self.chain.losses(losses, observations)  # lost, or only cut off beyond a break

@@ -430,6 +430,48 @@ def test_a_moment_when_nobody_is_heard_is_an_outage(demo: Mission) -> None:
     assert outcome_box[0].status == "aborted"
 
 
+@pytest.mark.parametrize("late_s", [1.5, None])
+def test_after_an_outage_each_vehicle_gets_a_timeout_to_be_heard(
+    demo: Mission, late_s: float | None
+) -> None:
+    """The radio brings the fleet back one by one: vehicle 1's news comes ``late_s`` after
+    the others' (None: never). Its silence during the outage does not count."""
+    timeout = 2.0
+    rig = make_rig(demo, heartbeat_timeout_s=timeout)
+    marks: dict[str, float] = {}
+
+    def all_silent(view: StepView) -> None:
+        if "silent_t" not in marks:
+            marks["silent_t"] = rig.clock.t
+            for link in rig.links.values():
+                link.silent = True
+
+    def timeline(dt: float) -> None:  # on the virtual clock itself: no second sleeper
+        if "silent_t" not in marks or "aborted" in marks:
+            return
+        back = marks["silent_t"] + 10.0
+        if rig.clock.t >= back:
+            for uav_id in range(2, demo.uav.count + 1):
+                rig.link_of_uav(uav_id).silent = False
+        if late_s is not None and rig.clock.t >= back + late_s:
+            rig.link_of_uav(1).silent = False
+        if rig.clock.t >= back + timeout + 3.0:
+            marks["aborted"] = rig.clock.t
+            rig.executor.control("abort")
+
+    rig.clock.world.append(timeline)
+    rig.recorder.actions.append((lambda v: v.time_s >= 20.0, all_silent))
+    outcome = rig.run()
+    assert len(rig.recorder.kinds("link_outage")) == 1
+    assert len(rig.recorder.kinds("link_restored")) == 1
+    lost = rig.recorder.kinds("vehicle_lost")
+    if late_s is not None:
+        assert not lost
+    else:
+        assert [e["uav_id"] for e in lost] == [1]
+    assert outcome.status == "aborted"
+
+
 def test_losing_more_vehicles_than_the_spares_fails_with_the_reason(demo: Mission) -> None:
     rig = make_rig(demo, heartbeat_timeout_s=2.0)
 

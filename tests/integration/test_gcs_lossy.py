@@ -105,7 +105,12 @@ class LossyRelay:
         after = self._due.get((i, towards_gcs), now) + 1e-6
         due = max(now + self.rng.uniform(0.0, MAX_DELAY_S), after)
         self._due[i, towards_gcs] = due
-        self.loop.call_at(due, out.sendto, data, dest)
+        self.loop.call_at(due, _send, out, data, dest)
+
+
+def _send(transport: asyncio.DatagramTransport, data: bytes, dest: tuple[str, int]) -> None:
+    if not transport.is_closing():  # a packet still "in the air" when the relay closes
+        transport.sendto(data, dest)
 
 
 def test_the_demo_completes_over_a_lossy_radio(tmp_path: Path) -> None:
