@@ -313,10 +313,10 @@ class MissionExecutor:
         now = self.clock.now()
         # Out of an outage the vehicles are heard again one by one (a lossy radio takes a
         # while to bring each one's news): none is judged on its silence during the outage,
-        # each gets a heartbeat timeout from its end.
-        recovering = run.outage_since_s is not None or (
-            run.judge_from_s is not None and now < run.judge_from_s
-        )
+        # each gets a heartbeat timeout from its end. An outage that ends with nobody heard
+        # (longer than outage_timeout_s) is judged at once, as before.
+        restored = run.outage_since_s is not None and self._anyone_heard()
+        recovering = restored or (run.judge_from_s is not None and now < run.judge_from_s)
         observations, losses, outage = observe(
             self.vehicles, self.frame, now, self._observe, judge=judge and not recovering
         )
@@ -330,8 +330,9 @@ class MissionExecutor:
         if run.outage_since_s is not None:
             run.pause.total_s += now - run.outage_since_s
             run.outage_since_s = None
-            run.judge_from_s = now + self._observe.heartbeat_timeout_s
-            self._emit("link_restored")
+            if restored:
+                run.judge_from_s = now + self._observe.heartbeat_timeout_s
+                self._emit("link_restored")
         t = self.mission_time()
         self.chain.losses(losses, observations)  # lost, or only cut off beyond a break
         self.chain.watch(observations)  # the cut-off ones heard again, or given up
@@ -354,6 +355,12 @@ class MissionExecutor:
         await self._send(self._targets(state, commands))
         self.listener.on_step(StepView(t, state, tuple(self.vehicles), paused=False))
         return await self._verdict(run, t)
+
+    def _anyone_heard(self) -> bool:
+        """Whether some vehicle not given up has sent a HEARTBEAT within the timeout."""
+        limit = self._observe.heartbeat_timeout_s
+        ages = (v.latest().heartbeat_age_s for v in self.vehicles if not v.lost)
+        return any(age is not None and age <= limit for age in ages)
 
     async def _verdict(self, run: _Run, t: float) -> Outcome | None:
         state = run.state

@@ -469,6 +469,9 @@ def test_after_an_outage_each_vehicle_gets_a_timeout_to_be_heard(
         assert not lost
     else:
         assert [e["uav_id"] for e in lost] == [1]
+        # a full timeout after the link came back (mission time runs again from there)
+        restored_t = rig.recorder.kinds("link_restored")[0]["time_s"]
+        assert timeout - 0.2 <= lost[0]["time_s"] - restored_t <= timeout + 0.5
     assert outcome.status == "aborted"
 
 

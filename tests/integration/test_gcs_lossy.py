@@ -26,7 +26,10 @@ pytestmark = [pytest.mark.integration, pytest.mark.heavy]
 
 LOSS = 0.10
 MAX_DELAY_S = 0.020
-SPEEDUP = 20.0
+# 10x, not 20x: a hiccup of the shared machine of 0.3 s wall (seen in CI: every vehicle's
+# news stopped at once) is 6 s of mission time at 20x, past the 5 s heartbeat timeout; this
+# test is about the radio's loss, not about the machine.
+SPEEDUP = 10.0
 COUNT = 6
 
 

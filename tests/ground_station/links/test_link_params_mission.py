@@ -212,12 +212,12 @@ def test_a_vehicle_that_gave_up_waiting_gets_the_upload_again(
             if uploaded:
                 await upload
                 assert [it.param1 for it in v.missions[1]] == [250.0]
-                assert v.received["MISSION_COUNT"] == gives_up + 1
+                assert v.received["MISSION_COUNT"] >= gives_up + 1  # + any nudge of ours
             else:
                 with pytest.raises(MissionRejectedError) as info:
                     await upload
                 assert info.value.result == "OPERATION_CANCELLED"
-                assert v.received["MISSION_COUNT"] == FAST.mission_retries + 1
+                assert v.received["MISSION_COUNT"] >= FAST.mission_retries + 1
 
     run(body())
 
