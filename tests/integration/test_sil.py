@@ -29,7 +29,9 @@ from siltools import (
 
 from ground_station.executor.tlog_check import check_tlog
 
-pytestmark = [pytest.mark.integration, pytest.mark.heavy]
+# The missions flown to their end are heavy (run alone, see ./dev); the process-handling
+# tests only need a mission to have started.
+pytestmark = [pytest.mark.integration]
 
 SPEEDUP = 20.0
 RUN_S = 180.0  # wall seconds a whole run may take on a loaded 2-core machine
@@ -66,6 +68,7 @@ def states_by_uav(events: list[dict[str, Any]]) -> dict[int, list[str]]:
     return out
 
 
+@pytest.mark.heavy
 def test_demo_over_mqtt_with_an_abort(tmp_path: Path, mosquitto: Any) -> None:
     topic_root = "skyrelay/demo"
     sub = Subscriber(mosquitto.host, mosquitto.port, f"{topic_root}/#")
@@ -120,6 +123,7 @@ def test_demo_over_mqtt_with_an_abort(tmp_path: Path, mosquitto: Any) -> None:
     wait_gone(base)
 
 
+@pytest.mark.heavy
 def test_demo_survives_a_broker_restart(tmp_path: Path, mosquitto: Any) -> None:
     # --direct: the sequence-gap check below is of the tlog writer; the network emulator's
     # own (counted) drops would hide a lost record among them
@@ -154,6 +158,7 @@ def test_demo_survives_a_broker_restart(tmp_path: Path, mosquitto: Any) -> None:
     wait_gone(base)
 
 
+@pytest.mark.heavy
 def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: Path) -> None:
     control_port = free_block(1)
     run, base = sil(tmp_path, "demo.toml", "--control-port", str(control_port),
@@ -182,6 +187,7 @@ def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: P
     wait_gone(base)
 
 
+@pytest.mark.heavy
 @pytest.mark.slow
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 def test_paper_scenario_1_meets_the_offline_bands(tmp_path: Path, flavor: str) -> None:
