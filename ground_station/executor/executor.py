@@ -48,7 +48,7 @@ from ground_station.executor.commands import FleetCommands
 from ground_station.executor.events import live_event, planner_event
 from ground_station.executor.fleet import FleetVehicle, assign_uav_ids, wait_positions
 from ground_station.executor.live_result import LiveRecorder
-from ground_station.executor.observe import ObserveParams, observe
+from ground_station.executor.observe import ObserveParams, observe, outage_s
 from ground_station.executor.prepare import (
     at_station,
     configure_streams,
@@ -315,7 +315,8 @@ class MissionExecutor:
         # while to bring each one's news): none is judged on its silence during the outage,
         # each gets a heartbeat timeout from its end. An outage that ends with nobody heard
         # (longer than outage_timeout_s) is judged at once, as before.
-        restored = run.outage_since_s is not None and self._anyone_heard()
+        live = [v.latest() for v in self.vehicles if not v.lost]
+        restored = run.outage_since_s is not None and outage_s(live, self._observe) is None
         recovering = restored or (run.judge_from_s is not None and now < run.judge_from_s)
         observations, losses, outage = observe(
             self.vehicles, self.frame, now, self._observe, judge=judge and not recovering
@@ -355,12 +356,6 @@ class MissionExecutor:
         await self._send(self._targets(state, commands))
         self.listener.on_step(StepView(t, state, tuple(self.vehicles), paused=False))
         return await self._verdict(run, t)
-
-    def _anyone_heard(self) -> bool:
-        """Whether some vehicle not given up has sent a HEARTBEAT within the timeout."""
-        limit = self._observe.heartbeat_timeout_s
-        ages = (v.latest().heartbeat_age_s for v in self.vehicles if not v.lost)
-        return any(age is not None and age <= limit for age in ages)
 
     async def _verdict(self, run: _Run, t: float) -> Outcome | None:
         state = run.state
