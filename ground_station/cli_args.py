@@ -60,3 +60,18 @@ def geo_origin(text: str) -> GeoOrigin:
         return GeoOrigin(*values)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
+def lockstep_address(text: str) -> tuple[str, int]:
+    """An argparse ``type`` for the lockstep clock's ``HOST:PORT`` (or a bare ``PORT``:
+    127.0.0.1)."""
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = "127.0.0.1", text
+    try:
+        value = int(port)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT") from None
+    if not 1 <= value <= 65535 or not host.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: expected HOST:PORT with a port 1..65535")
+    return host.strip(), value

@@ -3,7 +3,7 @@
     skyrelay gcs MISSION --vehicle URL [--vehicle URL ...] [--out DIR] [--mqtt URL]
                  [--speedup S] [--seed N] [--heartbeat-timeout S]
                  [--backend pymavlink|mavsdk] [--real [--yes]]
-                 [--linger S] [--emulator-port PORT] [--sil]
+                 [--linger S] [--emulator-port PORT] [--sil] [--lockstep HOST:PORT]
     skyrelay gcs MISSION --dry-run [--out DIR] [--seed N] [--firmware generic|px4|ardupilot]
 
 Discovers the mission's ``uav.count`` vehicles by HEARTBEAT on the given endpoints (one
@@ -27,6 +27,11 @@ UAVs beyond it, cut off from the ground station, are taken back when the route r
 (see executor/executor.py). ``--emulator-port`` names the network emulator's control
 port: its counters go to the MQTT network topic and report.json's ``network.emulator``.
 
+``--lockstep HOST:PORT`` joins the lockstep clock a simulated fleet hosts (``skyrelay sim
+--lockstep-port``): every timing here (control period, heartbeat and ACK timeouts,
+setpoint re-sends, MQTT times) is then the shared virtual clock's, so that a run gives the
+same result whatever else the machine does (pymavlink backend only).
+
 SIGINT (Ctrl-C) or SIGTERM sends the fleet home (RTL) and waits until it has landed; a
 second one exits at once. MQTT ``command`` messages: abort, pause, resume, rtl.
 
@@ -49,7 +54,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ground_station.cli_args import BadInputError, RaisingParser, endpoint
+from ground_station.cli_args import BadInputError, RaisingParser, endpoint, lockstep_address
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
 from ground_station.executor.network_view import network_lines
 from ground_station.executor.plan_export import (
@@ -71,6 +76,7 @@ from ground_station.links import BACKENDS, LinkConfig
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, MissionError, load_mission, simulate, write_report
 from planner.plots import write_plots
+from skyrelay.lockstep import new_loop
 
 PROG = "skyrelay gcs"
 
@@ -119,9 +125,12 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    "carry several system ids)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
     p.add_argument("--mqtt", type=_mqtt, metavar="URL", help="mqtt://[user:pass@]host:port")
-    p.add_argument("--speedup", type=_positive("speedup", upper=1000), default=1.0,
+    p.add_argument("--speedup", type=_positive("speedup", upper=1000),
                    help="simulated seconds per wall second of the fleet (default 1: real "
-                   "vehicles)")  # fmt: skip
+                   "vehicles; not with --lockstep, whose clock sets the pace)")  # fmt: skip
+    p.add_argument("--lockstep", type=lockstep_address, metavar="HOST:PORT",
+                   help="join the lockstep clock there (skyrelay sim --lockstep-port): mission "
+                   "time advances in step with the fleet, as fast as it can")  # fmt: skip
     p.add_argument("--seed", type=_seed, help="overrides the mission's [mission] seed")
     p.add_argument("--heartbeat-timeout", type=_positive("heartbeat timeout"), default=5.0,
                    metavar="S", help="seconds of mission time without a HEARTBEAT before a "
@@ -193,6 +202,8 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
     if not args.vehicle:
         raise BadInputError("the following arguments are required: --vehicle (or --dry-run)")
     gate = _preflight_gate(args, mission)
+    if args.lockstep is not None and args.speedup is not None:
+        raise BadInputError("--speedup: not with --lockstep (the lockstep clock sets the pace)")
     try:
         params = ExecutorParams(heartbeat_timeout_s=args.heartbeat_timeout, linger_s=args.linger)
         return GcsConfig(
@@ -200,7 +211,7 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             endpoints=tuple(args.vehicle),
             out_dir=out,
             mqtt=args.mqtt,
-            speedup=args.speedup,
+            speedup=1.0 if args.speedup is None else args.speedup,
             discovery_timeout_s=args.discovery_timeout,
             params=params,
             progress=args.progress,
@@ -208,6 +219,7 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             preflight=gate,
             run_kind="SIL" if args.sil else "live",
             emulator_port=args.emulator_port,
+            lockstep=args.lockstep,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None
@@ -311,7 +323,8 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     gc.freeze()
     app = GcsApp(config)
     try:
-        summary = asyncio.run(run_app(app))
+        with asyncio.Runner(loop_factory=new_loop if config.lockstep else None) as runner:
+            summary = runner.run(run_app(app))
     except GcsRuntimeError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 3

@@ -1,8 +1,9 @@
 """``skyrelay sil MISSION``: the simulated fleet, the radio and the ground station, at once.
 
-    skyrelay sil MISSION [--out DIR] [--speedup S] [--flavor px4|ardupilot] [--seed N]
-                 [--mqtt URL] [--base-port P] [--control-port C] [--heartbeat-timeout S]
-                 [--direct] [--linger S]
+    skyrelay sil MISSION [--out DIR] [--speedup max|S] [--realtime] [--flavor px4|ardupilot]
+                 [--seed N] [--mqtt URL] [--base-port P] [--control-port C]
+                 [--heartbeat-timeout S] [--direct] [--linger S] [--tick-ms MS]
+                 [--start-time UNIX_S]
 
 Starts ``skyrelay sim`` (the mission's ``uav.count`` vehicles, homes at its base
 station, vehicle i sending to 127.0.0.1:P+i-1 like PX4 SITL), the network emulator
@@ -18,6 +19,13 @@ S seconds of mission time, repairing it (``skyrelay gcs --linger``). The fleet's
 goes to ``DIR/fleet.log``, the emulator's to ``DIR/netem.log`` and its counters to
 ``DIR/netem.json`` (and report.json's ``network.emulator``), next to the report and
 ``mission.tlog``.
+
+By default the three run in lockstep on one virtual clock that the fleet hosts
+(``skyrelay.lockstep``): simulated time advances a tick only when every process has
+finished the previous one, so a run gives the same report whatever else the machine
+does, as fast as the CPU allows (``--speedup max``, the default) or at most ``--speedup S``
+times the wall clock. ``--realtime`` runs each process on the wall clock instead, at
+``--speedup`` (default 1), as real radios and timings would.
 
 No process is left behind: each child runs in its own process group (so the terminal's
 Ctrl-C reaches only us), dies with us on Linux (PR_SET_PDEATHSIG), and is stopped with
@@ -45,6 +53,8 @@ from typing import Any
 
 from ground_station.cli_args import BadInputError, RaisingParser, number
 from planner import MissionError, load_mission
+from skyrelay.clock import parse_speedup
+from skyrelay.lockstep import DEFAULT_TICK_S
 
 PROG = "skyrelay sil"
 FLEET_READY_S = 20.0  # wall seconds for the fleet's control port to answer
@@ -66,8 +76,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("mission", type=Path, help="mission file (TOML), e.g. missions/demo.toml")
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
-    p.add_argument("--speedup", type=number("speedup", low=1e-3, high=1000), default=1.0,
-                   help="simulated seconds per wall second (default 1)")  # fmt: skip
+    p.add_argument("--speedup", metavar="max|S",
+                   help="lockstep: at most S simulated seconds per wall second (default max: "
+                   "as fast as the CPU allows); --realtime: the pace (default 1)")  # fmt: skip
+    p.add_argument("--realtime", action="store_true",
+                   help="each process on the wall clock (no lockstep), as real radios and "
+                   "timings would run")  # fmt: skip
+    p.add_argument(
+        "--tick-ms",
+        type=number("tick", low=1, high=1000),
+        help=f"lockstep tick in simulated ms (default {DEFAULT_TICK_S * 1000:g})",
+    )
+    p.add_argument("--start-time", type=number("start time", low=0, high=2**40),
+                   metavar="UNIX_S", help="lockstep: UNIX time at simulated 0 (SYSTEM_TIME, "
+                   "tlog times; default: now)")  # fmt: skip
     p.add_argument("--flavor", "--flavour", choices=["px4", "ardupilot"], default="px4")
     p.add_argument("--seed", type=number("seed", low=0, high=2**63 - 1, integer=True),
                    help="overrides the mission's [mission] seed")  # fmt: skip
@@ -209,7 +231,23 @@ class Supervisor:
                 child.stop()
 
 
+def _pace(args: argparse.Namespace) -> float | None:
+    """The speedup: a ceiling in lockstep (None: max), the pace with --realtime."""
+    text = args.speedup or ("1" if args.realtime else "max")
+    try:
+        speedup = parse_speedup(text, allow_max=not args.realtime)
+    except ValueError as exc:
+        raise BadInputError(f"--speedup: {exc}") from None
+    if args.realtime:
+        for option in ("tick_ms", "start_time"):
+            if getattr(args, option) is not None:
+                raise BadInputError(f"--{option.replace('_', '-')}: only in lockstep, not with "
+                                    "--realtime")  # fmt: skip
+    return speedup
+
+
 def run(args: argparse.Namespace) -> int:
+    speedup = _pace(args)
     mission = load_mission(args.mission, seed=args.seed)  # bad input: before anything starts
     if args.mqtt is not None:
         from ground_station.mqtt import MqttUrlError, parse_mqtt_url  # noqa: PLC0415
@@ -244,14 +282,23 @@ def run(args: argparse.Namespace) -> int:
     fleet_log = out / "fleet.log"
     fleet_log.write_bytes(b"")
     py = sys.executable
+    lockstep = not args.realtime
+    pace = [] if speedup is None else ["--speedup", f"{speedup:g}"]
     fleet_cmd = [
         py, "-m", "vehicle_sim", "--count", str(count), "--mission", str(args.mission),
-        "--flavor", args.flavor, "--base-port", str(base), "--speedup", f"{args.speedup:g}",
+        "--flavor", args.flavor, "--base-port", str(base), *pace,
         "--control-port", str(control), "--no-status", "--log-level", args.log_level,
     ]  # fmt: skip
     gcs_cmd = [py, "-m", "ground_station.cli", "gcs", str(args.mission), "--out", str(out),
-               "--speedup", f"{args.speedup:g}", "--log-level", args.log_level,
-               "--sil"]  # fmt: skip
+               "--log-level", args.log_level, "--sil"]  # fmt: skip
+    if lockstep:  # the fleet hosts the clock on a port of its choosing (told in its status)
+        fleet_cmd += ["--lockstep-port", "0", "--lockstep-peers", "1" if net is None else "2"]
+        if args.tick_ms is not None:
+            fleet_cmd += ["--tick-ms", f"{args.tick_ms:g}"]
+        if args.start_time is not None:
+            fleet_cmd += ["--start-time", f"{args.start_time:.6f}"]
+    else:
+        gcs_cmd += pace
     listen = base if net is None else net.gcs_base
     for i in range(count):
         gcs_cmd += ["--vehicle", f"udpin://127.0.0.1:{listen + i}"]
@@ -259,7 +306,7 @@ def run(args: argparse.Namespace) -> int:
         net.cmd = [
             py, "-m", "ground_station.netem", str(args.mission), "--count", str(count),
             "--vehicles", f"udpin://127.0.0.1:{base}", "--gcs", f"udpout://127.0.0.1:{listen}",
-            "--speedup", f"{args.speedup:g}", "--control-port", str(net.control),
+            *([] if lockstep else pace), "--control-port", str(net.control),
             "--stats", str(out / "netem.json"), "--log-level", args.log_level,
         ]  # fmt: skip
         if args.seed is not None:
@@ -286,6 +333,7 @@ def run(args: argparse.Namespace) -> int:
             count=count,
             args=args,
             net=net,
+            pace=_describe(speedup, args.realtime),
         )
     finally:
         sup.stop_all()
@@ -304,25 +352,29 @@ def _supervise(
     count: int,
     args: argparse.Namespace,
     net: Network | None,
+    pace: str,
 ) -> int:
-    if net is not None:  # first: the fleet's first packets find the radio there
+    lockstep = not args.realtime
+    if net is not None and not lockstep:  # first: the fleet's first packets find the radio
         sup.netem = spawn("network emulator", net.cmd, log=net.log)
         _wait_ready(sup, sup.netem, net.control, net.log)
         if sup.interrupts:
             return 1
     fleet = sup.fleet = spawn("fleet", fleet_cmd, log=fleet_log)
-    deadline = time.monotonic() + FLEET_READY_S
-    while (reply := fleet_status(control)) is None or not reply.get("ok"):
-        if not fleet.alive():
-            raise SilError(f"the fleet exited with code {fleet.process.returncode} before it "
-                           f"was ready: {_tail(fleet_log)}")  # fmt: skip
-        if time.monotonic() > deadline:
-            raise SilError(f"the fleet did not answer on its control port {control} within "
-                           f"{FLEET_READY_S:g} s: {_tail(fleet_log)}")  # fmt: skip
-        if sup.interrupts:
-            return 1
+    reply = _wait_ready(sup, fleet, control, fleet_log)
+    if sup.interrupts or reply is None:
+        return 1
+    joins: list[str] = []
+    if lockstep:  # in lockstep nothing is sent before every member is in: any order will do
+        clock = reply.get("lockstep") or {}
+        joins = ["--lockstep", f"127.0.0.1:{clock.get('port')}"]
+        if net is not None:
+            sup.netem = spawn("network emulator", net.cmd + joins, log=net.log)
+            _wait_ready(sup, sup.netem, net.control, net.log)
+            if sup.interrupts:
+                return 1
     print(f"{PROG}: fleet of {count} {args.flavor} vehicles on UDP 127.0.0.1:{base}.."
-          f"{base + count - 1} at {args.speedup:g}x (fault injection: UDP 127.0.0.1:{control}, "
+          f"{base + count - 1}, {pace} (fault injection: UDP 127.0.0.1:{control}, "
           f"log {fleet_log})", file=sys.stderr, flush=True)  # fmt: skip
     if net is not None:
         print(f"{PROG}: network emulator between the fleet and the ground station (UDP "
@@ -331,21 +383,17 @@ def _supervise(
     else:
         print(f"{PROG}: --direct: no network emulator, every vehicle in reach",
               file=sys.stderr, flush=True)  # fmt: skip
-    gcs = sup.gcs = spawn("ground station", gcs_cmd, log=None)
+    gcs = sup.gcs = spawn("ground station", gcs_cmd + joins, log=None)
     forced = False
     while True:
+        dead = _dead(sup, net, fleet_log)
         code = gcs.process.poll()
+        if dead is not None:
+            # in lockstep the others stop with it: name the one that died, not the echo
+            gcs.stop(STOP_GRACE_S if code is None else 0)
+            raise SilError(dead)
         if code is not None:
             break
-        if not fleet.alive():
-            gcs.stop()
-            raise SilError(f"the fleet exited with code {fleet.process.returncode} during the "
-                           f"mission: {_tail(fleet_log)}")  # fmt: skip
-        if net is not None and sup.netem is not None and not sup.netem.alive():
-            gcs.stop()
-            raise SilError(f"the network emulator exited with code "
-                           f"{sup.netem.process.returncode} during the mission: "
-                           f"{_tail(net.log)}")  # fmt: skip
         if sup.interrupts >= 2 and not forced:
             forced = True
             gcs.signal(signal.SIGINT)  # the ground station's "second Ctrl-C": quit now
@@ -362,6 +410,26 @@ def _supervise(
     return code
 
 
+def _dead(sup: Supervisor, net: Network | None, fleet_log: Path) -> str | None:
+    """A line naming the fleet or the emulator if one of them has died, else None."""
+    fleet = sup.fleet
+    if fleet is not None and not fleet.alive():
+        return (f"the fleet exited with code {fleet.process.returncode} during the mission: "
+                f"{_tail(fleet_log)}")  # fmt: skip
+    if net is not None and sup.netem is not None and not sup.netem.alive():
+        return (f"the network emulator exited with code {sup.netem.process.returncode} "
+                f"during the mission: {_tail(net.log)}")  # fmt: skip
+    return None
+
+
+def _describe(speedup: float | None, realtime: bool) -> str:
+    if realtime:
+        return f"on the wall clock at {speedup:g}x"
+    if speedup is None:
+        return "in lockstep, as fast as the CPU allows"
+    return f"in lockstep, at most {speedup:g}x"
+
+
 @dataclass
 class Network:
     """The emulator's ports and command (``skyrelay sil`` without ``--direct``)."""
@@ -372,8 +440,9 @@ class Network:
     cmd: list[str] = field(default_factory=list)
 
 
-def _wait_ready(sup: Supervisor, child: Child, port: int, log: Path) -> None:
-    """Until ``child`` answers a status question on ``port`` (or fails, or Ctrl-C)."""
+def _wait_ready(sup: Supervisor, child: Child, port: int, log: Path) -> dict[str, Any] | None:
+    """Until ``child`` answers a status question on ``port`` (its reply), or fails (SilError),
+    or Ctrl-C (None)."""
     deadline = time.monotonic() + FLEET_READY_S
     while (reply := fleet_status(port)) is None or not reply.get("ok"):
         if not child.alive():
@@ -383,7 +452,8 @@ def _wait_ready(sup: Supervisor, child: Child, port: int, log: Path) -> None:
             raise SilError(f"the {child.name} did not answer on its control port {port} "
                            f"within {FLEET_READY_S:g} s: {_tail(log)}")  # fmt: skip
         if sup.interrupts:
-            return
+            return None
+    return reply
 
 
 def main(argv: list[str] | None = None) -> int:

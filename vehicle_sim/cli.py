@@ -12,9 +12,12 @@ import logging
 import math
 import signal
 import sys
+import time
 from pathlib import Path
 
 from planner import GeoOrigin, MissionError
+from skyrelay.clock import parse_speedup
+from skyrelay.lockstep import DEFAULT_TICK_S, HostSettings, new_loop
 from vehicle_sim.errors import SimConfigError
 from vehicle_sim.flavours import FLAVOURS
 from vehicle_sim.fleet import FleetConfig
@@ -33,7 +36,11 @@ pre-flight faults (--fault NAME[@SYSID], repeatable; no @SYSID = every vehicle):
   no-fence     no geofence parameters, fence missions refused, capability bit cleared
   fs-gcs-off   GCS failsafe off (ArduPilot FS_GCS_ENABLE=0, PX4 NAV_DLL_ACT=0)
 time: every MAVLink time (time_boot_ms, time_usec) is simulated time since start,
-which runs --speedup times faster than the wall clock.
+which runs --speedup times faster than the wall clock. With --lockstep-port the fleet
+hosts the lockstep clock instead: simulated time advances tick by tick once every peer
+(skyrelay gcs / netem --lockstep HOST:PORT) has finished the previous tick, as fast as
+the CPU allows (--speedup max, the default there) or at most --speedup times the wall
+clock.
 """
 
 
@@ -109,7 +116,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--shared-port", action="store_true",
                    help="every vehicle sends to HOST:P (one endpoint, many system ids, as "
                    "behind a MAVProxy multiplexer)")  # fmt: skip
-    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second")
+    p.add_argument("--speedup", help="simulated seconds per wall second (default 1; with "
+                   "--lockstep-port a ceiling, default max: as fast as the CPU "
+                   "allows)")  # fmt: skip
     p.add_argument("--stream-cap-hz", type=float, default=200.0,
                    help="max frames per wall second per stream (0 = no cap)")  # fmt: skip
     p.add_argument("--rate", action="append", default=[], metavar="NAME=HZ",
@@ -133,6 +142,23 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tick-hz", type=float, default=20.0, help="steps per simulated second")
     p.add_argument("--max-tick-hz", type=float, default=500.0, help="wall-clock tick ceiling")
     p.add_argument("--duration", type=float, help="stop after this many wall seconds")
+    p.add_argument("--lockstep-port", type=int, metavar="PORT",
+                   help="host the lockstep clock on TCP --lockstep-bind:PORT (0: any free "
+                   "port, printed): time advances only in step with every peer")  # fmt: skip
+    p.add_argument("--lockstep-bind", default="127.0.0.1", metavar="HOST",
+                   help="address of the lockstep clock (default 127.0.0.1)")  # fmt: skip
+    p.add_argument("--lockstep-peers", type=int, default=1, metavar="N",
+                   help="peers the clock waits for before time runs (default 1: a ground "
+                   "station; 2 with a network emulator)")  # fmt: skip
+    p.add_argument(
+        "--tick-ms",
+        type=float,
+        default=DEFAULT_TICK_S * 1000,
+        help=f"lockstep tick in simulated ms (default {DEFAULT_TICK_S * 1000:g})",
+    )
+    p.add_argument("--start-time", type=float, metavar="UNIX_S",
+                   help="lockstep: UNIX time at simulated 0, for SYSTEM_TIME and tlogs "
+                   "(default: now, to the second)")  # fmt: skip
     status = p.add_mutually_exclusive_group()
     status.add_argument("--status", dest="status", action="store_true", default=None)
     status.add_argument("--no-status", dest="status", action="store_false")
@@ -166,6 +192,17 @@ def config_from_args(argv: list[str]) -> FleetConfig:
         raise SimConfigError("--duration", f"must be a positive number, got {a.duration}")
     if a.control_port is not None and not 1 <= a.control_port <= 65535:
         raise SimConfigError("--control-port", f"must be 1..65535, got {a.control_port}")
+    lockstep = _lockstep(a)
+    try:
+        speedup = parse_speedup(a.speedup or ("max" if lockstep else "1"),
+                                allow_max=lockstep is not None)  # fmt: skip
+    except ValueError as exc:
+        raise SimConfigError("--speedup", str(exc)) from None
+    if lockstep is not None:
+        lockstep = HostSettings(
+            port=lockstep.port, host=lockstep.host, size=lockstep.size, tick_s=lockstep.tick_s,
+            ceiling=speedup, epoch_unix_s=lockstep.epoch_unix_s,
+        )  # fmt: skip
     return FleetConfig(
         count=a.count,
         flavour=FLAVOURS[a.flavor],
@@ -174,7 +211,7 @@ def config_from_args(argv: list[str]) -> FleetConfig:
         bind_host=a.bind,
         listen=a.listen,
         shared_port=a.shared_port,
-        speedup=a.speedup,
+        speedup=1.0 if lockstep is not None or speedup is None else speedup,
         stream_cap_hz=a.stream_cap_hz,
         sim_tick_hz=a.tick_hz,
         max_tick_hz=a.max_tick_hz,
@@ -192,7 +229,30 @@ def config_from_args(argv: list[str]) -> FleetConfig:
         seed=a.seed,
         duration_s=a.duration,
         status=a.status,
+        lockstep=lockstep,
     )
+
+
+def _lockstep(a: argparse.Namespace) -> HostSettings | None:
+    if a.lockstep_port is None:
+        for option in ("tick_ms", "start_time"):
+            given = getattr(a, option)
+            default = parser().get_default(option)
+            if given != default:
+                flag = "--" + option.replace("_", "-")
+                raise SimConfigError(flag, "only with --lockstep-port")
+        return None
+    if not 0 <= a.lockstep_port <= 65535:
+        raise SimConfigError("--lockstep-port", f"must be 0..65535, got {a.lockstep_port}")
+    if not 0 <= a.lockstep_peers <= 63:
+        raise SimConfigError("--lockstep-peers", f"must be 0..63, got {a.lockstep_peers}")
+    if not (math.isfinite(a.tick_ms) and 1 <= a.tick_ms <= 1000):
+        raise SimConfigError("--tick-ms", f"must be 1..1000 ms, got {a.tick_ms:g}")
+    epoch = float(int(time.time())) if a.start_time is None else a.start_time
+    if not (math.isfinite(epoch) and 0 <= epoch < 2**40):
+        raise SimConfigError("--start-time", f"must be a UNIX time in seconds, got {epoch:g}")
+    return HostSettings(port=a.lockstep_port, host=a.lockstep_bind, size=1 + a.lockstep_peers,
+                        tick_s=a.tick_ms / 1000.0, epoch_unix_s=epoch)  # fmt: skip
 
 
 async def _run(fleet: Fleet) -> None:
@@ -201,6 +261,10 @@ async def _run(fleet: Fleet) -> None:
         loop.add_signal_handler(sig, fleet.stop.set)
     try:
         await fleet.open()
+        if fleet.clock_host is not None:
+            host = fleet.clock_host
+            print(f"{PROG}: lockstep clock on {host.settings.host}:{host.port}, waiting for "
+                  f"{host.settings.size - 1} peer(s)", file=sys.stderr, flush=True)  # fmt: skip
         await fleet.run()
     finally:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -226,7 +290,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     try:
-        asyncio.run(_run(fleet))
+        with asyncio.Runner(loop_factory=new_loop if cfg.lockstep is not None else None) as r:
+            r.run(_run(fleet))
+        if fleet.lost_reason is not None:
+            print(f"{PROG}: lockstep: {fleet.lost_reason}", file=sys.stderr)
+            return 3
     except OSError as exc:
         print(f"{PROG}: {exc.strerror or exc}", file=sys.stderr)
         return 3

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from planner import GeoOrigin, LocalFrame, Obstacles, load_mission
+from skyrelay.clock import check_speedup
+from skyrelay.lockstep import HostSettings
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.dynamics import DynamicsParams
 from vehicle_sim.errors import SimConfigError
@@ -56,6 +58,8 @@ class FleetConfig:
     seed: int = 0
     duration_s: float | None = None
     status: bool | None = None  # None: when stderr is a terminal
+    # lockstep: the fleet hosts the world's clock; speedup is then 1 (virtual seconds)
+    lockstep: HostSettings | None = None
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 250:
@@ -69,8 +73,10 @@ class FleetConfig:
             raise SimConfigError(
                 "--shared-port", "cannot be combined with --listen (one port, one socket)"
             )
-        if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
-            raise SimConfigError("--speedup", f"must be in (0, 1000], got {self.speedup}")
+        try:
+            check_speedup(self.speedup)
+        except ValueError as exc:
+            raise SimConfigError("--speedup", str(exc)) from None
         if not (math.isfinite(self.stream_cap_hz) and self.stream_cap_hz >= 0):
             raise SimConfigError("--stream-cap-hz", f"must be >= 0, got {self.stream_cap_hz}")
         if self.mission is not None and self.home is not None:
@@ -158,8 +164,9 @@ def make_vehicle(
     )
     face = MavlinkFace(
         ap,
-        speedup=cfg.speedup,
-        stream_cap_hz=cfg.stream_cap_hz,
+        # in lockstep the face's seconds are the virtual clock's: no wall-rate cap applies
+        speedup=cfg.speedup if cfg.lockstep is None else 1.0,
+        stream_cap_hz=cfg.stream_cap_hz if cfg.lockstep is None else 0.0,
         rates_hz=cfg.rates_hz,
         boot_unix_s=boot_unix_s,
     )

@@ -9,6 +9,10 @@ vehicle: simulated time is ``speedup * (monotonic() - start)``, each vehicle adv
 to it in steps of at most ``1 / sim_tick_hz`` simulated seconds, and the frames each
 step produced leave bundled in datagrams of at most 1400 bytes, the way PX4 packs its
 UDP link.
+
+In lockstep (``FleetConfig.lockstep``) the fleet hosts the clock protocol
+(``skyrelay.lockstep``): its loop's clock is the world's virtual one, its sockets are the
+world's, and the tick task steps every vehicle once per tick of the shared clock.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from typing import Any, cast
 
 import numpy as np
 
+from skyrelay.lockstep import ClockHost, LockstepLoop, Participant, call_later_wall, open_udp
 from vehicle_sim import control
 from vehicle_sim.control import VehicleHandle
 from vehicle_sim.fleet import FleetConfig, World, build_world, make_vehicle
@@ -54,7 +59,7 @@ class VehicleLink(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if self.v.silenced:
             return
-        wall = time.monotonic()
+        wall = self.fleet.wall_s()
         self.peers[addr] = wall
         replies = self.v.face.receive(data, self.fleet.sim_now(wall), wall)
         if replies:
@@ -78,7 +83,7 @@ class VehicleLink(asyncio.DatagramProtocol):
                 buf += f
         if buf:
             chunks.append(buf)
-        now = time.monotonic()
+        now = self.fleet.wall_s()
         dests = [a for a, seen in self.peers.items() if now - seen < PEER_EXPIRY_S]
         if self.target is not None and self.target not in dests:
             dests.append(self.target)
@@ -97,6 +102,10 @@ class ControlProtocol(asyncio.DatagramProtocol):
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         replies = [control.handle(self.fleet.handles, line) for line in data.splitlines() if line]
+        host = self.fleet.clock_host
+        for reply in replies:
+            if host is not None and "vehicles" in reply:
+                reply["lockstep"] = host.status()
         if self.transport is not None:
             for reply in replies or [{"ok": False, "error": "empty request"}]:
                 self.transport.sendto(json.dumps(reply).encode() + b"\n", addr)
@@ -109,7 +118,9 @@ class Fleet:
         self.cfg = cfg
         self.world = world or build_world(cfg)
         self.handles: dict[int, VehicleHandle] = {}
-        boot_unix_s = time.time()  # SYSTEM_TIME's clock: UNIX time at simulated 0
+        lockstep = cfg.lockstep
+        # SYSTEM_TIME's clock: UNIX time at simulated 0 (in lockstep the run's start time)
+        boot_unix_s = time.time() if lockstep is None else lockstep.epoch_unix_s
         for sysid in range(1, cfg.count + 1):
             ap, face = make_vehicle(cfg, self.world, sysid, boot_unix_s=boot_unix_s)
             self.handles[sysid] = VehicleHandle(ap, face)
@@ -120,15 +131,38 @@ class Fleet:
         self.rng = np.random.default_rng(cfg.seed)
         self._control: asyncio.DatagramTransport | None = None
         self.ticks = 0
+        self.clock_host: ClockHost | None = None
+        self.lost_reason: str | None = None  # why the lockstep world stopped under us
+        self._loop: LockstepLoop | None = None  # in lockstep: its clock is the world's
+
+    def _clock_stopped(self, reason: str) -> None:
+        self.lost_reason = reason
+        self.stop.set()
+
+    def wall_s(self) -> float:
+        """Seconds of the fleet's pacing clock: wall seconds, or virtual ones in lockstep."""
+        return time.monotonic() if self._loop is None else self._loop.time()
 
     def sim_now(self, wall_s: float | None = None) -> float:
+        if self._loop is not None:
+            return self._loop.time()
         wall = time.monotonic() if wall_s is None else wall_s
         return self.cfg.speedup * (wall - self.t0_wall)
 
     async def open(self) -> None:
-        """Bind every socket (raises OSError naming the port on failure)."""
+        """Bind every socket (raises OSError naming the port on failure); in lockstep,
+        first serve the clock and join it, last say ready."""
         loop = asyncio.get_running_loop()
         cfg = self.cfg
+        if cfg.lockstep is not None:
+            if not isinstance(loop, LockstepLoop):
+                raise RuntimeError("a lockstep fleet runs on a LockstepLoop")
+            participant = Participant(loop, "fleet", logger=log)
+            participant.on_lost = self._clock_stopped
+            self.clock_host = ClockHost(loop, cfg.lockstep, participant, logger=log)
+            await self.clock_host.start()
+            await participant.join()
+            self._loop = loop
         # resolved once: sendto with a host name would look it up for every datagram
         address = None if cfg.listen else await resolve_ipv4(cfg.target_host, RESOLVE_WAIT_S)
         bind = cfg.bind_host or default_bind(address)
@@ -137,7 +171,7 @@ class Fleet:
             local = (bind, port) if cfg.listen else (bind, 0)
             target = None if address is None else (address, port)
             try:
-                _, proto = await loop.create_datagram_endpoint(
+                _, proto = await open_udp(
                     lambda h=handle, t=target: VehicleLink(self, h, t), local_addr=local
                 )
             except OSError as exc:
@@ -157,6 +191,8 @@ class Fleet:
                               f"{cfg.control_port}: {exc.strerror}") from None  # fmt: skip
             self._control = transport  # type: ignore[assignment]
         self.t0_wall = time.monotonic()
+        if self.clock_host is not None:
+            self.clock_host.participant.ready()
 
     async def close(self) -> None:
         for link in self.links:
@@ -166,6 +202,10 @@ class Fleet:
         if self._control is not None:
             self._control.close()
             self._control = None
+        if self.clock_host is not None:
+            self.clock_host.close()
+            self.clock_host.participant.close()
+            self.clock_host = None
 
     def step_all(self, wall_s: float) -> None:
         """Advance every vehicle to now and send what it produced."""
@@ -228,6 +268,9 @@ class Fleet:
     async def run(self) -> None:
         """Tick until ``stop`` is set (or --duration passes)."""
         cfg = self.cfg
+        if cfg.lockstep is not None:
+            await self._run_lockstep(cfg.lockstep.tick_s)
+            return
         tick_hz = min(cfg.max_tick_hz, cfg.sim_tick_hz * cfg.speedup)
         period = 1.0 / max(tick_hz, 1.0)
         status = StatusPrinter(self) if _want_status(cfg) else None
@@ -248,6 +291,39 @@ class Fleet:
             await asyncio.sleep(delay if delay > 0 else 0)
         if status is not None:
             status.finish()
+
+    async def _run_lockstep(self, tick_s: float) -> None:
+        """One step of every vehicle per tick of the shared clock (the loop's, virtual)."""
+        cfg = self.cfg
+        loop = asyncio.get_running_loop()
+        status = StatusPrinter(self) if _want_status(cfg) else None
+        if cfg.duration_s is not None:
+            call_later_wall(cfg.duration_s, self.stop.set)
+        waiter: asyncio.Future[None] = loop.create_future()
+
+        async def wake_on_stop() -> None:  # a frozen world has no next tick to wake us
+            await self.stop.wait()
+            if not waiter.done():
+                waiter.set_result(None)
+
+        watcher = asyncio.ensure_future(wake_on_stop())
+        try:
+            while not self.stop.is_set():
+                self.step_all(self.wall_s())
+                if status is not None:
+                    status.maybe_print(time.monotonic())
+                waiter = loop.create_future()
+                loop.call_later(tick_s, _wake, waiter)
+                await waiter
+        finally:
+            watcher.cancel()
+            if status is not None:
+                status.finish()
+
+
+def _wake(waiter: asyncio.Future[None]) -> None:
+    if not waiter.done():
+        waiter.set_result(None)
 
 
 async def resolve_ipv4(host: str, wait_s: float) -> str:

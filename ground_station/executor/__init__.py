@@ -5,7 +5,6 @@
 """
 
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary, TlogSink
-from ground_station.executor.clock import Clock, ScaledClock
 from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import (
     Discovered,
@@ -26,6 +25,7 @@ from ground_station.executor.types import (
     Outcome,
     StepView,
 )
+from skyrelay.clock import Clock, ScaledClock
 
 __all__ = [
     "Clock",

@@ -16,13 +16,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from ground_station.executor.clock import Clock, ScaledClock
 from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import FleetError, FleetVehicle, discover
 from ground_station.executor.network_view import EmulatorStatus, emulator_summary
@@ -48,6 +46,8 @@ from ground_station.links import (
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
 from ground_station.tlog import TlogError, TlogWriter
 from planner import LinkModel, Mission
+from skyrelay.clock import Clock, LoopClock, ScaledClock, check_speedup
+from skyrelay.lockstep import LockstepError, LockstepLoop, Participant
 
 log = logging.getLogger(__name__)
 MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
@@ -79,14 +79,19 @@ class GcsConfig:
     preflight: PreflightGate | None = None
     run_kind: str = "live"  # what report.json calls the run: "live" or "SIL"
     emulator_port: int | None = None  # the network emulator's control port (network_view.py)
+    lockstep: tuple[str, int] | None = None  # the lockstep clock to join (host, TCP port)
 
     def __post_init__(self) -> None:
         if not self.endpoints:
             raise ValueError("at least one vehicle endpoint is needed")
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
-            raise ValueError(f"speedup must be in (0, 1000], got {self.speedup}")
+        check_speedup(self.speedup)
+        if self.lockstep is not None and self.backend != "pymavlink":
+            raise ValueError(f"--backend {self.backend} runs on the wall clock: lockstep needs "
+                             "the pymavlink backend")  # fmt: skip
+        if self.lockstep is not None and self.preflight is not None:
+            raise ValueError("--real flies real vehicles on the wall clock: not with --lockstep")
 
 
 def link_config_for(speedup: float, resend_period_s: float) -> LinkConfig:
@@ -156,7 +161,10 @@ class RunSummary:
 class GcsApp:
     def __init__(self, config: GcsConfig, *, clock: Clock | None = None) -> None:
         self.config = config
-        self.clock = clock or ScaledClock(config.speedup)
+        # in lockstep the clock is the loop's, known once run() runs on it
+        self.clock: Clock = clock or ScaledClock(config.speedup)
+        self.participant: Participant | None = None
+        self._lost: str | None = None
         self.executor: MissionExecutor | None = None
         self._pending: list[Control] = []
         self.emulator: EmulatorStatus | None = None
@@ -175,6 +183,11 @@ class GcsApp:
 
     async def run(self) -> RunSummary:
         cfg = self.config
+        if cfg.lockstep is not None:
+            loop = asyncio.get_running_loop()
+            if not isinstance(loop, LockstepLoop):
+                raise GcsRuntimeError("lockstep needs a LockstepLoop (skyrelay.lockstep.new_loop)")
+            self.clock = LoopClock(loop)
         cfg.out_dir.mkdir(parents=True, exist_ok=True)
         tlog_path = cfg.out_dir / "mission.tlog"
         try:
@@ -184,7 +197,16 @@ class GcsApp:
         sink = TlogSink(writer)
         try:
             outcome, vehicles = await self._run(sink)
+        except asyncio.CancelledError:
+            if self._lost is None:
+                raise
+            task = asyncio.current_task()
+            if task is not None:
+                task.uncancel()
+            raise GcsRuntimeError(f"lockstep: {self._lost}") from None
         finally:
+            if self.participant is not None:
+                self.participant.close()
             writer.close(fsync=True)
         return RunSummary(
             outcome, tlog_path, sink.packets_in, sink.packets_out,
@@ -196,7 +218,7 @@ class GcsApp:
         cfg = self.config
         mission = cfg.mission
         # the links re-send the latest setpoint when a step is late (the 10 Hz floor)
-        link_config = link_config_for(cfg.speedup, cfg.params.resend_period_s)
+        link_config = link_config_for(self.clock.speedup, cfg.params.resend_period_s)
         async with contextlib.AsyncExitStack() as stack:
             mqtt = None
             if cfg.mqtt is not None:
@@ -212,22 +234,27 @@ class GcsApp:
                     raise GcsRuntimeError(str(exc)) from None
                 finally:
                     mqtt_log.setLevel(logging.NOTSET)
+            await self._join()
+            unix_time = getattr(self.clock, "unix_time", None)
             conns = []
             for ep in cfg.endpoints:
                 conn = make_connection(
-                    cfg.backend, ep, config=link_config, packet_sink=sink, clock=self.clock.now
-                )
+                    cfg.backend, ep, config=link_config, packet_sink=sink, clock=self.clock.now,
+                    wall_clock=unix_time,
+                )  # fmt: skip
                 try:
                     await stack.enter_async_context(conn)
                 except LinkError as exc:
                     raise GcsRuntimeError(str(exc)) from None
                 conns.append(conn)
+            if self.participant is not None:
+                self.participant.ready()
             vehicles = await self._discover(conns, stack)
             if cfg.preflight is not None:
                 await cfg.preflight.run(mission, vehicles, self.clock)
             glue = (
                 MqttGlue(mqtt, comm_range_m=mission.uav.comm_range, clock_now=self.clock.now,
-                         speedup=cfg.speedup, link_model=LinkModel.from_mission(mission),
+                         speedup=self.clock.speedup, link_model=LinkModel.from_mission(mission),
                          emulator=self.emulator)
                 if mqtt is not None else None
             )  # fmt: skip
@@ -255,11 +282,40 @@ class GcsApp:
                 finally:
                     for task in helpers:
                         task.cancel()
+            if self.participant is not None:
+                # out of the world at the end of this tick, before the links and the broker
+                # are let go: the world freezes where the mission ended, the same every run
+                await self.participant.leave()
             if failure is not None:
                 raise GcsRuntimeError(str(failure))
             assert outcome is not None
             progress.close()
             return outcome, vehicles
+
+    async def _join(self) -> None:
+        """In lockstep: join the clock (the loop's clock becomes the world's, frozen until
+        our sockets are open and we say ready)."""
+        where = self.config.lockstep
+        if where is None:
+            return
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, LockstepLoop)
+        participant = Participant(loop, "gcs", logger=log.getChild("lockstep"))
+        main = asyncio.current_task()
+
+        def lost(reason: str) -> None:
+            self._lost = reason
+            if main is not None:
+                main.cancel()
+
+        participant.on_lost = lost
+        try:
+            await participant.connect(*where)
+        except LockstepError as exc:
+            raise GcsRuntimeError(str(exc)) from None
+        self.participant = participant
+        if isinstance(self.clock, LoopClock):
+            self.clock.epoch_unix_s = participant.epoch_unix_s
 
     async def _discover(
         self, conns: Sequence[LinkConnection], stack: contextlib.AsyncExitStack

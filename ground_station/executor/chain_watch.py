@@ -32,12 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ground_station.executor.clock import Clock
 from ground_station.executor.commands import Emit, FleetCommands
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.observe import Loss
 from ground_station.executor.types import ExecutorParams
 from planner import LinkModel, Observation, topology
+from skyrelay.clock import Clock
 
 
 @dataclass(frozen=True, slots=True)

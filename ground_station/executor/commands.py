@@ -10,10 +10,10 @@ import logging
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from ground_station.executor.clock import Clock
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.prepare import at_station, takeoff_plan
 from ground_station.links import LandedState, LinkError
+from skyrelay.clock import Clock
 
 MAX_MODE_RECOVERIES = 5  # per vehicle: asked back into its setpoint mode at most this often
 Emit = Callable[..., None]  # emit(kind, **details)

@@ -43,7 +43,6 @@ from typing import Any
 import numpy as np
 
 from ground_station.executor.chain_watch import ChainWatch
-from ground_station.executor.clock import Clock
 from ground_station.executor.commands import FleetCommands
 from ground_station.executor.events import live_event, planner_event
 from ground_station.executor.fleet import FleetVehicle, assign_uav_ids, wait_positions
@@ -86,6 +85,7 @@ from planner import (
     run_search,
     step,
 )
+from skyrelay.clock import Clock
 
 LATE_WALL_S = 0.05  # a control step this late (wall time) judges no vehicle lost
 KEEP_RESPONSE_S = 0.1  # a vehicle's reaction to a new setpoint, in range keeping's lag

@@ -22,7 +22,6 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TextIO
 
-from ground_station.executor.clock import Clock
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.preflight_checks import (
     FAILSAFE_PARAMS,
@@ -59,6 +58,7 @@ from ground_station.links import (
     Telemetry,
 )
 from planner import GeoOrigin, Mission
+from skyrelay.clock import Clock
 
 Ask = Callable[[str], Awaitable[str | None]]
 

@@ -31,17 +31,21 @@ def make_connection(
     config: LinkConfig | None = None,
     packet_sink: PacketSink | None = None,
     clock: Callable[[], float] = time.monotonic,
+    wall_clock: Callable[[], float] | None = None,
 ) -> MavlinkConnection | MavsdkConnection:
     """A ``LinkConnection`` of ``backend`` ("pymavlink" or "mavsdk") on ``endpoint``.
 
     ``ValueError`` naming the choices for any other backend name.
     """
+    wall = wall_clock or time.time  # the packets' log times (tlog)
     if backend == "pymavlink":
-        return MavlinkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock)
+        return MavlinkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock,
+                                 wall_clock=wall)  # fmt: skip
     if backend == "mavsdk":
         from ground_station.links.mavsdk_connection import MavsdkConnection  # noqa: PLC0415
 
-        return MavsdkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock)
+        return MavsdkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock,
+                                wall_clock=wall)  # fmt: skip
     raise ValueError(f"unknown link backend {backend!r}; choose one of {', '.join(BACKENDS)}")
 
 

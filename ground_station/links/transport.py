@@ -38,6 +38,7 @@ from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
 from ground_station.links.errors import EndpointError, LinkTimeoutError
 from ground_station.links.link_base import LinkRegistry
 from ground_station.links.types import Telemetry
+from skyrelay.lockstep import open_udp
 
 if TYPE_CHECKING:
     from ground_station.links.pymavlink_link import PymavlinkLink
@@ -119,7 +120,7 @@ class MavlinkConnection:
         ep = self.endpoint
         try:
             if ep.mode is EndpointMode.UDPIN:
-                transport, _ = await loop.create_datagram_endpoint(
+                transport, _ = await open_udp(
                     lambda: _Protocol(self), local_addr=(ep.host, ep.port), family=socket.AF_INET
                 )
             else:
@@ -128,7 +129,7 @@ class MavlinkConnection:
                 if not ipv4:
                     raise OSError(f"no IPv4 address for {ep.host}")
                 self._remote = (str(ipv4[0][4][0]), int(ipv4[0][4][1]))
-                transport, _ = await loop.create_datagram_endpoint(
+                transport, _ = await open_udp(
                     lambda: _Protocol(self), local_addr=("0.0.0.0", 0), family=socket.AF_INET
                 )
         except OSError as exc:

@@ -4,21 +4,23 @@
         [--vehicles udpin://127.0.0.1:14540] [--gcs udpout://127.0.0.1:14640]
         [--speedup S] [--seed N] [--origin LAT,LON[,ALT]] [--stale-after S]
         [--stats FILE] [--stats-interval S] [--control-port P] [--duration S]
+        [--lockstep HOST:PORT]
 
 Vehicle k talks to the vehicle-side port P+k-1, the ground station to the GCS-side port
 G+k-1; a packet gets through only while the mission's radio (``[radio]``, ``uav.comm_range``)
 has a route from the base station to vehicle k, as the vehicles' own positions say.
 ``--stats FILE`` is rewritten (atomically) every ``--stats-interval`` wall seconds and at
 exit with the counters; ``--control-port`` answers ``{"cmd": "status"}`` with the same
-JSON on loopback UDP. Exit codes: 0 stopped (SIGINT, SIGTERM, --duration), 2 bad input,
-3 runtime fault (a port that cannot be bound).
+JSON on loopback UDP. ``--lockstep HOST:PORT`` joins the lockstep clock (the fleet's
+``--lockstep-port``): every time here is then the shared virtual clock's. Exit codes: 0
+stopped (SIGINT, SIGTERM, --duration), 2 bad input, 3 runtime fault (a port that cannot
+be bound, the lockstep clock gone).
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import logging
 import os
@@ -27,10 +29,18 @@ import sys
 from pathlib import Path
 from typing import Any, cast
 
-from ground_station.cli_args import BadInputError, RaisingParser, endpoint, geo_origin, number
+from ground_station.cli_args import (
+    BadInputError,
+    RaisingParser,
+    endpoint,
+    geo_origin,
+    lockstep_address,
+    number,
+)
 from ground_station.links import parse_endpoint
 from ground_station.netem.forwarder import Emulator, NetemConfig
 from planner import MissionError, load_mission
+from skyrelay.lockstep import LockstepError, call_later_wall, new_loop, wall_sleep
 
 PROG = "skyrelay netem"  # also run as python -m ground_station.netem (by skyrelay sil)
 log = logging.getLogger(__name__)
@@ -51,8 +61,9 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="URL", help="ground-station side, port of vehicle 1 (default "
                    "udpout://127.0.0.1:14640: the ground station listens on 14640+k-1; "
                    "udpin:// if it connects out)")  # fmt: skip
-    p.add_argument("--speedup", type=number("speedup", low=1e-3, high=1000), default=1.0,
-                   help="simulated seconds per wall second, the fleet's (default 1)")  # fmt: skip
+    p.add_argument("--speedup", type=number("speedup", low=1e-3, high=1000),
+                   help="simulated seconds per wall second, the fleet's (default 1; not with "
+                   "--lockstep, whose clock sets the pace)")  # fmt: skip
     p.add_argument("--seed", type=number("seed", low=0, high=2**63 - 1, integer=True),
                    help="seed of the loss draws (default: the mission's)")  # fmt: skip
     p.add_argument("--origin", type=geo_origin, metavar="LAT,LON[,ALT]",
@@ -68,6 +79,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="loopback UDP port answering {\"cmd\": \"status\"}")  # fmt: skip
     p.add_argument("--duration", type=number("duration", low=0.01, high=1e7), metavar="S",
                    help="stop after this many wall seconds")  # fmt: skip
+    p.add_argument(
+        "--lockstep",
+        type=lockstep_address,
+        metavar="HOST:PORT",
+        help="join the lockstep clock there (skyrelay sim --lockstep-port)",
+    )
     p.add_argument("--log-level", default="warning",
                    choices=["debug", "info", "warning", "error"])  # fmt: skip
     return p
@@ -108,10 +125,13 @@ async def run(config: NetemConfig, args: argparse.Namespace) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     if args.duration is not None:
-        loop.call_later(args.duration, stop.set)
+        call_later_wall(args.duration, stop.set)
     control: asyncio.DatagramTransport | None = None
+    lost: list[str] = []
     try:
         async with Emulator(config) as emulator:
+            if emulator.participant is not None:
+                emulator.participant.on_lost = lambda why: (lost.append(why), stop.set())
             if args.control_port is not None:
                 try:
                     control, _ = await loop.create_datagram_endpoint(
@@ -129,10 +149,17 @@ async def run(config: NetemConfig, args: argparse.Namespace) -> None:
             while not stop.is_set():
                 if args.stats is not None:
                     write_stats(args.stats, emulator.snapshot())
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(stop.wait(), args.stats_interval)
+                # wall seconds, also on the lockstep clock: a file rewrite per virtual
+                # second would be hundreds a second at full speed
+                pause = asyncio.ensure_future(wall_sleep(args.stats_interval))
+                stopped = asyncio.ensure_future(stop.wait())
+                await asyncio.wait({pause, stopped}, return_when=asyncio.FIRST_COMPLETED)
+                for task in (pause, stopped):
+                    task.cancel()
             if args.stats is not None:
                 write_stats(args.stats, emulator.snapshot())
+            if lost:
+                raise LockstepError(lost[0])
     finally:
         if control is not None:
             control.close()
@@ -148,16 +175,20 @@ def main(argv: list[str] | None = None) -> int:
         mission = load_mission(args.mission)
         if args.stats is not None and not args.stats.parent.is_dir():
             raise BadInputError(f"--stats: folder {args.stats.parent} does not exist")
+        if args.lockstep is not None and args.speedup is not None:
+            raise BadInputError("--speedup: not with --lockstep (the lockstep clock sets the "
+                                "pace)")  # fmt: skip
         try:
             config = NetemConfig(
                 mission=mission,
                 count=mission.uav.count if args.count is None else args.count,
                 vehicles=args.vehicles,
                 gcs=args.gcs,
-                speedup=args.speedup,
+                speedup=1.0 if args.speedup is None else args.speedup,
                 seed=args.seed,
                 origin=args.origin,
                 stale_after_s=args.stale_after,
+                lockstep=args.lockstep,
             )
         except ValueError as exc:
             raise BadInputError(str(exc)) from None
@@ -170,9 +201,13 @@ def main(argv: list[str] | None = None) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     try:
-        asyncio.run(run(config, args))
+        with asyncio.Runner(loop_factory=new_loop if config.lockstep else None) as runner:
+            runner.run(run(config, args))
     except OSError as exc:
         print(f"{PROG}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    except LockstepError as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
         return 3
     except KeyboardInterrupt:
         return 0

@@ -20,15 +20,16 @@ when its latency is over (one whose route broke meanwhile is dropped, and recoun
 that reason); ``delivered_without_route`` audits the hand-over itself: datagrams sent to
 a side for a vehicle without a route at that moment, which must stay 0.
 Simulated time runs ``speedup`` times faster than the wall clock, so a latency of L
-simulated seconds is L / speedup on the wall. This module is the only one here with
-sockets or clocks.
+simulated seconds is L / speedup on the wall; in lockstep (``NetemConfig.lockstep``) the
+emulator is a member of the clock protocol and every time here is the shared virtual
+clock's (its sockets are the world's, its latencies virtual timers). This module is the
+only one here with sockets or clocks.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
-import math
 import time
 from collections.abc import AsyncIterator, Callable
 from dataclasses import dataclass
@@ -40,6 +41,8 @@ import numpy as np
 from ground_station.links import Endpoint, EndpointMode
 from ground_station.netem.network import Direction, Network, Outcome
 from planner import GeoOrigin, Mission
+from skyrelay.clock import check_speedup
+from skyrelay.lockstep import LockstepLoop, Participant, open_udp
 
 log = logging.getLogger(__name__)
 
@@ -57,12 +60,12 @@ class NetemConfig:
     origin: GeoOrigin | None = None  # overrides the mission's (for a frame without one)
     stale_after_s: float = 3.0  # simulated seconds without a position: out of the graph
     refresh_s: float = 0.1  # simulated seconds between recomputations of the graph
+    lockstep: tuple[str, int] | None = None  # the clock to join (host, TCP port)
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 250:
             raise ValueError(f"count must be within 1..250, got {self.count}")
-        if not (math.isfinite(self.speedup) and self.speedup > 0):
-            raise ValueError(f"speedup must be a positive number, got {self.speedup}")
+        check_speedup(self.speedup)
         for side in (self.vehicles, self.gcs):
             if side.port + self.count - 1 > 65535:
                 raise ValueError(
@@ -125,10 +128,18 @@ class Emulator:
         self.unsent = 0  # delivered by the radio but no peer to hand it to (yet)
         self.delivered_without_route = 0  # handed over while the vehicle had no route
         self._closed = asyncio.Event()
+        self.participant: Participant | None = None
+        self._virtual: LockstepLoop | None = None
 
     def now_s(self) -> float:
-        """Simulated seconds since the emulator opened."""
+        """Simulated seconds since the emulator opened (in lockstep: the world's time)."""
+        if self._virtual is not None:
+            return self._virtual.time()
         return self.config.speedup * (time.monotonic() - self._start)
+
+    @property
+    def _speedup(self) -> float:
+        return 1.0 if self._virtual is not None else self.config.speedup
 
     async def __aenter__(self) -> Self:
         await self.open()
@@ -141,13 +152,23 @@ class Emulator:
         await self.close()
 
     async def open(self) -> None:
+        """Bind every socket; in lockstep join the clock first and say ready last
+        (OSError naming the port, LockstepError naming the clock)."""
         loop = asyncio.get_running_loop()
         cfg = self.config
         self._start = time.monotonic()
         try:
+            if cfg.lockstep is not None:
+                if not isinstance(loop, LockstepLoop):
+                    raise RuntimeError("a lockstep emulator runs on a LockstepLoop")
+                self.participant = Participant(loop, "netem", logger=log)
+                await self.participant.connect(*cfg.lockstep)
+                self._virtual = loop
             for k in range(1, cfg.count + 1):
                 self._vehicle.append(await self._bind(loop, cfg.vehicles, k, self._from_vehicle(k)))
                 self._gcs.append(await self._bind(loop, cfg.gcs, k, self._from_gcs(k)))
+            if self.participant is not None:
+                self.participant.ready()
         except BaseException:
             await self.close()
             raise
@@ -164,9 +185,7 @@ class Emulator:
         local = (side.host, port) if listen else ("0.0.0.0", 0)
         peer = None if listen else (side.host, port)
         try:
-            _, proto = await loop.create_datagram_endpoint(
-                lambda: _Side(on_packet, peer), local_addr=local
-            )
+            _, proto = await open_udp(lambda: _Side(on_packet, peer), local_addr=local)
         except OSError as exc:
             raise OSError(exc.errno, f"cannot bind UDP {local[0]}:{local[1]}: "
                           f"{exc.strerror or exc}") from None  # fmt: skip
@@ -178,6 +197,8 @@ class Emulator:
                 side.transport.close()
         self._vehicle.clear()
         self._gcs.clear()
+        if self.participant is not None:
+            self.participant.close()
         self._closed.set()
 
     def _from_vehicle(self, k: int) -> Callable[[bytes], None]:
@@ -199,7 +220,7 @@ class Emulator:
         if verdict.outcome is not Outcome.DELIVERED:
             return
         out = (self._gcs if direction is Direction.UP else self._vehicle)[k - 1]
-        delay = verdict.delay_s / self.config.speedup
+        delay = verdict.delay_s / self._speedup
         if delay <= 0.0:
             self._hand(k, direction, out, data, checked=True)
         else:
@@ -219,8 +240,9 @@ class Emulator:
             self.delivered_without_route += 1
 
     def snapshot(self) -> dict[str, Any]:
-        snap = self.network.snapshot(self.now_s())
-        snap["speedup"] = self.config.speedup
+        # in lockstep a look from outside comes at any moment: it must not recompute the graph
+        snap = self.network.snapshot(self.now_s(), refresh=self._virtual is None)
+        snap["speedup"] = self._speedup
         snap["unsent"] = self.unsent
         snap["delivered_without_route"] = self.delivered_without_route
         return snap

@@ -299,9 +299,12 @@ class Network:
         assert o is not None
         return {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg, "alt_m": o.alt_m}
 
-    def snapshot(self, now_s: float) -> dict[str, Any]:
-        """JSON-ready: routes, links and counters (``network_payload(emulator=...)``)."""
-        self._refresh(now_s)
+    def snapshot(self, now_s: float, *, refresh: bool = True) -> dict[str, Any]:
+        """JSON-ready: routes, links and counters (``network_payload(emulator=...)``).
+        ``refresh=False`` reports the graph as the last packet left it (a look from outside
+        must not change when the graph is recomputed: lockstep runs stay repeatable)."""
+        if refresh:
+            self._refresh(now_s)
         graph_ids = ["base", *(self.node_id(i) for i in self._members)]
         vehicles = []
         totals = {d: Counters() for d in Direction}

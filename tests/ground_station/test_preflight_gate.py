@@ -14,7 +14,6 @@ from typing import Any
 
 import pytest
 
-from ground_station.executor.clock import ScaledClock
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.preflight import (
     PreflightGate,
@@ -37,6 +36,7 @@ from ground_station.links import (
     Telemetry,
 )
 from planner import Mission, load_mission, mission_to_geodetic
+from skyrelay.clock import ScaledClock
 
 MISSION = load_mission(Path(__file__).resolve().parents[2] / "missions" / "demo.toml")
 # the gate judges pacing at 50x: run with nothing else on the cores
