@@ -81,6 +81,11 @@ def udp_port() -> int:
     return free_port(socket.SOCK_DGRAM)
 
 
+@pytest.fixture
+def tcp_port() -> int:
+    return free_port(socket.SOCK_STREAM)
+
+
 @dataclass
 class Broker:
     """A Mosquitto process of our own on a free port; tests may stop and restart it."""

@@ -113,6 +113,7 @@ class ClockHost:
         self._anchor: tuple[float, float] | None = None  # (wall, simulated) of the schedule
         self.started_wall: float | None = None
         self.ticks = 0
+        self._closing = False
         self.coordinator.connect(LOCAL)
         participant.attach(_LocalLink(self))
 
@@ -134,6 +135,7 @@ class ClockHost:
                           f"{s.port}: {exc.strerror or exc}") from None  # fmt: skip
 
     def close(self) -> None:
+        self._closing = True
         if self._wake is not None:
             self._wake.cancel()
         for conn in list(self._conns.values()):
@@ -164,6 +166,8 @@ class ClockHost:
 
     def _disconnected(self, pid: int, reason: str) -> None:
         self._conns.pop(pid, None)
+        if self._closing:
+            return
         self.coordinator.disconnect(pid, reason)
         self._pump()
 
