@@ -58,7 +58,7 @@ services:
     command: ["skyrelay", "gcs", "${SKYRELAY_MISSION:-missions/demo.toml}",
               "--vehicle", "udpin://0.0.0.0:${SKYRELAY_MAVLINK_PORT:-14550}",
               "--mqtt", "mqtt://gcs:${SKYRELAY_MQTT_GCS_PASSWORD:-gcs-demo}@mosquitto:${SKYRELAY_MQTT_PORT:-1883}",
-              "--speedup", "${SKYRELAY_SPEEDUP:-10}",
+              "--lockstep", "vehicles:${SKYRELAY_CLOCK_PORT:-14700}",
               "--discovery-timeout", "${SKYRELAY_DISCOVERY_TIMEOUT:-60}",
               "--out", "/out", "--no-progress", "--log-level", "${SKYRELAY_LOG_LEVEL:-warning}"]
     environment:
@@ -71,10 +71,13 @@ services:
   vehicles:
     <<: *skyrelay
     # vehicle i (system id i) sends to gcs:PORT, all on one port, and replies to whoever
-    # talks to it, like PX4 SITL instances behind a MAVProxy multiplexer
+    # talks to it, like PX4 SITL instances behind a MAVProxy multiplexer. The fleet hosts
+    # the lockstep clock the ground station joins: one virtual clock across containers,
+    # so that a run is the same however the host schedules them
     command: ["skyrelay", "sim", "--count", "${SKYRELAY_FLEET_SIZE:-6}",
               "--mission", "${SKYRELAY_MISSION:-missions/demo.toml}",
-              "--flavor", "${SKYRELAY_FLAVOR:-px4}", "--speedup", "${SKYRELAY_SPEEDUP:-10}",
+              "--flavor", "${SKYRELAY_FLAVOR:-px4}", "--speedup", "${SKYRELAY_SPEEDUP:-max}",
+              "--lockstep-port", "${SKYRELAY_CLOCK_PORT:-14700}", "--lockstep-bind", "0.0.0.0",
               "--host", "gcs", "--base-port", "${SKYRELAY_MAVLINK_PORT:-14550}", "--shared-port",
               "--bind", "0.0.0.0", "--control-port", "${SKYRELAY_CONTROL_PORT:-14600}",
               "--no-status", "--log-level", "${SKYRELAY_LOG_LEVEL:-warning}"]

@@ -26,12 +26,13 @@ import itertools
 import json
 import logging
 import socket
+import time
 from collections import deque
 from collections.abc import Callable
 from typing import Any, cast
 
 from skyrelay.lockstep.coordinator import PROTOCOL_VERSION, Message, Pair, ranks
-from skyrelay.lockstep.loop import LockstepLoop
+from skyrelay.lockstep.loop import LockstepLoop, wall_sleep
 
 log = logging.getLogger(__name__)
 GATHER_WARN_S = 2.0  # wall seconds a tick waits for datagrams the senders reported
@@ -130,17 +131,24 @@ class Participant:
     def attach(self, link: _Link) -> None:
         self._link = link
 
-    async def connect(self, host: str, port: int, *, timeout_s: float = 10.0) -> None:
-        """Join the coordinator at ``host:port`` over TCP (LockstepError if it is not there)."""
+    async def connect(self, host: str, port: int, *, timeout_s: float = 30.0) -> None:
+        """Join the coordinator at ``host:port`` over TCP, retrying while it is not there
+        yet (a container starting) for ``timeout_s`` wall seconds; LockstepError after."""
         loop = self.loop
-        try:
-            _, proto = await asyncio.wait_for(
-                loop.create_connection(lambda: TcpLink(self), host, port), timeout_s
-            )
-        except (OSError, TimeoutError) as exc:
-            why = getattr(exc, "strerror", None) or str(exc) or "no answer"
-            where = f"{host}:{port}"
-            raise LockstepError(f"cannot reach the lockstep clock at {where}: {why}") from None
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                _, proto = await asyncio.wait_for(
+                    loop.create_connection(lambda: TcpLink(self), host, port), 5.0
+                )
+                break
+            except (OSError, TimeoutError) as exc:
+                why = getattr(exc, "strerror", None) or str(exc) or "no answer"
+                if time.monotonic() >= deadline:
+                    where = f"{host}:{port}"
+                    raise LockstepError(f"cannot reach the lockstep clock at {where} within "
+                                        f"{timeout_s:g} s: {why}") from None  # fmt: skip
+                await wall_sleep(0.1)
         self.attach(proto)
         await self.join(timeout_s=timeout_s)
 

@@ -8,9 +8,10 @@ HEALTHCHECK for our image). What a container has and this machine does not is
 substituted, and nothing else (``NativePlan.describe()`` prints the list):
 
 - ports: the port variables of PORTS are set to free local ports before interpolation,
-  and no default port (1883, 14550, 14600) may be left in any command afterwards;
-- host names: a service name as an option's value (``--host gcs``) or as a URL's host
-  (``mqtt://user:pw@mosquitto:PORT``) becomes 127.0.0.1 (``skyrelay gcs``, a verb, stays);
+  and no default port (1883, 14550, 14600, 14700) may be left in any command afterwards;
+- host names: a service name as an option's value (``--host gcs``, ``--lockstep
+  vehicles:PORT``) or as a URL's host (``mqtt://user:pw@mosquitto:PORT``) becomes
+  127.0.0.1 (``skyrelay gcs``, a verb, stays);
 - paths: the image's WORKDIR becomes the repository (and the processes' cwd), each bind
   mount's target its source, each named volume and each volume the mosquitto image
   declares (``/mosquitto/data``) a fresh folder; arguments and environment values that
@@ -51,7 +52,7 @@ import pytest
 import yaml
 from paho.mqtt.enums import CallbackAPIVersion
 
-pytestmark = pytest.mark.heavy
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[2]
 COMPOSE = REPO / "docker-compose.yml"
@@ -61,6 +62,7 @@ PORTS = {  # variable -> (socket kind, the default the compose file must not lea
     "SKYRELAY_MQTT_PORT": (socket.SOCK_STREAM, "1883"),
     "SKYRELAY_MAVLINK_PORT": (socket.SOCK_DGRAM, "14550"),
     "SKYRELAY_CONTROL_PORT": (socket.SOCK_DGRAM, "14600"),
+    "SKYRELAY_CLOCK_PORT": (socket.SOCK_STREAM, "14700"),
 }
 IMAGE_VOLUMES = {"eclipse-mosquitto": ("/mosquitto/data", "/mosquitto/log")}  # its VOLUMEs
 MISSION = "demo"  # the default mission's [mission] name: topics skyrelay/demo/...
@@ -186,6 +188,9 @@ def native_plan(tmp: Path, variables: dict[str, str], profiles: set[str]) -> Nat
         def native(arg: str, paths: dict[str, Path] = paths, after: str = "") -> str:
             if arg in names and after.startswith("--"):
                 return "127.0.0.1"
+            host, colon, port = arg.partition(":")
+            if host in names and colon and port.isdigit() and after.startswith("--"):
+                return f"127.0.0.1:{port}"  # --lockstep vehicles:PORT
             arg = re.sub(r"(://(?:[^@/]*@)?)(" + "|".join(map(re.escape, names)) + r")(?=[:/]|$)",
                          r"\g<1>127.0.0.1", arg)  # fmt: skip
             for target in sorted(paths, key=len, reverse=True):
@@ -333,7 +338,6 @@ def test_compose_stack_runs_natively_the_mission_completes_and_the_acl_holds(
 ) -> None:
     variables = {var: str(free_port(kind)) for var, (kind, _) in PORTS.items()}
     variables["SKYRELAY_REPLAY_SPEED"] = "max"  # the replay check need not take 45 s
-    variables["SKYRELAY_SPEEDUP"] = "20"  # as skyrelay sil's tests fly the demo (CI time)
     plan = native_plan(tmp_path, variables, profiles={"replay"})
     print(plan.describe())
     for svc in plan.services.values():

@@ -1,6 +1,7 @@
 """``skyrelay gcs`` with one endpoint carrying the whole fleet (as behind a MAVProxy output
 or a radio multiplexer), stopped by SIGINT: the fleet is sent home and the ground station
-exits once every vehicle has landed."""
+exits once every vehicle has landed. Fleet and ground station run as two commands in
+lockstep (``sim --lockstep-port``, ``gcs --lockstep``), as a user would in two terminals."""
 
 from __future__ import annotations
 
@@ -17,26 +18,25 @@ from siltools import MISSIONS, REPO_ROOT, free_port, wait_gone
 
 from ground_station.tlog import TlogReader
 
-pytestmark = [pytest.mark.integration, pytest.mark.heavy]
-
-SPEEDUP = 20.0
+pytestmark = [pytest.mark.integration]
 
 
 def test_one_endpoint_many_vehicles_and_sigint_brings_them_home(tmp_path: Path) -> None:
     port = free_port(socket.SOCK_DGRAM)
     control = free_port(socket.SOCK_DGRAM)
+    clock = free_port(socket.SOCK_STREAM)
     out = tmp_path / "out"
     fleet = subprocess.Popen(
         [sys.executable, "-m", "vehicle_sim", "--count", "6", "--mission",
-         str(MISSIONS / "demo.toml"), "--base-port", str(port), "--shared-port", "--speedup",
-         f"{SPEEDUP:g}", "--no-status", "--control-port", str(control)],
+         str(MISSIONS / "demo.toml"), "--base-port", str(port), "--shared-port",
+         "--lockstep-port", str(clock), "--no-status", "--control-port", str(control)],
         stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, cwd=REPO_ROOT,
         start_new_session=True,
     )  # fmt: skip
     gcs = subprocess.Popen(
         [sys.executable, "-m", "ground_station.cli", "gcs", str(MISSIONS / "demo.toml"),
-         "--vehicle", f"udpin://127.0.0.1:{port}", "--out", str(out), "--speedup",
-         f"{SPEEDUP:g}"],
+         "--vehicle", f"udpin://127.0.0.1:{port}", "--out", str(out),
+         "--lockstep", f"127.0.0.1:{clock}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO_ROOT,
     )  # fmt: skip
     lines: list[str] = []
@@ -65,9 +65,8 @@ def test_one_endpoint_many_vehicles_and_sigint_brings_them_home(tmp_path: Path) 
     sysids = {r.sysid for r in TlogReader(out / "mission.tlog") if r.sysid != 255}
     assert sysids == {1, 2, 3, 4, 5, 6}
     assert len(status) == 6
-    for v in status:
+    for v in status:  # the world stopped with the ground station: as it left them
         assert v["on_ground"], v
-        assert not v["armed"], v
         assert not v["crashed"], v
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "failed"  # stopped before the chain was built

@@ -1,6 +1,8 @@
-"""``skyrelay sil`` end to end: the simulated fleet and the ground station as two processes
-over real UDP, a real Mosquitto, real tlogs. High speedups and the demo mission keep CI
-short; the paper's scenario 1 runs once per flavour (the issue's acceptance).
+"""``skyrelay sil`` end to end: the simulated fleet, the network emulator and the ground
+station as processes over real UDP, a real Mosquitto, real tlogs. In lockstep (the
+default) as fast as the CPU allows, whatever else the machine does; the broker-restart run
+is the one on the wall clock (``--realtime``). The paper's scenario 1 runs once per
+flavour (the issue's acceptance).
 
 Waiting is on output lines, MQTT messages and process exits, each with a deadline; time
 comparisons are in mission time (the numbers the ground station itself reports).
@@ -29,12 +31,10 @@ from siltools import (
 
 from ground_station.executor.tlog_check import check_tlog
 
-# The missions flown to their end are heavy (run alone, see ./dev); the process-handling
-# tests only need a mission to have started.
 pytestmark = [pytest.mark.integration]
 
-SPEEDUP = 20.0
-RUN_S = 180.0  # wall seconds a whole run may take on a loaded 2-core machine
+REALTIME_SPEEDUP = 20.0
+RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
 
 
 def free_block(count: int) -> int:
@@ -42,11 +42,11 @@ def free_block(count: int) -> int:
     return port
 
 
-def sil(tmp_path: Path, mission: str, *extra: str, speedup: float = SPEEDUP) -> tuple[SilRun, int]:
+def sil(tmp_path: Path, mission: str, *extra: str) -> tuple[SilRun, int]:
     base = free_block(6)
     run = SilRun.start(
-        str(MISSIONS / mission), "--out", str(tmp_path / "out"), "--speedup", f"{speedup:g}",
-        "--base-port", str(base), *extra,
+        str(MISSIONS / mission), "--out", str(tmp_path / "out"), "--base-port", str(base),
+        *extra,
     )  # fmt: skip
     return run, base
 
@@ -68,11 +68,10 @@ def states_by_uav(events: list[dict[str, Any]]) -> dict[int, list[str]]:
     return out
 
 
-@pytest.mark.heavy
 def test_demo_over_mqtt_with_an_abort(tmp_path: Path, mosquitto: Any) -> None:
     topic_root = "skyrelay/demo"
     sub = Subscriber(mosquitto.host, mosquitto.port, f"{topic_root}/#")
-    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url, speedup=25.0)
+    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url)
     try:
         # let three UAVs build the chain, then abort while the fourth flies
         sub.wait_for(
@@ -123,11 +122,13 @@ def test_demo_over_mqtt_with_an_abort(tmp_path: Path, mosquitto: Any) -> None:
     wait_gone(base)
 
 
-@pytest.mark.heavy
-def test_demo_survives_a_broker_restart(tmp_path: Path, mosquitto: Any) -> None:
-    # --direct: the sequence-gap check below is of the tlog writer; the network emulator's
-    # own (counted) drops would hide a lost record among them
-    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url, "--direct")
+@pytest.mark.heavy  # on the wall clock: run alone (./dev test's second pass)
+def test_demo_survives_a_broker_restart_on_the_wall_clock(tmp_path: Path, mosquitto: Any) -> None:
+    # --realtime: each process paced by the wall clock, as before lockstep, and a broker
+    # outage of 5 wall seconds. --direct: the sequence-gap check below is of the tlog
+    # writer; the network emulator's own (counted) drops would hide a lost record
+    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url, "--direct", "--realtime",
+                    "--speedup", f"{REALTIME_SPEEDUP:g}")  # fmt: skip
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): explore -> occupied", RUN_S)
         mosquitto.stop()
@@ -158,7 +159,6 @@ def test_demo_survives_a_broker_restart(tmp_path: Path, mosquitto: Any) -> None:
     wait_gone(base)
 
 
-@pytest.mark.heavy
 def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: Path) -> None:
     control_port = free_block(1)
     run, base = sil(tmp_path, "demo.toml", "--control-port", str(control_port),
@@ -187,7 +187,6 @@ def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: P
     wait_gone(base)
 
 
-@pytest.mark.heavy
 @pytest.mark.slow
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 def test_paper_scenario_1_meets_the_offline_bands(tmp_path: Path, flavor: str) -> None:
@@ -214,11 +213,13 @@ def test_paper_scenario_1_meets_the_offline_bands(tmp_path: Path, flavor: str) -
     assert net["emulator"]["delivered_without_route"] == 0
     for name in ("report.md", "top_view.png", "convergence.png"):
         assert (tmp_path / "out" / name).stat().st_size > 0
+    # every flying vehicle gets its setpoints at the executor's 12.5 Hz of mission time; in
+    # lockstep the tlog's times are the virtual clock's, as the vehicles' time_boot_ms
     check = check_tlog(tmp_path / "out" / "mission.tlog")
     assert len(check.streams) == 6
     for stream in check.streams.values():
-        assert stream.time_ratio == pytest.approx(SPEEDUP, rel=0.01)
-        assert stream.rate_hz >= 10.0, stream
+        assert stream.time_ratio == pytest.approx(1.0, rel=1e-3)
+        assert stream.rate_hz == pytest.approx(12.5, rel=0.02), stream
     wait_gone(base)
 
 

@@ -24,10 +24,9 @@ from siltools import MISSIONS, Line, SilRun, event_lines, free_port, heard_witho
 
 from planner import LinkModel, load_mission
 
-pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.heavy]
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-SPEEDUP = 20.0
-RUN_S = 240.0  # wall seconds a whole run may take on a loaded 2-core machine
+RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
 LINGER_S = 200.0  # mission seconds on station after completion: the repair fits in
 ON_STATION_S = 20.0  # simulated seconds the complete chain holds before the kill
 
@@ -67,7 +66,7 @@ def repair_run(tmp_path_factory: pytest.TempPathFactory) -> RepairRun:
     tmp = tmp_path_factory.mktemp("repair")
     control_port = free_port(socket.SOCK_DGRAM)
     run = SilRun.start(
-        str(MISSIONS / "demo.toml"), "--out", str(tmp / "out"), "--speedup", f"{SPEEDUP:g}",
+        str(MISSIONS / "demo.toml"), "--out", str(tmp / "out"),
         "--base-port", str(free_port(socket.SOCK_DGRAM, block=6)),
         "--linger", f"{LINGER_S:g}", "--control-port", str(control_port),
     )  # fmt: skip
@@ -195,7 +194,7 @@ def test_the_runs_tlog_reports_the_same_chain_as_the_run_itself(
     run = repair_run.report
     chain = report_of(repair_run.out / "mission.tlog", tmp_path, "demo.toml")["chain"]
     assert chain["rebuilt"]
-    assert chain["clock_ratio"] == pytest.approx(SPEEDUP, rel=0.01)
+    assert chain["clock_ratio"] == pytest.approx(1.0, rel=0.01)  # lockstep: virtual times
     assert run["reached_target"]
     assert chain["complete"]
     assert [lk["length_m"] for lk in chain["links"]] == pytest.approx(
