@@ -1,135 +1,219 @@
-"""How fast can a SIL mission run? ``skyrelay sil`` on the paper's scenario 1 at rising speedups.
+"""How fast does a SIL mission run? ``skyrelay sil`` in lockstep beside the wall-clock mode.
 
-    .venv/bin/python bench/sil.py [--speedups 20,30,40,60,80,100] [--flavor px4] [--repeat 1]
-                                  [--direct]
+    .venv/bin/python bench/sil.py [--missions paper_scenario1,demo] [--flavors px4,ardupilot]
+                                  [--paths emulator,direct] [--realtime 10,20,30,40]
+                                  [--ceiling 5] [--null-ticks 2000]
 
-``--direct`` runs the SIL without the network emulator between fleet and ground station
-(``skyrelay sil --direct``), to see what the emulator costs.
+Rows, all measured in this run on this machine:
 
-For each speedup it runs the whole one-command SIL (fleet and ground station as two
-processes over UDP) and counts it as passing when the mission completes (exit 0, every
-link within R_C, no obstacle entered) *and* the tlog shows at least 10 Hz of setpoints
-per airborne vehicle in the vehicles' own simulated time. It prints, per run, the wall
-time, the mission's simulated time, the wall seconds per simulated minute, and the
-setpoint stream's worst rate and longest gap; then the highest passing speedup.
-
-The peer, measured in the same run: the offline planner (``skyrelay plan``, kinematic
-UAVs, no MAVLink) on the same mission -- the cost of the planning alone -- so the ratio
-says what flying it over MAVLink adds.
+1. **The clock protocol alone**: a world of three members that do nothing but tick (the
+   fleet's host and two TCP members, as in ``sil``): wall microseconds per tick, and the
+   speedup that leaves at the 40 ms tick -- the ceiling of the protocol itself.
+2. **Lockstep, ``--speedup max``**, for each mission, flavour and path (through the network
+   emulator, or ``--direct``): the command's wall time, the mission's simulated time, the
+   wall seconds per simulated minute and the speedup over the world's ticks (``sil``'s
+   ``lockstep:`` line), the CPU seconds of each member (where the time goes), and whether
+   the run passed (exit 0, every link within R_C, clearance > 0, setpoints at >= 12 Hz of
+   mission time per flying vehicle from the tlog).
+3. **The peer: the wall-clock mode** (``--realtime --speedup S``) on the same mission and
+   path, at rising speedups: the highest that passes the same checks (>= 10 Hz, as before).
+4. **A ceiling**: ``--speedup 5`` in lockstep, the pace the world keeps against it.
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
+import re
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 
 from ground_station.executor.tlog_check import check_tlog  # noqa: E402
+from skyrelay.lockstep import (  # noqa: E402
+    ClockHost,
+    HostSettings,
+    Participant,
+    new_loop,
+    wall_sleep,
+)
 
-MISSION = REPO_ROOT / "missions" / "paper_scenario1.toml"
+LOCKSTEP_LINE = re.compile(
+    r"lockstep: ([\d.]+) s of mission time in ([\d.]+) s of wall time \(([\d.]+)x.*CPU: (.*)$"
+)
+TICK_S = 0.04
 
 
-def run(cmd: list[str], timeout_s: float) -> tuple[int, float, str]:
+# --- 1. the protocol alone ------------------------------------------------------------------
+async def _null_host(port: int, ticks: int) -> None:
+    loop = asyncio.get_running_loop()
+    p = Participant(loop, "fleet")
+    host = ClockHost(loop, HostSettings(port=port, size=3, tick_s=TICK_S), p)
+    await host.start()
+    await p.join()
+    p.ready()
+    while host.coordinator.k < 10:
+        await wall_sleep(0.01)
+    k0, t0 = host.coordinator.k, time.monotonic()
+    while host.coordinator.k < k0 + ticks:
+        await wall_sleep(0.05)
+    per_tick = (time.monotonic() - t0) / (host.coordinator.k - k0)
+    print(json.dumps({"us_per_tick": per_tick * 1e6}), flush=True)
+    host.close()
+
+
+async def _null_member(port: int) -> None:
+    loop = asyncio.get_running_loop()
+    p = Participant(loop, "member")
+    lost = loop.create_future()
+    p.on_lost = lambda why: lost.done() or lost.set_result(why)
+    await p.connect("127.0.0.1", port)
+    p.ready()
+    await lost
+
+
+def null_world(ticks: int) -> float:
+    """Wall microseconds per tick of a three-member world doing nothing."""
+    import socket  # noqa: PLC0415
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    me = [sys.executable, __file__, "--null"]
+    host = subprocess.Popen([*me, "host", str(port), str(ticks)], stdout=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    time.sleep(0.5)
+    members = [subprocess.Popen([*me, "member", str(port)], stderr=subprocess.DEVNULL)
+               for _ in range(2)]  # fmt: skip
+    out, _ = host.communicate(timeout=600)
+    for m in members:
+        m.wait(30)
+    return float(json.loads(out.strip().splitlines()[-1])["us_per_tick"])
+
+
+# --- 2-4. sil runs --------------------------------------------------------------------------
+@dataclass
+class SilResult:
+    code: int
+    wall_s: float  # the whole command: start-up, mission, report
+    ok: bool = False  # exit 0, the destination reached, links within R_C, clearance > 0
+    mission_s: float = 0.0  # the world's simulated time over its ticks (sil's lockstep line)
+    clock_wall_s: float = 0.0  # wall time over those ticks
+    speedup: float = 0.0
+    cpu: str = ""
+    min_rate_hz: float = 0.0  # setpoints per second of mission time, worst vehicle
+    why: str = ""
+
+    @property
+    def per_sim_min_s(self) -> float:
+        return 60 * self.clock_wall_s / self.mission_s if self.mission_s else float("nan")
+
+
+def sil(mission: str, flavor: str, out: Path, *extra: str) -> SilResult:
+    cmd = [sys.executable, "-m", "ground_station.cli", "sil",
+           str(REPO_ROOT / "missions" / f"{mission}.toml"), "--out", str(out),
+           "--flavor", flavor, *extra]  # fmt: skip
     t0 = time.perf_counter()
     try:
-        r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, check=False)
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=1800, check=False)
+        code, text = r.returncode, r.stdout + r.stderr
     except subprocess.TimeoutExpired:
-        return -1, time.perf_counter() - t0, "timeout"
-    return r.returncode, time.perf_counter() - t0, r.stdout + r.stderr
-
-
-def offline(out: Path) -> tuple[float, float]:
-    """Wall time of ``skyrelay plan`` and its simulated mission time."""
-    code, wall, text = run([sys.executable, "-m", "ground_station.cli", "plan", str(MISSION),
-                            "--out", str(out)], 600)  # fmt: skip
-    if code != 0:
-        raise SystemExit(f"offline plan failed ({code}): {text[-500:]}")
-    report = json.loads((out / "report.json").read_text())
-    return wall, float(report["totals"]["simulated_time_s"])
-
-
-def sil_once(speedup: float, flavor: str, out: Path, *, direct: bool) -> dict[str, object]:
-    cmd = [sys.executable, "-m", "ground_station.cli", "sil", str(MISSION), "--out", str(out),
-           "--speedup", f"{speedup:g}", "--flavor", flavor,
-           *(["--direct"] if direct else [])]  # fmt: skip
-    timeout = 120 + 3600 / speedup
-    code, wall, text = run(cmd, timeout)
-    row: dict[str, object] = {"speedup": speedup, "code": code, "wall_s": wall}
+        code, text = -1, "timeout"
+    res = SilResult(code, time.perf_counter() - t0)
+    if m := LOCKSTEP_LINE.search(text):
+        res.mission_s, res.clock_wall_s = float(m[1]), float(m[2])
+        res.speedup, res.cpu = float(m[3]), m[4].strip()
     report_path = out / "report.json"
     if report_path.exists():
         report = json.loads(report_path.read_text())
         c = report["constraints"]
-        row["mission_s"] = float(report["totals"]["simulated_time_s"])
-        row["uavs"] = report["uav_count"]
-        row["mean_link_m"] = report["totals"]["mean_link_length_m"]
-        row["constraints_ok"] = bool(
-            report["reached_target"]
-            and c["all_links_within_range"]
-            and (c["min_obstacle_clearance_m"] or 0) > 0
-        )
-    tlog = out / "mission.tlog"
-    if tlog.exists():
-        check = check_tlog(tlog)
-        streams = list(check.streams.values())
-        row["min_rate_hz"] = min((s.rate_hz for s in streams), default=0.0)
-        row["max_gap_s"] = max((s.max_gap_s for s in streams), default=0.0)
-        row["time_ratio"] = min((s.time_ratio for s in streams), default=0.0)
-    row["passed"] = bool(
-        code == 0 and row.get("constraints_ok") and float(row.get("min_rate_hz", 0.0)) >= 10.0
+        res.ok = code == 0 and bool(report["reached_target"] and c["all_links_within_range"]
+                                    and (c["min_obstacle_clearance_m"] or 0) > 0)  # fmt: skip
+    if (out / "mission.tlog").exists():
+        streams = list(check_tlog(out / "mission.tlog").streams.values())
+        res.min_rate_hz = min((s.rate_hz for s in streams), default=0.0)
+    if not res.ok:
+        words = ("mission ", "lost:", "sil:")
+        said = [ln for ln in text.splitlines() if any(w in ln for w in words)]
+        res.why = "; ".join(said[-2:]) or text[-200:]
+    return res
+
+
+def lockstep_rows(args: argparse.Namespace, base: Path) -> None:
+    print(
+        f"\n{'mission':<16} {'flavor':<9} {'path':<8} {'exit':>4} {'wall s':>7} "
+        f"{'mission s':>9} {'s/sim min':>9} {'speedup':>7} {'min Hz':>6}  ok   CPU"
     )
-    if not row["passed"]:
-        lines = [ln for ln in text.splitlines() if "mission " in ln or "lost:" in ln]
-        row["why"] = "; ".join(lines[-3:]) or text[-300:]
-    return row
+    for mission in args.missions.split(","):
+        for flavor in args.flavors.split(","):
+            for path in args.paths.split(","):
+                extra = ["--direct"] if path == "direct" else []
+                r = sil(mission, flavor, base / f"ls-{mission}-{flavor}-{path}", *extra)
+                ok = r.ok and r.min_rate_hz >= 12.0
+                print(f"{mission:<16} {flavor:<9} {path:<8} {r.code:>4} {r.wall_s:7.1f} "
+                      f"{r.mission_s:9.1f} {r.per_sim_min_s:9.2f} {r.speedup:6.1f}x "
+                      f"{r.min_rate_hz:6.1f}  {'yes' if ok else 'NO '}  {r.cpu or r.why}",
+                      flush=True)  # fmt: skip
+
+
+def realtime_rows(args: argparse.Namespace, base: Path) -> None:
+    mission, flavor = args.missions.split(",")[0], args.flavors.split(",")[0]
+    print(f"\nthe peer: --realtime on {mission} ({flavor}), the highest speedup that passes "
+          "(>= 10 Hz of setpoints, exit 0, constraints)")  # fmt: skip
+    for path in args.paths.split(","):
+        best = None
+        for speedup in (float(s) for s in args.realtime.split(",")):
+            extra = ["--realtime", "--speedup", f"{speedup:g}"]
+            extra += ["--direct"] if path == "direct" else []
+            r = sil(mission, flavor, base / f"rt-{path}-{speedup:g}", *extra)
+            passed = r.ok and r.min_rate_hz >= 10.0
+            print(f"  {path:<8} {speedup:5g}x: exit {r.code}, {r.wall_s:6.1f} s wall, "
+                  f"min {r.min_rate_hz:5.1f} Hz {'pass' if passed else 'FAIL ' + r.why}",
+                  flush=True)  # fmt: skip
+            if not passed:
+                break
+            best = speedup
+        print(f"  {path:<8} highest passing: {'none' if best is None else f'{best:g}x'}")
+
+
+def ceiling_row(args: argparse.Namespace, base: Path) -> None:
+    mission, flavor = args.missions.split(",")[0], args.flavors.split(",")[0]
+    r = sil(mission, flavor, base / "ceiling", "--speedup", f"{args.ceiling:g}")
+    print(f"\nceiling --speedup {args.ceiling:g} in lockstep ({mission}, {flavor}): the world "
+          f"kept {r.speedup:.2f}x over its ticks ({100 * (r.speedup / args.ceiling - 1):+.1f} %), "
+          f"exit {r.code}")  # fmt: skip
 
 
 def main() -> int:
+    if len(sys.argv) > 2 and sys.argv[1] == "--null":
+        role, port = sys.argv[2], int(sys.argv[3])
+        coro = _null_host(port, int(sys.argv[4])) if role == "host" else _null_member(port)
+        with asyncio.Runner(loop_factory=new_loop) as runner:
+            runner.run(coro)
+        return 0
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--speedups", default="20,30,40,60,80,100")
-    p.add_argument("--flavor", default="px4", choices=["px4", "ardupilot"])
-    p.add_argument("--repeat", type=int, default=1)
-    p.add_argument("--direct", action="store_true", help="without the network emulator")
+    p.add_argument("--missions", default="paper_scenario1,demo")
+    p.add_argument("--flavors", default="px4,ardupilot")
+    p.add_argument("--paths", default="emulator,direct")
+    p.add_argument("--realtime", default="10,20,30,40", help="speedups to try on the wall clock")
+    p.add_argument("--ceiling", type=float, default=5.0)
+    p.add_argument("--null-ticks", type=int, default=2000)
     args = p.parse_args()
-    speedups = [float(s) for s in args.speedups.split(",")]
+    us = null_world(args.null_ticks)
+    print(f"clock protocol alone (3 members, nothing else): {us:.0f} us per tick, at most "
+          f"{TICK_S / (us * 1e-6):.0f}x with {TICK_S * 1000:g} ms ticks")  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp)
-        plan_wall, plan_sim = offline(base / "plan")
-        print(f"peer: skyrelay plan (offline, kinematic): {plan_wall:.1f} s wall for "
-              f"{plan_sim:.0f} s of mission, {60 * plan_wall / plan_sim:.2f} s per simulated "
-              "minute")  # fmt: skip
-        print(f"{'speedup':>7} {'exit':>4} {'wall s':>7} {'mission s':>9} {'s/sim min':>9} "
-              f"{'vs plan':>7} {'min Hz':>6} {'max gap s':>9} {'UAVs':>4} {'mean m':>6}"
-              "  ok")  # fmt: skip
-        best = None
-        for speedup in speedups:
-            for k in range(args.repeat):
-                row = sil_once(
-                    speedup, args.flavor, base / f"sil-{speedup:g}-{k}", direct=args.direct
-                )
-                mission_s = float(row.get("mission_s", 0.0) or 0.0)
-                wall = float(row["wall_s"])  # type: ignore[arg-type]
-                per_min = 60 * wall / mission_s if mission_s else float("nan")
-                ratio = per_min / (60 * plan_wall / plan_sim)
-                print(f"{speedup:7g} {row['code']!s:>4} {wall:7.1f} {mission_s:9.0f} "
-                      f"{per_min:9.2f} {ratio:6.1f}x {float(row.get('min_rate_hz', 0)):6.1f} "
-                      f"{float(row.get('max_gap_s', 0)):9.2f} {row.get('uavs', '-')!s:>4} "
-                      f"{float(row.get('mean_link_m') or 0):6.1f}  "
-                      f"{'yes' if row['passed'] else 'NO: ' + str(row.get('why', ''))}",
-                      flush=True)  # fmt: skip
-                if row["passed"] and (best is None or speedup > best):
-                    best = speedup
-        shown = "none" if best is None else f"{best:g}x"
-        print(
-            f"highest passing speedup: {shown} ({args.flavor}, repeat {args.repeat}, "
-            f"{'direct' if args.direct else 'through the network emulator'})"
-        )
+        lockstep_rows(args, base)
+        realtime_rows(args, base)
+        ceiling_row(args, base)
     return 0
 
 

@@ -15,6 +15,7 @@ from typing import Any, NoReturn
 
 from ground_station.links import Endpoint, parse_endpoint
 from planner import GeoOrigin
+from skyrelay.clock import parse_speedup
 
 
 class BadInputError(Exception):
@@ -41,6 +42,16 @@ def number(name: str, *, low: float, high: float, integer: bool = False) -> Call
 
     parse.__name__ = name  # argparse names the option's type in its message
     return parse
+
+
+def speedup(text: str) -> float:
+    """An argparse ``type`` for a wall-clock ``--speedup`` (skyrelay.clock's one check)."""
+    try:
+        value = parse_speedup(text, allow_max=False)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    assert value is not None
+    return value
 
 
 def endpoint(text: str) -> Endpoint:

@@ -54,7 +54,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ground_station.cli_args import BadInputError, RaisingParser, endpoint, lockstep_address
+from ground_station.cli_args import (
+    BadInputError,
+    RaisingParser,
+    endpoint,
+    lockstep_address,
+    speedup,
+)
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
 from ground_station.executor.network_view import network_lines
 from ground_station.executor.plan_export import (
@@ -125,7 +131,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    "carry several system ids)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
     p.add_argument("--mqtt", type=_mqtt, metavar="URL", help="mqtt://[user:pass@]host:port")
-    p.add_argument("--speedup", type=_positive("speedup", upper=1000),
+    p.add_argument("--speedup", type=speedup,
                    help="simulated seconds per wall second of the fleet (default 1: real "
                    "vehicles; not with --lockstep, whose clock sets the pace)")  # fmt: skip
     p.add_argument("--lockstep", type=lockstep_address, metavar="HOST:PORT",

@@ -385,8 +385,10 @@ def _supervise(
               file=sys.stderr, flush=True)  # fmt: skip
     gcs = sup.gcs = spawn("ground station", gcs_cmd + joins, log=None)
     forced = False
+    cpu: dict[str, float] = {}
     while True:
         dead = _dead(sup, net, fleet_log)
+        _note_cpu(cpu, gcs)  # its last reading before it exits: what it used
         code = gcs.process.poll()
         if dead is not None:
             # in lockstep the others stop with it: name the one that died, not the echo
@@ -401,6 +403,8 @@ def _supervise(
                 gcs.process.wait(STOP_GRACE_S)
             gcs.stop()
         time.sleep(POLL_S)
+    if lockstep:
+        _clock_summary(control, cpu, sup)
     fleet.stop()
     if sup.netem is not None:
         sup.netem.stop()
@@ -420,6 +424,37 @@ def _dead(sup: Supervisor, net: Network | None, fleet_log: Path) -> str | None:
         return (f"the network emulator exited with code {sup.netem.process.returncode} "
                 f"during the mission: {_tail(net.log)}")  # fmt: skip
     return None
+
+
+def _cpu_s(pid: int) -> float | None:
+    """CPU seconds (user + system) a live process has used so far (Linux), else None."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _note_cpu(cpu: dict[str, float], child: Child) -> None:
+    used = _cpu_s(child.process.pid)
+    if used is not None:
+        cpu[child.name] = used
+
+
+def _clock_summary(control: int, cpu: dict[str, float], sup: Supervisor) -> None:
+    """One line: the lockstep world's pace over its ticks, and each member's CPU."""
+    for child in (sup.fleet, sup.netem):
+        if child is not None:
+            _note_cpu(cpu, child)
+    reply = fleet_status(control) or {}
+    clock = reply.get("lockstep") or {}
+    mission_s, wall_s = clock.get("time_s"), clock.get("wall_s")
+    if not mission_s or not wall_s:
+        return
+    used = ", ".join(f"{name} {s:.1f} s" for name, s in cpu.items())
+    print(f"lockstep: {mission_s:.1f} s of mission time in {wall_s:.1f} s of wall time "
+          f"({mission_s / wall_s:.1f}x, {60 * wall_s / mission_s:.2f} s per simulated minute); "
+          f"CPU: {used}", file=sys.stderr, flush=True)  # fmt: skip
 
 
 def _describe(speedup: float | None, realtime: bool) -> str:

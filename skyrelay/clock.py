@@ -64,6 +64,11 @@ class Clock(Protocol):
         """Simulated seconds since an arbitrary, fixed start."""
         ...
 
+    def loop_s(self, sim_s: float) -> float:
+        """A duration in simulated seconds as seconds of the event loop's clock (what
+        ``asyncio`` timeouts are given): ``sim_s / speedup``, never negative."""
+        ...
+
     async def sleep(self, duration_s: float) -> None:
         """Sleep ``duration_s`` simulated seconds (0 or less: just yield)."""
         ...
@@ -89,7 +94,7 @@ class ScaledClock:
 
     def loop_s(self, sim_s: float) -> float:
         """A duration in simulated seconds as seconds of the event loop (wall seconds)."""
-        return sim_s / self._speedup
+        return max(0.0, sim_s) / self._speedup
 
     def unix_time(self) -> float:
         return time.time()
@@ -121,7 +126,7 @@ class LoopClock:
         return self._loop.time()
 
     def loop_s(self, sim_s: float) -> float:
-        return sim_s
+        return max(0.0, sim_s)
 
     def unix_time(self) -> float:
         return self.epoch_unix_s + self._loop.time()

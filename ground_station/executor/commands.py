@@ -139,7 +139,7 @@ class FleetCommands:
     async def _regain(self, v: FleetVehicle, base_z_m: float, timeout_s: float) -> None:
         snap = v.latest()
         mode = v.extra.get("control_mode")
-        wall_s = timeout_s / self.clock.speedup
+        wall_s = self.clock.loop_s(timeout_s)
         try:
             if not snap.armed or snap.landed_state is LandedState.ON_GROUND:
                 alt_m = takeoff_plan(v, base_z_m)

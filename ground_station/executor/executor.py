@@ -297,7 +297,7 @@ class MissionExecutor:
             if run.pause.since_s is None:
                 # woken late: our own process stalled, and the news of that time may still
                 # wait unread in the sockets; judge no vehicle on it
-                judge = late_s / self.clock.speedup <= LATE_WALL_S
+                judge = self.clock.loop_s(late_s) <= LATE_WALL_S
                 outcome = await self._step(run, first=first, judge=judge)
                 first = False
                 if outcome is not None:
@@ -505,7 +505,7 @@ class MissionExecutor:
         return [v for v in self.vehicles if not v.lost and v.latest().armed]
 
     def _wall(self, sim_s: float) -> float:
-        return sim_s / self.clock.speedup
+        return self.clock.loop_s(sim_s)
 
     def _landing_wall_s(self) -> float:
         return self._wall(self.params.landing_timeout_s)

@@ -359,7 +359,7 @@ def _age(age_s: float | None) -> str:
 
 
 def _wall(clock: Clock, sim_s: float) -> float:
-    return max(0.0, sim_s) / clock.speedup
+    return clock.loop_s(sim_s)
 
 
 # --- asking the operator -------------------------------------------------------------------------

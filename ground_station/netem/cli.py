@@ -36,6 +36,7 @@ from ground_station.cli_args import (
     geo_origin,
     lockstep_address,
     number,
+    speedup,
 )
 from ground_station.links import parse_endpoint
 from ground_station.netem.forwarder import Emulator, NetemConfig
@@ -61,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="URL", help="ground-station side, port of vehicle 1 (default "
                    "udpout://127.0.0.1:14640: the ground station listens on 14640+k-1; "
                    "udpin:// if it connects out)")  # fmt: skip
-    p.add_argument("--speedup", type=number("speedup", low=1e-3, high=1000),
+    p.add_argument("--speedup", type=speedup,
                    help="simulated seconds per wall second, the fleet's (default 1; not with "
                    "--lockstep, whose clock sets the pace)")  # fmt: skip
     p.add_argument("--seed", type=number("seed", low=0, high=2**63 - 1, integer=True),

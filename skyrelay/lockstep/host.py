@@ -112,6 +112,7 @@ class ClockHost:
         self._wake: asyncio.Handle | None = None
         self._anchor: tuple[float, float] | None = None  # (wall, simulated) of the schedule
         self.started_wall: float | None = None
+        self.last_wall = 0.0  # when the last tick started
         self.ticks = 0
         self._closing = False
         self.coordinator.connect(LOCAL)
@@ -146,14 +147,17 @@ class ClockHost:
             self._server = None
 
     def status(self) -> dict[str, Any]:
+        """Where the world is; ``wall_s`` is the wall time from its first tick to its
+        last, ``speedup`` simulated seconds per wall second over it."""
         c = self.coordinator
-        wall = 0.0 if self.started_wall is None else time.monotonic() - self.started_wall
+        wall = 0.0 if self.started_wall is None else self.last_wall - self.started_wall
         return {
             "tick": c.k, "time_s": round(c.time_s(), 6), "tick_s": c.tick_s,
             "members": sorted(m.name for m in c.members.values() if m.in_world),
             "waiting_for": c.size - len([m for m in c.members.values() if m.ready]),
-            "ceiling": self.settings.ceiling, "port": self.port,
+            "ceiling": self.settings.ceiling, "port": self.port, "wall_s": round(wall, 3),
             "speedup": round(c.time_s() / wall, 2) if wall > 0 else None,
+            "stopped": c.stopped,
         }  # fmt: skip
 
     # --- members ------------------------------------------------------------------------------
@@ -229,6 +233,7 @@ class ClockHost:
                 self._anchor = (now, t_next)
         if self.started_wall is None:
             self.started_wall = now
+        self.last_wall = now
         c.start_tick()
         self.ticks += 1
         self._flush()

@@ -60,6 +60,9 @@ class FakeClock:
     def now(self) -> float:
         return self.t
 
+    def loop_s(self, sim_s: float) -> float:
+        return max(0.0, sim_s)
+
     async def sleep(self, duration_s: float) -> None:
         if duration_s > 0:
             end = self.t + duration_s
