@@ -25,6 +25,7 @@ import math
 import socket
 import sys
 import time
+from dataclasses import replace
 from typing import Any, cast
 
 import numpy as np
@@ -33,7 +34,7 @@ from skyrelay.lockstep import ClockHost, LockstepLoop, Participant, call_later_w
 from vehicle_sim import control
 from vehicle_sim.control import VehicleHandle
 from vehicle_sim.fleet import FleetConfig, World, build_world, make_vehicle
-from vehicle_sim.world import obstacle_hits, vehicle_hits
+from vehicle_sim.world import may_touch_each_other, may_touch_obstacles, obstacle_hits, vehicle_hits
 
 log = logging.getLogger(__name__)
 MTU_BYTES = 1400
@@ -132,6 +133,10 @@ class Fleet:
         self._control: asyncio.DatagramTransport | None = None
         self.ticks = 0
         self.clock_host: ClockHost | None = None
+        obstacles = self.world.obstacles
+        half = 0.5 * self.world.vehicle_size_m
+        pairs = zip(obstacles.centers_m, obstacles.radii_m, strict=True)
+        self._circles = [(float(c[0]), float(c[1]), float(r) + half) for c, r in pairs]
         self.lost_reason: str | None = None  # why the lockstep world stopped under us
         self._loop: LockstepLoop | None = None  # in lockstep: its clock is the world's
 
@@ -244,12 +249,18 @@ class Fleet:
         if not flying:
             self.contacts.clear()
             return
-        start = np.array([before[i] for i in flying])
-        end = np.array([(s.x_m, s.y_m, s.z_m) for s in (self.links[i].v.ap.state for i in flying)])
         world = self.world
-        hits = obstacle_hits(start, end, world.obstacles, world.obstacle_ground_m,
-                             size_m=world.vehicle_size_m)  # fmt: skip
-        hits += vehicle_hits(start, end, size_m=world.vehicle_size_m)
+        starts = [before[i] for i in flying]
+        ends = [(s.x_m, s.y_m, s.z_m) for s in (self.links[i].v.ap.state for i in flying)]
+        hits = []
+        near = may_touch_obstacles(starts, ends, self._circles)
+        if near:  # the exact test only for those within reach of an obstacle
+            start, end = np.array([starts[i] for i in near]), np.array([ends[i] for i in near])
+            for hit in obstacle_hits(start, end, world.obstacles, world.obstacle_ground_m,
+                                     size_m=world.vehicle_size_m):  # fmt: skip
+                hits.append(replace(hit, index=near[hit.index]))
+        if len(flying) > 1 and may_touch_each_other(starts, ends, size_m=world.vehicle_size_m):
+            hits += vehicle_hits(np.array(starts), np.array(ends), size_m=world.vehicle_size_m)
         now: set[tuple[str, int, int]] = set()
         for hit in hits:
             i = flying[hit.index]

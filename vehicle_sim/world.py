@@ -100,6 +100,42 @@ def obstacle_hits(
     return out
 
 
+def may_touch_obstacles(
+    start: list[tuple[float, float, float]],
+    end: list[tuple[float, float, float]],
+    circles: list[tuple[float, float, float]],
+) -> list[int]:
+    """Indices of the segments ``start -> end`` that come within reach of a circle
+    (x, y, radius plus half the vehicle size), judged from their start point and length:
+    a superset of :func:`obstacle_hits`' vehicles, in plain floats (most steps have none,
+    and numpy's per-call cost on a handful of vehicles is what a step would pay)."""
+    near = []
+    for i, ((sx, sy, _), (ex, ey, _)) in enumerate(zip(start, end, strict=True)):
+        travel = math.hypot(ex - sx, ey - sy)
+        for cx, cy, reach in circles:
+            if math.hypot(sx - cx, sy - cy) - travel < reach:
+                near.append(i)
+                break
+    return near
+
+
+def may_touch_each_other(
+    start: list[tuple[float, float, float]],
+    end: list[tuple[float, float, float]],
+    *,
+    size_m: float,
+) -> bool:
+    """Whether any two segments could come closer than ``size_m`` (a superset test of
+    :func:`vehicle_hits`, from start points and lengths)."""
+    travel = [math.dist(s, e) for s, e in zip(start, end, strict=True)]
+    n = len(start)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if math.dist(start[i], start[j]) - travel[i] - travel[j] < size_m:
+                return True
+    return False
+
+
 def vehicle_hits(start: FloatArray, end: FloatArray, *, size_m: float) -> list[Collision]:
     """Pairs of vehicles that came closer than ``size_m`` while moving linearly."""
     n = len(start)
