@@ -110,3 +110,16 @@ def test_other_packages_use_the_planners_public_api(package: str) -> None:
                     assert module in PLANNER_PUBLIC, (
                         f"{path.relative_to(ROOT)}:{node.lineno} imports {module}"
                     )
+
+
+def test_the_shared_clock_package_imports_none_of_the_others() -> None:
+    """skyrelay.clock and skyrelay.lockstep are what every process shares: the fleet, the
+    emulator and the ground station import them, so they may import none of those (nor
+    the planner), or the layers would knot."""
+    for path in sorted((ROOT / "skyrelay").rglob("*.py")):
+        imported = _imports(ast.parse(path.read_text()))
+        for other in ("planner", "vehicle_sim", "ground_station"):
+            assert other not in imported, f"{path.relative_to(ROOT)} imports {other}"
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                assert node.level == 0, f"{path.relative_to(ROOT)}:{node.lineno}"

@@ -90,8 +90,6 @@ class GcsConfig:
         if self.lockstep is not None and self.backend != "pymavlink":
             raise ValueError(f"--backend {self.backend} runs on the wall clock: lockstep needs "
                              "the pymavlink backend")  # fmt: skip
-        if self.lockstep is not None and self.preflight is not None:
-            raise ValueError("--real flies real vehicles on the wall clock: not with --lockstep")
 
 
 def link_config_for(speedup: float, resend_period_s: float) -> LinkConfig:

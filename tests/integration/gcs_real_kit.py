@@ -35,6 +35,7 @@ class Fleet:
     base_port: int
     control_port: int
     count: int
+    clock_port: int | None = None  # the lockstep clock it hosts (lockstep=True)
 
     @classmethod
     def start(
@@ -46,18 +47,24 @@ class Fleet:
         shared_port: bool = True,
         speedup: float = SPEEDUP,
         base_port: int | None = None,
+        lockstep: bool = False,
     ) -> Fleet:
+        """``lockstep``: the fleet hosts the lockstep clock (at most ``speedup``) for one
+        ground station (``gcs_command(..., clock=fleet.clock_port)``)."""
         base = base_port or free_port(socket.SOCK_DGRAM, block=max(count, 1))
         control = free_port(socket.SOCK_DGRAM)
+        clock = free_port(socket.SOCK_STREAM) if lockstep else None
         cmd = [sys.executable, "-m", "vehicle_sim", "--count", str(count), "--mission",
                str(mission), "--base-port", str(base), "--speedup", f"{speedup:g}",
                "--no-status", "--control-port", str(control), "--flavor", flavor,
                *extra]  # fmt: skip
+        if clock is not None:
+            cmd += ["--lockstep-port", str(clock)]
         if shared_port:
             cmd.append("--shared-port")
         proc = subprocess.Popen(cmd, cwd=REPO_ROOT, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE, start_new_session=True)  # fmt: skip
-        fleet = cls(proc, base, control, count)
+        fleet = cls(proc, base, control, count, clock)
         fleet.wait_ready()
         return fleet
 
@@ -97,9 +104,12 @@ class Fleet:
 
 
 def gcs_command(mission: Path, out: Path, *urls: str, extra: tuple[str, ...] = (),
-                speedup: float = SPEEDUP) -> list[str]:  # fmt: skip
+                speedup: float = SPEEDUP, clock: int | None = None) -> list[str]:  # fmt: skip
+    """The ground station's command: at ``speedup`` on the wall clock, or joining the
+    lockstep clock on port ``clock``."""
+    pace = ["--speedup", f"{speedup:g}"] if clock is None else ["--lockstep", f"127.0.0.1:{clock}"]
     cmd = [sys.executable, "-m", "ground_station.cli", "gcs", str(mission), "--out", str(out),
-           "--speedup", f"{speedup:g}", "--no-progress", "--discovery-timeout", "30"]  # fmt: skip
+           *pace, "--no-progress", "--discovery-timeout", "30"]  # fmt: skip
     for url in urls:
         cmd += ["--vehicle", url]
     return cmd + list(extra)

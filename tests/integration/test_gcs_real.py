@@ -1,7 +1,9 @@
 """``skyrelay gcs --real`` against a simulated fleet over real UDP: every pre-flight failure
 is refused with exit code 2 naming the vehicle and the check before anything is armed
 (checked from the vehicles' own state and from what the ground station sent), a fleet
-that passes flies the demo to the end, and the confirmation is asked on the terminal."""
+that passes flies the demo to the end, and the confirmation is asked on the terminal.
+The fleet and the ground station run in lockstep (a rehearsal of the real-vehicle path on
+the virtual clock: the checks see the same fleet whatever the machine's load)."""
 
 from __future__ import annotations
 
@@ -25,7 +27,7 @@ from gcs_real_kit import (
     table_rows,
 )
 
-pytestmark = [pytest.mark.integration, pytest.mark.heavy]
+pytestmark = [pytest.mark.integration]
 
 DEMO = MISSIONS / "demo.toml"
 CHECKS = ("link", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe",
@@ -56,10 +58,12 @@ def test_a_failed_check_is_refused_before_anything_is_armed(
     tmp_path: Path, fault: str, flavor: str, check: str
 ) -> None:
     sysid = int(fault.split("@")[1])
-    fleet = Fleet.start(DEMO, 6, "--fault", fault, flavor=flavor)
+    fleet = Fleet.start(DEMO, 6, "--fault", fault, flavor=flavor, lockstep=True)
     try:
         url = f"udpin://127.0.0.1:{fleet.base_port}"
-        done = run_gcs(gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes")), 90)
+        done = run_gcs(
+            gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes"), clock=fleet.clock_port), 90
+        )
         assert done.returncode == 2, done.stdout[-3000:] + done.stderr
         # one line on stderr naming the vehicle and the check
         lines = done.stderr.strip().splitlines()
@@ -82,10 +86,13 @@ def test_a_failed_check_is_refused_before_anything_is_armed(
 
 def test_one_url_per_vehicle_is_checked_the_same_way(tmp_path: Path) -> None:
     fleet = Fleet.start(DEMO, 6, "--fault", "low-battery@4", flavor="ardupilot",
-                        shared_port=False)  # fmt: skip
+                        shared_port=False, lockstep=True)  # fmt: skip
     try:
         urls = [f"udpin://127.0.0.1:{fleet.base_port + k}" for k in range(6)]
-        done = run_gcs(gcs_command(DEMO, tmp_path, *urls, extra=("--real", "--yes")), 90)
+        done = run_gcs(
+            gcs_command(DEMO, tmp_path, *urls, extra=("--real", "--yes"), clock=fleet.clock_port),
+            90,
+        )
         assert done.returncode == 2, done.stdout[-3000:] + done.stderr
         assert done.stderr.startswith(
             "skyrelay gcs: pre-flight check failed: sysid 4: battery: 10 %"
@@ -100,10 +107,12 @@ def test_one_url_per_vehicle_is_checked_the_same_way(tmp_path: Path) -> None:
 def test_a_fleet_that_passes_flies_the_demo_to_the_end(tmp_path: Path) -> None:
     # the vehicles enforce the mission's fence (GF_MAX_VER_DIST, GF_MAX_HOR_DIST from
     # home) for the whole flight; ArduPilot's FENCE_* get the same in the multiplexer test
-    fleet = Fleet.start(DEMO, 6, flavor="px4")
+    fleet = Fleet.start(DEMO, 6, flavor="px4", lockstep=True)
     try:
         url = f"udpin://127.0.0.1:{fleet.base_port}"
-        done = run_gcs(gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes")), 240)
+        done = run_gcs(
+            gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes"), clock=fleet.clock_port), 240
+        )
         assert done.returncode == 0, done.stdout[-3000:] + done.stderr
         assert "mission complete: the chain reaches the destination" in done.stdout
         rows = table_rows(done.stdout)
@@ -136,13 +145,14 @@ def test_a_fleet_that_passes_flies_the_demo_to_the_end(tmp_path: Path) -> None:
 def test_the_operator_is_asked_and_no_means_nothing_is_armed(
     tmp_path: Path, reply: str, says: str
 ) -> None:
-    fleet = Fleet.start(DEMO, 6)
+    fleet = Fleet.start(DEMO, 6, lockstep=True)
     master, slave = pty.openpty()
     try:
         url = f"udpin://127.0.0.1:{fleet.base_port}"
+        cmd = gcs_command(DEMO, tmp_path, url, extra=("--real",), clock=fleet.clock_port)
         proc = subprocess.Popen(
-            gcs_command(DEMO, tmp_path, url, extra=("--real",)), cwd=REPO_ROOT,
-            stdin=slave, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True,
+            cmd, cwd=REPO_ROOT, stdin=slave, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+            start_new_session=True,
         )  # fmt: skip
         os.close(slave)
         slave = -1
