@@ -187,11 +187,16 @@ class Participant:
             self._send({"op": "bye"})
         else:  # between ticks: at the start of the next one, so that we leave at a tick's end
             self._leave_asked = True
+        # wall seconds: our virtual clock stops once we are out (or the world is frozen)
+        pause = asyncio.ensure_future(wall_sleep(timeout_s))
         try:
-            await asyncio.wait_for(asyncio.shield(self._left), timeout_s)
-        except TimeoutError:
-            self.log.warning("lockstep: no answer to bye within %g s", timeout_s)
+            await asyncio.wait({self._left, pause}, return_when=asyncio.FIRST_COMPLETED)
+            if not self._left.done():
+                self.log.warning("lockstep: no answer to bye within %g s", timeout_s)
+            elif not self._left.cancelled():
+                self._left.exception()  # the clock was lost meanwhile: said by _lost already
         finally:
+            pause.cancel()
             if self.state != "lost":
                 self._finish("left")
 
