@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
+from skyrelay.clock import check_speedup
+
 MAV_COMP_ID_MISSIONPLANNER = 190
 
 
@@ -61,8 +63,7 @@ class LinkConfig:
 
     def for_speedup(self, speedup: float) -> LinkConfig:
         """Keep vehicle-side timers fed when simulated time runs ``speedup`` times faster."""
-        if not (math.isfinite(speedup) and speedup > 0):
-            raise ValueError(f"speedup must be positive, got {speedup}")
+        check_speedup(speedup)
         return replace(
             self,
             heartbeat_period_s=self.heartbeat_period_s / speedup,

@@ -35,6 +35,10 @@ pytestmark = [pytest.mark.integration]
 
 REALTIME_SPEEDUP = 20.0
 RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
+# SKYRELAY_SIL_REALTIME=1 flies these very tests on the wall clock (sil --realtime
+# --speedup 20), to show that mode still passes them; CI runs them in lockstep
+REALTIME = os.environ.get("SKYRELAY_SIL_REALTIME") == "1"
+MODE = ("--realtime", "--speedup", f"{REALTIME_SPEEDUP:g}") if REALTIME else ()
 
 
 def free_block(count: int) -> int:
@@ -46,7 +50,7 @@ def sil(tmp_path: Path, mission: str, *extra: str) -> tuple[SilRun, int]:
     base = free_block(6)
     run = SilRun.start(
         str(MISSIONS / mission), "--out", str(tmp_path / "out"), "--base-port", str(base),
-        *extra,
+        *(() if "--realtime" in extra else MODE), *extra,
     )  # fmt: skip
     return run, base
 
@@ -218,6 +222,10 @@ def test_paper_scenario_1_meets_the_offline_bands(tmp_path: Path, flavor: str) -
     check = check_tlog(tmp_path / "out" / "mission.tlog")
     assert len(check.streams) == 6
     for stream in check.streams.values():
+        if REALTIME:  # the wall clock: the ratio of the speedup, at least the 10 Hz floor
+            assert stream.time_ratio == pytest.approx(REALTIME_SPEEDUP, rel=0.01)
+            assert stream.rate_hz >= 10.0, stream
+            continue
         assert stream.time_ratio == pytest.approx(1.0, rel=1e-3)
         assert stream.rate_hz == pytest.approx(12.5, rel=0.02), stream
     wait_gone(base)

@@ -11,6 +11,7 @@ the ground station's event lines, and the tlog of what the ground station heard.
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -27,6 +28,9 @@ from planner import LinkModel, load_mission
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
+# SKYRELAY_SIL_REALTIME=1: the same run on the wall clock (sil --realtime --speedup 20)
+REALTIME_SPEEDUP = 20.0 if os.environ.get("SKYRELAY_SIL_REALTIME") == "1" else None
+MODE = () if REALTIME_SPEEDUP is None else ("--realtime", "--speedup", f"{REALTIME_SPEEDUP:g}")
 LINGER_S = 200.0  # mission seconds on station after completion: the repair fits in
 ON_STATION_S = 20.0  # simulated seconds the complete chain holds before the kill
 
@@ -68,7 +72,7 @@ def repair_run(tmp_path_factory: pytest.TempPathFactory) -> RepairRun:
     run = SilRun.start(
         str(MISSIONS / "demo.toml"), "--out", str(tmp / "out"),
         "--base-port", str(free_port(socket.SOCK_DGRAM, block=6)),
-        "--linger", f"{LINGER_S:g}", "--control-port", str(control_port),
+        "--linger", f"{LINGER_S:g}", "--control-port", str(control_port), *MODE,
     )  # fmt: skip
     try:
         run.wait_line(r"mission_complete: nodes \d+", RUN_S)
@@ -194,7 +198,8 @@ def test_the_runs_tlog_reports_the_same_chain_as_the_run_itself(
     run = repair_run.report
     chain = report_of(repair_run.out / "mission.tlog", tmp_path, "demo.toml")["chain"]
     assert chain["rebuilt"]
-    assert chain["clock_ratio"] == pytest.approx(1.0, rel=0.01)  # lockstep: virtual times
+    # lockstep: the tlog's times are the virtual clock's; on the wall clock, the speedup's
+    assert chain["clock_ratio"] == pytest.approx(REALTIME_SPEEDUP or 1.0, rel=0.01)
     assert run["reached_target"]
     assert chain["complete"]
     assert [lk["length_m"] for lk in chain["links"]] == pytest.approx(
