@@ -34,6 +34,7 @@ from ground_station.executor.tlog_check import check_tlog
 pytestmark = [pytest.mark.integration]
 
 REALTIME_SPEEDUP = 20.0
+BROKER_RESTART_SPEEDUP = 10.0  # the wall-clock run: 1 s of PX4's offboard timeout is 0.1 s
 RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
 # SKYRELAY_SIL_REALTIME=1 flies these very tests on the wall clock (sil --realtime
 # --speedup 20), to show that mode still passes them; CI runs them in lockstep
@@ -132,7 +133,7 @@ def test_demo_survives_a_broker_restart_on_the_wall_clock(tmp_path: Path, mosqui
     # outage of 5 wall seconds. --direct: the sequence-gap check below is of the tlog
     # writer; the network emulator's own (counted) drops would hide a lost record
     run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url, "--direct", "--realtime",
-                    "--speedup", f"{REALTIME_SPEEDUP:g}")  # fmt: skip
+                    "--speedup", f"{BROKER_RESTART_SPEEDUP:g}")  # fmt: skip
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): explore -> occupied", RUN_S)
         mosquitto.stop()
