@@ -143,10 +143,12 @@ async def run(config: NetemConfig, args: argparse.Namespace) -> None:
                     why = exc.strerror or exc
                     raise OSError(exc.errno, f"cannot bind control port {where}: {why}") from None
             v, g = config.vehicles, config.gcs
+            clock = config.lockstep
+            pace = f"speedup {config.speedup:g}" if clock is None else (
+                f"in lockstep with {clock[0]}:{clock[1]}")  # fmt: skip
             print(f"{PROG}: {config.count} vehicles: {v.mode.value} {v.host}:{v.port}.."
                   f"{v.port + config.count - 1} <-> {g.mode.value} {g.host}:{g.port}.."
-                  f"{g.port + config.count - 1}, speedup {config.speedup:g}",
-                  file=sys.stderr, flush=True)  # fmt: skip
+                  f"{g.port + config.count - 1}, {pace}", file=sys.stderr, flush=True)  # fmt: skip
             while not stop.is_set():
                 if args.stats is not None:
                     write_stats(args.stats, emulator.snapshot())

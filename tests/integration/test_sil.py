@@ -36,9 +36,11 @@ pytestmark = [pytest.mark.integration]
 REALTIME_SPEEDUP = 20.0
 BROKER_RESTART_SPEEDUP = 10.0  # the wall-clock run: 1 s of PX4's offboard timeout is 0.1 s
 RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
-# SKYRELAY_SIL_REALTIME=1 flies these very tests on the wall clock (sil --realtime
-# --speedup 20), to show that mode still passes them; CI runs them in lockstep
-REALTIME = os.environ.get("SKYRELAY_SIL_REALTIME") == "1"
+# SKYRELAY_SIL_REALTIME=S flies these very tests on the wall clock (sil --realtime
+# --speedup S), to show that mode still passes them; CI runs them in lockstep
+REALTIME = bool(os.environ.get("SKYRELAY_SIL_REALTIME"))
+if REALTIME:
+    REALTIME_SPEEDUP = float(os.environ["SKYRELAY_SIL_REALTIME"])
 MODE = ("--realtime", "--speedup", f"{REALTIME_SPEEDUP:g}") if REALTIME else ()
 
 

@@ -28,8 +28,8 @@ from planner import LinkModel, load_mission
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 RUN_S = 300.0  # wall seconds a whole run may take on a loaded 2-core machine
-# SKYRELAY_SIL_REALTIME=1: the same run on the wall clock (sil --realtime --speedup 20)
-REALTIME_SPEEDUP = 20.0 if os.environ.get("SKYRELAY_SIL_REALTIME") == "1" else None
+# SKYRELAY_SIL_REALTIME=S: the same run on the wall clock (sil --realtime --speedup S)
+REALTIME_SPEEDUP = float(os.environ.get("SKYRELAY_SIL_REALTIME") or 0) or None
 MODE = () if REALTIME_SPEEDUP is None else ("--realtime", "--speedup", f"{REALTIME_SPEEDUP:g}")
 LINGER_S = 200.0  # mission seconds on station after completion: the repair fits in
 ON_STATION_S = 20.0  # simulated seconds the complete chain holds before the kill
