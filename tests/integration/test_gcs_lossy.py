@@ -1,9 +1,12 @@
 """``skyrelay gcs`` over a lossy, jittery radio: a UDP relay between the fleet and the
 ground station drops 10 % of the datagrams in each direction and delays the rest by up
-to 20 ms of wall time (0.4 s of mission time at 20x), in order as a radio link keeps them.
-The demo mission still completes:
-commands are retried, setpoints are streamed and safe to repeat, and one lost packet
-changes nothing."""
+to 0.2 s of mission time, in order as a radio link keeps them. The demo mission still
+completes: commands are retried, setpoints are streamed and safe to repeat, and one lost
+packet changes nothing.
+
+The relay is a third member of the fleet's lockstep clock (this test's own process, on a
+LockstepLoop in a thread): its delays are virtual timers and its loss draws come in the
+clock's canonical order, so the run is the same whatever the machine does."""
 
 from __future__ import annotations
 
@@ -21,15 +24,12 @@ import pytest
 from siltools import MISSIONS, REPO_ROOT, free_port, wait_gone
 
 from ground_station.executor.tlog_check import check_tlog
+from skyrelay.lockstep import Participant, new_loop, open_udp
 
-pytestmark = [pytest.mark.integration, pytest.mark.heavy]
+pytestmark = [pytest.mark.integration]
 
 LOSS = 0.10
-MAX_DELAY_S = 0.020
-# 10x, not 20x: a hiccup of the shared machine of 0.3 s wall (seen in CI: every vehicle's
-# news stopped at once) is 6 s of mission time at 20x, past the 5 s heartbeat timeout; this
-# test is about the radio's loss, not about the machine.
-SPEEDUP = 10.0
+MAX_DELAY_S = 0.2  # mission seconds
 COUNT = 6
 
 
@@ -48,15 +48,18 @@ class _Side(asyncio.DatagramProtocol):
 class LossyRelay:
     """Vehicle i talks to 127.0.0.1:(vehicle_base + i); we pass it on to (gcs_base + i)."""
 
-    def __init__(self, vehicle_base: int, gcs_base: int, count: int, seed: int = 1) -> None:
+    def __init__(self, vehicle_base: int, gcs_base: int, count: int, *, clock_port: int,
+                 seed: int = 1) -> None:  # fmt: skip
         self.vehicle_base, self.gcs_base, self.count = vehicle_base, gcs_base, count
+        self.clock_port = clock_port
+        self.participant: Participant | None = None
         self.rng = random.Random(seed)
         self.vehicle_side: list[_Side] = []
         self.gcs_side: list[_Side] = []
         self.vehicle_addr: dict[int, tuple[str, int]] = {}
         self.carried = self.dropped = 0
         self._due: dict[tuple[int, bool], float] = {}  # keeps each direction in order
-        self.loop = asyncio.new_event_loop()
+        self.loop = new_loop()
         self._ready = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -74,6 +77,8 @@ class LossyRelay:
         self.loop.run_until_complete(self._open())
         self._ready.set()
         self.loop.run_forever()
+        if self.participant is not None:
+            self.participant.close()
         for side in self.vehicle_side + self.gcs_side:
             if side.transport is not None:
                 side.transport.close()
@@ -81,15 +86,16 @@ class LossyRelay:
         self.loop.close()
 
     async def _open(self) -> None:
+        self.participant = Participant(self.loop, "relay")
+        await self.participant.connect("127.0.0.1", self.clock_port)
         for i in range(self.count):
-            _, v = await self.loop.create_datagram_endpoint(
+            _, v = await open_udp(
                 lambda i=i: _Side(self, i, True), local_addr=("127.0.0.1", self.vehicle_base + i)
             )
-            _, g = await self.loop.create_datagram_endpoint(
-                lambda i=i: _Side(self, i, False), local_addr=("127.0.0.1", 0)
-            )
+            _, g = await open_udp(lambda i=i: _Side(self, i, False), local_addr=("127.0.0.1", 0))
             self.vehicle_side.append(v)  # type: ignore[arg-type]
             self.gcs_side.append(g)  # type: ignore[arg-type]
+        self.participant.ready()
 
     def carry(self, i: int, data: bytes, addr: tuple[str, int], towards_gcs: bool) -> None:
         if towards_gcs:
@@ -103,8 +109,8 @@ class LossyRelay:
             self.dropped += 1
             return
         self.carried += 1
-        now = self.loop.time()
-        # strictly later than the previous one: timers due at the same time may run in any order
+        now = self.loop.time()  # the lockstep clock's
+        # strictly later than the previous one: each direction keeps its order
         after = self._due.get((i, towards_gcs), now) + 1e-6
         due = max(now + self.rng.uniform(0.0, MAX_DELAY_S), after)
         self._due[i, towards_gcs] = due
@@ -119,21 +125,22 @@ def _send(transport: asyncio.DatagramTransport, data: bytes, dest: tuple[str, in
 def test_the_demo_completes_over_a_lossy_radio(tmp_path: Path) -> None:
     vehicle_base = free_port(socket.SOCK_DGRAM, block=COUNT)
     gcs_base = free_port(socket.SOCK_DGRAM, block=COUNT)
+    clock = free_port(socket.SOCK_STREAM)
     out = tmp_path / "out"
     fleet_log = (tmp_path / "fleet.log").open("wb")
     fleet = subprocess.Popen(
         [sys.executable, "-m", "vehicle_sim", "--count", str(COUNT), "--mission",
-         str(MISSIONS / "demo.toml"), "--base-port", str(vehicle_base), "--speedup",
-         f"{SPEEDUP:g}", "--no-status"],
+         str(MISSIONS / "demo.toml"), "--base-port", str(vehicle_base), "--no-status",
+         "--lockstep-port", str(clock), "--lockstep-peers", "2"],
         stdout=fleet_log, stderr=subprocess.STDOUT, cwd=REPO_ROOT, start_new_session=True,
     )  # fmt: skip
     try:
-        with LossyRelay(vehicle_base, gcs_base, COUNT) as relay:
+        with LossyRelay(vehicle_base, gcs_base, COUNT, clock_port=clock) as relay:
             vehicles = [a for i in range(COUNT)
                         for a in ("--vehicle", f"udpin://127.0.0.1:{gcs_base + i}")]  # fmt: skip
             gcs = subprocess.run(
                 [sys.executable, "-m", "ground_station.cli", "gcs", str(MISSIONS / "demo.toml"),
-                 *vehicles, "--out", str(out), "--speedup", f"{SPEEDUP:g}"],
+                 *vehicles, "--out", str(out), "--lockstep", f"127.0.0.1:{clock}"],
                 capture_output=True, text=True, timeout=240, cwd=REPO_ROOT, check=False,
             )  # fmt: skip
             dropped, carried = relay.dropped, relay.carried
