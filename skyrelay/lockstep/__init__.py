@@ -16,7 +16,13 @@ TCP connection per member to the coordinator, which the fleet hosts
 
 from skyrelay.lockstep.coordinator import PROTOCOL_VERSION, Coordinator, ProtocolError
 from skyrelay.lockstep.host import ClockHost, HostSettings
-from skyrelay.lockstep.loop import LockstepLoop, call_later_wall, new_loop, wall_sleep
+from skyrelay.lockstep.loop import (
+    LockstepLoop,
+    call_later_wall,
+    new_loop,
+    run_on_virtual_time,
+    wall_sleep,
+)
 from skyrelay.lockstep.participant import LockstepError, ManagedTransport, Participant, open_udp
 
 DEFAULT_TICK_S = 0.04  # 25 Hz: the executor's 12.5 Hz is every second tick
@@ -35,5 +41,6 @@ __all__ = [
     "call_later_wall",
     "new_loop",
     "open_udp",
+    "run_on_virtual_time",
     "wall_sleep",
 ]

@@ -27,7 +27,7 @@ import heapq
 import itertools
 import selectors
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Coroutine, Mapping
 from concurrent.futures import Executor
 from typing import Any, TypeVar
 
@@ -204,6 +204,16 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         hook = self.idle
         return bool(hook()) if hook is not None else False
 
+    def jump_to_next_timer(self) -> bool:
+        """Advance the virtual clock to the earliest timer (an idle hook for a process on
+        its own: time jumps over what nobody waits through, as trio's autojump_clock does).
+        False when no timer is pending."""
+        scheduled = [t for t in self._scheduled if not t.cancelled()]  # type: ignore[attr-defined]
+        if not scheduled:
+            return False
+        self.advance(max(self._vtime, min(t.when() for t in scheduled)))
+        return True
+
     # --- worker threads -----------------------------------------------------------------------
     def run_in_executor(  # type: ignore[override]
         self, executor: Executor | None, func: Callable[..., T], *args: Any
@@ -245,6 +255,22 @@ def call_later_wall(delay_s: float, callback: Callable[..., object], *args: Any)
     if isinstance(loop, LockstepLoop):
         return loop.call_later_wall(delay_s, callback, *args)
     return loop.call_later(delay_s, callback, *args)
+
+
+def run_on_virtual_time(main: Coroutine[Any, Any, T], *, start_s: float = 0.0) -> T:
+    """Run ``main`` on a LockstepLoop of its own whose virtual clock jumps from timer to
+    timer whenever nothing else can run: seconds of timeouts and sleeps take no wall time,
+    and the outcome does not depend on the machine (for tests of timing logic)."""
+
+    async def virtual() -> T:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, LockstepLoop)
+        loop.enter_virtual(start_s)
+        loop.idle = loop.jump_to_next_timer
+        return await main
+
+    with asyncio.Runner(loop_factory=new_loop) as runner:
+        return runner.run(virtual())
 
 
 def new_loop() -> LockstepLoop:

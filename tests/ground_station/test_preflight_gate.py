@@ -36,13 +36,31 @@ from ground_station.links import (
     Telemetry,
 )
 from planner import Mission, load_mission, mission_to_geodetic
-from skyrelay.clock import ScaledClock
+from skyrelay.lockstep import run_on_virtual_time
 
 MISSION = load_mission(Path(__file__).resolve().parents[2] / "missions" / "demo.toml")
 # the gate judges pacing at 50x: run with nothing else on the cores
-pytestmark = pytest.mark.heavy
 
-SPEEDUP = 50.0  # mission seconds per wall second: the 2 s watch is 40 ms
+
+class VirtualClock:
+    """Mission time = the running loop's virtual clock (the gate runs on virtual time:
+    its watch windows and timeouts take no wall time and no machine load changes them)."""
+
+    speedup = 1.0
+
+    def now(self) -> float:
+        return asyncio.get_running_loop().time()
+
+    def loop_s(self, sim_s: float) -> float:
+        return max(0.0, sim_s)
+
+    async def sleep(self, duration_s: float) -> None:
+        await asyncio.sleep(max(0.0, duration_s))
+
+    async def sleep_until(self, time_s: float) -> None:
+        await asyncio.sleep(max(0.0, time_s - self.now()))
+
+
 ALL = 0x3FFFFFF | SENSOR_PREARM_CHECK
 PX4_PARAMS = {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 10, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0,
               "GF_ACTION": 2, "GF_MAX_HOR_DIST": 0.0, "GF_MAX_VER_DIST": 0.0}  # fmt: skip
@@ -62,7 +80,7 @@ def home_at_base(k: int) -> HomePosition:
 class FakeLink:
     """A vehicle on the ground whose time_boot_ms follows ``clock`` (times ``boot_rate``)."""
 
-    def __init__(self, sysid: int, clock: ScaledClock, *, flavour: Flavour = Flavour.PX4,
+    def __init__(self, sysid: int, clock: VirtualClock, *, flavour: Flavour = Flavour.PX4,
                  answers: bool = True, boot_rate: float = 1.0, frozen: bool = False,
                  params: dict[str, float] | None = None, stale_after_s: float | None = None,
                  **changes: Any) -> None:  # fmt: skip
@@ -139,7 +157,7 @@ class FakeLink:
         return [c for c in self.calls if c[0] in ("param_set", "upload_mission")]
 
 
-def fleet(clock: ScaledClock, n: int = 3, **per: dict[str, Any]) -> list[FleetVehicle]:
+def fleet(clock: VirtualClock, n: int = 3, **per: dict[str, Any]) -> list[FleetVehicle]:
     """``n`` vehicles; ``per`` maps "sysid2" to the FakeLink options of vehicle 2."""
     out = []
     for sysid in range(1, n + 1):
@@ -150,7 +168,7 @@ def fleet(clock: ScaledClock, n: int = 3, **per: dict[str, Any]) -> list[FleetVe
 
 def run_gate(
     vehicles: list[FleetVehicle],
-    clock: ScaledClock,
+    clock: VirtualClock,
     *,
     mission: Mission = MISSION,
     answer: str | None = None,
@@ -169,14 +187,14 @@ def run_gate(
     gate = PreflightGate(PreflightParams(), out=out, assume_yes=answer is None and
                          during_ask is None, ask=ask)  # fmt: skip
     try:
-        asyncio.run(gate.run(mission, vehicles, clock))
+        run_on_virtual_time(gate.run(mission, vehicles, clock))
     finally:
         out.seek(0)
     return out.getvalue(), asked
 
 
 def test_a_ready_fleet_passes_and_gets_the_mission_fence() -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     vehicles = fleet(clock, 2, sysid2={"flavour": Flavour.ARDUPILOT})
     table, asked = run_gate(vehicles, clock)
     assert asked == []  # --yes
@@ -200,7 +218,7 @@ def test_a_ready_fleet_passes_and_gets_the_mission_fence() -> None:
 
 
 def test_a_recording_is_refused_and_nothing_is_written_to_it() -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     vehicles = fleet(clock, 2, sysid2={"answers": False})
     with pytest.raises(PreflightRefusedError, match=r"^pre-flight check failed: sysid 2: link: "
                        r"no answer to our request"):  # fmt: skip
@@ -221,7 +239,7 @@ def test_a_recording_is_refused_and_nothing_is_written_to_it() -> None:
     ],
 )
 def test_a_frozen_or_foreign_paced_stream_is_refused(options: dict[str, Any], says: str) -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     vehicles = fleet(clock, 1, sysid1=options)
     with pytest.raises(PreflightRefusedError, match="sysid 1: link: ") as exc:
         run_gate(vehicles, clock)
@@ -230,7 +248,7 @@ def test_a_frozen_or_foreign_paced_stream_is_refused(options: dict[str, Any], sa
 
 
 def test_a_failing_vehicle_gets_no_fence_and_failsafes_it_cannot_read_fail() -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     no_gcs_fs = dict(PX4_PARAMS)
     del no_gcs_fs["NAV_DLL_ACT"]
     vehicles = fleet(clock, 2, sysid1={"gps": GpsInfo(1, 0, None, None)},
@@ -243,22 +261,22 @@ def test_a_failing_vehicle_gets_no_fence_and_failsafes_it_cannot_read_fail() -> 
 
 
 def test_no_answer_means_nothing_is_armed_and_yes_goes_on() -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     with pytest.raises(PreflightStoppedError, match="not confirmed; nothing was armed"):
         run_gate(fleet(clock, 2), clock, answer="no")
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     _, asked = run_gate(fleet(clock, 2), clock, answer="YES ")
     assert asked == ["Arm and fly 2 vehicles for real (demo)? Type yes to go on: "]
 
 
 def test_a_stop_while_asking_ends_the_run_before_arming() -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     with pytest.raises(PreflightStoppedError, match="stopped by the operator before arming"):
         run_gate(fleet(clock, 1), clock, during_ask=lambda gate: gate.stop())
 
 
 def test_a_vehicle_that_goes_stale_after_the_checks_is_refused_before_arming() -> None:
-    clock = ScaledClock(SPEEDUP)
+    clock = VirtualClock()
     vehicles = fleet(clock, 1)
 
     def go_stale(gate: PreflightGate) -> None:
@@ -273,4 +291,4 @@ def test_a_vehicle_that_goes_stale_after_the_checks_is_refused_before_arming() -
 
     gate = PreflightGate(PreflightParams(), out=out, ask=ask)
     with pytest.raises(PreflightRefusedError, match=r"sysid 1: link: .* after the checks"):
-        asyncio.run(gate.run(MISSION, vehicles, clock))
+        run_on_virtual_time(gate.run(MISSION, vehicles, clock))

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from skyrelay.clock import LoopClock
-from skyrelay.lockstep import LockstepLoop, new_loop, wall_sleep
+from skyrelay.lockstep import LockstepLoop, new_loop, run_on_virtual_time, wall_sleep
 
 
 def run(coro_fn):  # type: ignore[no-untyped-def]
@@ -151,3 +151,19 @@ def test_time_never_goes_back() -> None:
             loop.advance(4.0)
 
     run(main)
+
+
+def test_on_virtual_time_a_process_jumps_from_timer_to_timer() -> None:
+    async def main() -> tuple[float, bool]:
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(3600.0)  # an hour of timeouts, none of it waited through
+        timed_out = False
+        try:
+            await asyncio.wait_for(asyncio.Event().wait(), 30.0)
+        except TimeoutError:
+            timed_out = True
+        return loop.time(), timed_out
+
+    now, timed_out = run_on_virtual_time(main(), start_s=10.0)
+    assert now == pytest.approx(3640.0)
+    assert timed_out
