@@ -368,11 +368,8 @@ def _supervise(
     if lockstep:  # in lockstep nothing is sent before every member is in: any order will do
         clock = reply.get("lockstep") or {}
         joins = ["--lockstep", f"127.0.0.1:{clock.get('port')}"]
-        if net is not None:
+        if net is not None:  # starting beside the ground station (the clock waits for both)
             sup.netem = spawn("network emulator", net.cmd + joins, log=net.log)
-            _wait_ready(sup, sup.netem, net.control, net.log)
-            if sup.interrupts:
-                return 1
     print(f"{PROG}: fleet of {count} {args.flavor} vehicles on UDP 127.0.0.1:{base}.."
           f"{base + count - 1}, {pace} (fault injection: UDP 127.0.0.1:{control}, "
           f"log {fleet_log})", file=sys.stderr, flush=True)  # fmt: skip
@@ -384,6 +381,8 @@ def _supervise(
         print(f"{PROG}: --direct: no network emulator, every vehicle in reach",
               file=sys.stderr, flush=True)  # fmt: skip
     gcs = sup.gcs = spawn("ground station", gcs_cmd + joins, log=None)
+    if lockstep and net is not None and sup.netem is not None:
+        _wait_ready(sup, sup.netem, net.control, net.log)
     forced = False
     cpu: dict[str, float] = {}
     while True:

@@ -50,6 +50,14 @@ class _OrderedTimer(asyncio.TimerHandle):
     def _key(self) -> tuple[float, int]:
         return (self._when, self._order)
 
+    def _run(self) -> None:
+        loop = self._loop
+        if isinstance(loop, LockstepLoop) and loop._virtual and self._when > loop._vtime:
+            # due within the resolution of this tick: its own time has come, so that code
+            # waiting until it (``deadline - loop.time()``) finds nothing left to wait
+            loop._vtime = self._when
+        super()._run()
+
     def __lt__(self, other: object) -> bool:
         if isinstance(other, _OrderedTimer):
             return self._key() < other._key()

@@ -40,6 +40,9 @@ def _shared_conftest() -> Any:
 
 free_port = _shared_conftest().free_port
 MISSIONS = REPO_ROOT / "missions"
+# the demo shortened (0.8 km: two relays, a UAV at the destination and a spare), for tests
+# that need a whole mission but not the demo itself (CI time)
+SHORT_DEMO = REPO_ROOT / "tests" / "integration" / "missions" / "demo_short.toml"
 STATE_LINE = re.compile(r"UAV (\d+) \(sysid (\d+)\): (\w+) -> (\w+)")
 
 

@@ -65,7 +65,11 @@ PORTS = {  # variable -> (socket kind, the default the compose file must not lea
     "SKYRELAY_CLOCK_PORT": (socket.SOCK_STREAM, "14700"),
 }
 IMAGE_VOLUMES = {"eclipse-mosquitto": ("/mosquitto/data", "/mosquitto/log")}  # its VOLUMEs
-MISSION = "demo"  # the default mission's [mission] name: topics skyrelay/demo/...
+# The stack flies the short demo (the compose default is missions/demo.toml; the mission is
+# a setting like any other, and the short one keeps CI short): topics skyrelay/demo-short/
+MISSION_FILE = "tests/integration/missions/demo_short.toml"
+MISSION = "demo-short"  # its [mission] name
+FLEET_SIZE = "4"
 
 _INTERPOLATION = re.compile(r"\$(?:(?P<escaped>\$)|\{(?P<braced>[^}]*)\}|(?P<bare>[A-Za-z_]\w*))")
 _BRACED = re.compile(r"(?P<name>[A-Za-z_]\w*)(?:(?P<op>:?[-?+])(?P<arg>[^$]*))?", re.DOTALL)
@@ -338,6 +342,8 @@ def test_compose_stack_runs_natively_the_mission_completes_and_the_acl_holds(
 ) -> None:
     variables = {var: str(free_port(kind)) for var, (kind, _) in PORTS.items()}
     variables["SKYRELAY_REPLAY_SPEED"] = "max"  # the replay check need not take 45 s
+    variables["SKYRELAY_MISSION"] = MISSION_FILE
+    variables["SKYRELAY_FLEET_SIZE"] = FLEET_SIZE
     plan = native_plan(tmp_path, variables, profiles={"replay"})
     print(plan.describe())
     for svc in plan.services.values():

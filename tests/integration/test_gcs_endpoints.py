@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from siltools import MISSIONS, REPO_ROOT, free_port, wait_gone
+from siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
 
 from ground_station.tlog import TlogReader
 
@@ -27,14 +27,14 @@ def test_one_endpoint_many_vehicles_and_sigint_brings_them_home(tmp_path: Path) 
     clock = free_port(socket.SOCK_STREAM)
     out = tmp_path / "out"
     fleet = subprocess.Popen(
-        [sys.executable, "-m", "vehicle_sim", "--count", "6", "--mission",
-         str(MISSIONS / "demo.toml"), "--base-port", str(port), "--shared-port",
+        [sys.executable, "-m", "vehicle_sim", "--count", "4", "--mission",
+         str(SHORT_DEMO), "--base-port", str(port), "--shared-port",
          "--lockstep-port", str(clock), "--no-status", "--control-port", str(control)],
         stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, cwd=REPO_ROOT,
         start_new_session=True,
     )  # fmt: skip
     gcs = subprocess.Popen(
-        [sys.executable, "-m", "ground_station.cli", "gcs", str(MISSIONS / "demo.toml"),
+        [sys.executable, "-m", "ground_station.cli", "gcs", str(SHORT_DEMO),
          "--vehicle", f"udpin://127.0.0.1:{port}", "--out", str(out),
          "--lockstep", f"127.0.0.1:{clock}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO_ROOT,
@@ -63,8 +63,8 @@ def test_one_endpoint_many_vehicles_and_sigint_brings_them_home(tmp_path: Path) 
     assert "mission interrupted: interrupted (SIGINT): the fleet returned to launch" in text
     # every vehicle was found on the one endpoint, flew, and is back on the ground, disarmed
     sysids = {r.sysid for r in TlogReader(out / "mission.tlog") if r.sysid != 255}
-    assert sysids == {1, 2, 3, 4, 5, 6}
-    assert len(status) == 6
+    assert sysids == {1, 2, 3, 4}
+    assert len(status) == 4
     for v in status:  # the world stopped with the ground station: as it left them
         assert v["on_ground"], v
         assert not v["crashed"], v

@@ -1,6 +1,6 @@
 """``skyrelay gcs`` over a lossy, jittery radio: a UDP relay between the fleet and the
 ground station drops 10 % of the datagrams in each direction and delays the rest by up
-to 0.2 s of mission time, in order as a radio link keeps them. The demo mission still
+to 0.2 s of mission time, in order as a radio link keeps them. The (short) demo still
 completes: commands are retried, setpoints are streamed and safe to repeat, and one lost
 packet changes nothing.
 
@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from siltools import MISSIONS, REPO_ROOT, free_port, wait_gone
+from siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
 
 from ground_station.executor.tlog_check import check_tlog
 from skyrelay.lockstep import Participant, new_loop, open_udp
@@ -30,7 +30,7 @@ pytestmark = [pytest.mark.integration]
 
 LOSS = 0.10
 MAX_DELAY_S = 0.2  # mission seconds
-COUNT = 6
+COUNT = 4  # the short demo's fleet
 
 
 class _Side(asyncio.DatagramProtocol):
@@ -130,7 +130,7 @@ def test_the_demo_completes_over_a_lossy_radio(tmp_path: Path) -> None:
     fleet_log = (tmp_path / "fleet.log").open("wb")
     fleet = subprocess.Popen(
         [sys.executable, "-m", "vehicle_sim", "--count", str(COUNT), "--mission",
-         str(MISSIONS / "demo.toml"), "--base-port", str(vehicle_base), "--no-status",
+         str(SHORT_DEMO), "--base-port", str(vehicle_base), "--no-status",
          "--lockstep-port", str(clock), "--lockstep-peers", "2"],
         stdout=fleet_log, stderr=subprocess.STDOUT, cwd=REPO_ROOT, start_new_session=True,
     )  # fmt: skip
@@ -139,7 +139,7 @@ def test_the_demo_completes_over_a_lossy_radio(tmp_path: Path) -> None:
             vehicles = [a for i in range(COUNT)
                         for a in ("--vehicle", f"udpin://127.0.0.1:{gcs_base + i}")]  # fmt: skip
             gcs = subprocess.run(
-                [sys.executable, "-m", "ground_station.cli", "gcs", str(MISSIONS / "demo.toml"),
+                [sys.executable, "-m", "ground_station.cli", "gcs", str(SHORT_DEMO),
                  *vehicles, "--out", str(out), "--lockstep", f"127.0.0.1:{clock}"],
                 capture_output=True, text=True, timeout=240, cwd=REPO_ROOT, check=False,
             )  # fmt: skip

@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 from siltools import (
     MISSIONS,
+    SHORT_DEMO,
     STATE_LINE,
     SilRun,
     Subscriber,
@@ -42,6 +43,7 @@ REALTIME = bool(os.environ.get("SKYRELAY_SIL_REALTIME"))
 if REALTIME:
     REALTIME_SPEEDUP = float(os.environ["SKYRELAY_SIL_REALTIME"])
 MODE = ("--realtime", "--speedup", f"{REALTIME_SPEEDUP:g}") if REALTIME else ()
+SHORT = str(SHORT_DEMO)
 
 
 def free_block(count: int) -> int:
@@ -168,7 +170,7 @@ def test_demo_survives_a_broker_restart_on_the_wall_clock(tmp_path: Path, mosqui
 
 def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: Path) -> None:
     control_port = free_block(1)
-    run, base = sil(tmp_path, "demo.toml", "--control-port", str(control_port),
+    run, base = sil(tmp_path, SHORT, "--control-port", str(control_port),
                     "--heartbeat-timeout", "5")  # fmt: skip
     try:
         m = run.wait_line(r"UAV 1 \(sysid (\d+)\): explore -> occupied", RUN_S)
@@ -246,7 +248,7 @@ def test_bad_mission_exits_2_before_starting_anything(tmp_path: Path) -> None:
 
 
 def test_ctrl_c_brings_the_fleet_home_and_leaves_nothing(tmp_path: Path) -> None:
-    run, base = sil(tmp_path, "demo.toml")
+    run, base = sil(tmp_path, SHORT)
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): assigned -> explore", RUN_S)
         os.kill(run.process.pid, signal.SIGINT)  # what the terminal's Ctrl-C sends to sil
@@ -259,7 +261,7 @@ def test_ctrl_c_brings_the_fleet_home_and_leaves_nothing(tmp_path: Path) -> None
 
 
 def test_a_killed_sil_takes_its_children_with_it(tmp_path: Path) -> None:
-    run, base = sil(tmp_path, "demo.toml")
+    run, base = sil(tmp_path, SHORT)
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): assigned -> explore", RUN_S)
         os.kill(run.process.pid, signal.SIGKILL)  # no handler runs: the kernel tells them
@@ -270,7 +272,7 @@ def test_a_killed_sil_takes_its_children_with_it(tmp_path: Path) -> None:
 
 
 def test_a_fleet_that_dies_ends_the_run_with_3(tmp_path: Path) -> None:
-    run, base = sil(tmp_path, "demo.toml")
+    run, base = sil(tmp_path, SHORT)
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): assigned -> explore", RUN_S)
         fleet = [p for p in processes_with(f"--base-port {base}") if "vehicle_sim" in p]

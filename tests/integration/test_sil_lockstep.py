@@ -3,9 +3,9 @@ ground station, so that a seed gives one run whatever else the machine does; a m
 dies ends the run with 3 and a line naming it.
 
 The twin runs fly the demo through the emulator (its seeded loss model, line of sight)
-with the same seed: the first alone, the second beside a CPU-bound process at normal
-priority (on this 2-core machine it takes a core: the run gets what is left; the issue's
-own check, with two of them, is in the closing note).
+with the same seed at the same time, beside a CPU-bound process at normal priority, so
+that each gets whatever share of the two cores the others leave it (the issue's own check,
+one run alone and one beside two such processes, is in the closing note).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from siltools import MISSIONS, SilRun, free_port, processes_with, wait_gone
+from siltools import MISSIONS, SHORT_DEMO, SilRun, free_port, processes_with, wait_gone
 
 from ground_station.tlog import TlogReader
 
@@ -51,10 +51,14 @@ def cpu_hogs(n: int) -> Iterator[None]:
             hog.wait(10)
 
 
-def fly(out: Path) -> Run:
+def start(out: Path) -> tuple[SilRun, int]:
     base = free_port(socket.SOCK_DGRAM, block=6)
     run = SilRun.start(str(MISSIONS / "demo.toml"), "--out", str(out), "--seed", SEED,
                        "--base-port", str(base))  # fmt: skip
+    return run, base
+
+
+def finish(run: SilRun, base: int, out: Path) -> Run:
     try:
         code = run.wait(RUN_S)
     finally:
@@ -65,17 +69,20 @@ def fly(out: Path) -> Run:
 
 @pytest.fixture(scope="module")
 def twins(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Run]:
+    """Both at once, and the second started a moment later beside a CPU hog: each run
+    shares the cores with the other, the hog and whatever else the suite runs."""
     tmp = tmp_path_factory.mktemp("twins")
-    alone = fly(tmp / "alone")
+    first = start(tmp / "first")
     with cpu_hogs(1):
-        loaded = fly(tmp / "loaded")
-    return alone, loaded
+        time.sleep(3.0)
+        second = start(tmp / "second")
+        return finish(*first, tmp / "first"), finish(*second, tmp / "second")
 
 
 def test_the_same_seed_gives_a_byte_identical_report_also_on_a_loaded_machine(
     twins: tuple[Run, Run],
 ) -> None:
-    alone, loaded = twins
+    alone, loaded = twins  # each loaded differently
     assert alone.code == 0, alone.output
     assert loaded.code == 0, loaded.output
     assert (alone.out / "report.json").read_bytes() == (loaded.out / "report.json").read_bytes()
@@ -122,7 +129,7 @@ def test_a_member_that_dies_ends_the_run_with_3_and_a_line_naming_it(
 ) -> None:
     base = free_port(socket.SOCK_DGRAM, block=6)
     out = tmp_path / "out"
-    run = SilRun.start(str(MISSIONS / "demo.toml"), "--out", str(out), "--base-port", str(base))
+    run = SilRun.start(str(SHORT_DEMO), "--out", str(out), "--base-port", str(base))
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): assigned -> explore", RUN_S)
         module, says = MEMBERS[member]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import threading
 import time
 
@@ -104,15 +105,16 @@ def test_the_idle_hook_is_asked_only_when_nothing_is_due() -> None:
             return True
 
         loop.idle = idle
-        # due within the virtual resolution of the tick: runs before the loop reports idle
+        # due within the virtual resolution of the tick: runs at that tick (at its own time,
+        # a hair after it), before the loop reports idle
         loop.call_at(1.1 + 1e-9, lambda: order.append(f"timer at {loop.time()}"))
         await asyncio.sleep(0.25)
         loop.idle = None
-        assert order == ["timer at 1.1"]
+        assert order == [f"timer at {1.1 + 1e-9}"]
         return seen
 
     seen = run(main)
-    assert seen == [1.0, 1.1, 1.2]  # the sleep ends at 1.25, due at the tick of 1.3
+    assert seen == [1.0, 1.1 + 1e-9, 1.2]  # the sleep ends at 1.25, due at the tick of 1.3
 
 
 def test_loop_clock_reads_the_loop_and_maps_it_to_the_epoch() -> None:
@@ -167,3 +169,30 @@ def test_on_virtual_time_a_process_jumps_from_timer_to_timer() -> None:
     now, timed_out = run_on_virtual_time(main(), start_s=10.0)
     assert now == pytest.approx(3640.0)
     assert timed_out
+
+
+def test_a_timer_a_hair_after_a_tick_ends_its_wait_at_that_tick() -> None:
+    """Deadlines built from float sums land a hair off the tick grid (0.1 + 0.2 is
+    0.30000000000000004, the tick is 0.3): the timer is due at that tick, and when it fires
+    its waiter must find its deadline reached, not a sliver of time left to wait (which it
+    would wait for at once, forever, the clock standing still)."""
+
+    async def main() -> tuple[int, float]:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, LockstepLoop)
+        loop.enter_virtual(0.0)
+        ticks = iter([0.3, 0.6, 0.9])  # the grid, as tick messages set it
+        loop.idle = lambda: loop.advance(next(ticks)) or True
+        deadline = loop.time() + 0.1 + 0.2
+        rounds = 0
+        while (left := deadline - loop.time()) > 0 and rounds < 100:
+            rounds += 1
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(asyncio.Event().wait(), left)
+        loop.idle = None
+        return rounds, loop.time()
+
+    with asyncio.Runner(loop_factory=new_loop) as runner:
+        rounds, now = runner.run(main())
+    assert rounds == 1
+    assert now == 0.1 + 0.2

@@ -295,7 +295,7 @@ def test_link_config_defaults_and_speedup() -> None:
     assert fast.heartbeat_period_s == pytest.approx(0.05)  # 1 Hz of simulated time
     assert fast.setpoint_period_s == pytest.approx(0.0025)
     assert fast.command_timeout_s == cfg.command_timeout_s  # round trips are wall time
-    with pytest.raises(ValueError, match="speedup must be positive"):
+    with pytest.raises(ValueError, match=r"speedup must be in \(0, 1000\], got 0"):
         cfg.for_speedup(0)
 
 
