@@ -159,6 +159,9 @@ class Fleet:
         first serve the clock and join it, last say ready."""
         loop = asyncio.get_running_loop()
         cfg = self.cfg
+        # resolved once: sendto with a host name would look it up for every datagram (and
+        # on the wall clock: a name that appears later is waited for in wall seconds)
+        address = None if cfg.listen else await resolve_ipv4(cfg.target_host, RESOLVE_WAIT_S)
         if cfg.lockstep is not None:
             if not isinstance(loop, LockstepLoop):
                 raise RuntimeError("a lockstep fleet runs on a LockstepLoop")
@@ -168,8 +171,6 @@ class Fleet:
             await self.clock_host.start()
             await participant.join()
             self._loop = loop
-        # resolved once: sendto with a host name would look it up for every datagram
-        address = None if cfg.listen else await resolve_ipv4(cfg.target_host, RESOLVE_WAIT_S)
         bind = cfg.bind_host or default_bind(address)
         for sysid, handle in self.handles.items():
             port = cfg.port_of(sysid)

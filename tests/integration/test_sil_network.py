@@ -2,7 +2,8 @@
 a UAV only along the chain, the chain survives the loss of a relay, and the run's tlog
 alone gives the run's own chain metrics.
 
-One run serves every test here (CI time): the demo with one spare, the chain kept on
+One run serves every test here (CI time): the short demo (two relays, a UAV at the
+destination and one spare: tests/integration/missions/demo_short.toml), the chain kept on
 station (``--linger``) and, once it is complete, the relay nearest the base killed.
 What is checked comes from independent places: the emulator's counters (report.json),
 the ground station's event lines, and the tlog of what the ground station heard.
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from siltools import MISSIONS, Line, SilRun, event_lines, free_port, heard_without_a_route
+from siltools import SHORT_DEMO, Line, SilRun, event_lines, free_port, heard_without_a_route
 
 from planner import LinkModel, load_mission
 
@@ -70,7 +71,7 @@ def repair_run(tmp_path_factory: pytest.TempPathFactory) -> RepairRun:
     tmp = tmp_path_factory.mktemp("repair")
     control_port = free_port(socket.SOCK_DGRAM)
     run = SilRun.start(
-        str(MISSIONS / "demo.toml"), "--out", str(tmp / "out"),
+        str(SHORT_DEMO), "--out", str(tmp / "out"),
         "--base-port", str(free_port(socket.SOCK_DGRAM, block=6)),
         "--linger", f"{LINGER_S:g}", "--control-port", str(control_port), *MODE,
     )  # fmt: skip
@@ -104,11 +105,11 @@ def first(lines: list[Line], kind: str, *, sysid: int | None = None, text: str =
                          f"containing {text!r}")  # fmt: skip
 
 
-def report_of(tlog: Path, out: Path, mission: str) -> dict[str, Any]:
+def report_of(tlog: Path, out: Path, mission: Path) -> dict[str, Any]:
     """``skyrelay report TLOG --mission MISSION`` as a user runs it."""
     done = subprocess.run(
         [sys.executable, "-m", "ground_station.cli", "report", str(tlog), "--mission",
-         str(MISSIONS / mission), "--out", str(out)],
+         str(mission), "--out", str(out)],
         capture_output=True, text=True, timeout=120, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stdout + done.stderr
@@ -150,7 +151,7 @@ def test_every_uav_is_reached_only_through_the_chain(repair_run: RepairRun) -> N
         assert v["up"]["range"] > 0, v
     # the tlog, read on its own: every position the ground station heard came from a UAV
     # joined to the base by hops within the radio's reach at that moment
-    mission = load_mission(MISSIONS / "demo.toml")
+    mission = load_mission(SHORT_DEMO)
     checked, bad = heard_without_a_route(
         repair_run.out / "mission.tlog", LinkModel.from_mission(mission), mission.base_m,
         mission.origin, slack_m=25.0,
@@ -196,7 +197,7 @@ def test_the_runs_tlog_reports_the_same_chain_as_the_run_itself(
     """Issue 5's round trip: ``skyrelay report`` rebuilds the chain from the tlog alone
     (positions on the vehicles' clock, 20 simulated seconds per logged second)."""
     run = repair_run.report
-    chain = report_of(repair_run.out / "mission.tlog", tmp_path, "demo.toml")["chain"]
+    chain = report_of(repair_run.out / "mission.tlog", tmp_path, SHORT_DEMO)["chain"]
     assert chain["rebuilt"]
     # lockstep: the tlog's times are the virtual clock's; on the wall clock, the speedup's
     assert chain["clock_ratio"] == pytest.approx(REALTIME_SPEEDUP or 1.0, rel=0.01)
