@@ -11,7 +11,6 @@ moment the last member reports done.
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import time
 from dataclasses import dataclass
@@ -20,6 +19,7 @@ from typing import Any, cast
 from skyrelay.lockstep.coordinator import Coordinator, Message, ProtocolError
 from skyrelay.lockstep.loop import LockstepLoop
 from skyrelay.lockstep.participant import Participant, _Link
+from skyrelay.lockstep.wire import LineReader, encode
 
 log = logging.getLogger(__name__)
 CATCH_UP_S = 0.5  # wall seconds behind the ceiling's schedule before it is re-anchored
@@ -51,26 +51,19 @@ class _MemberConnection(asyncio.Protocol):
         self.host = host
         self.pid = 0
         self.transport: asyncio.Transport | None = None
-        self._buffer = b""
+        self._reader = LineReader()
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = cast(asyncio.Transport, transport)
         self.pid = self.host._connected(self)
 
     def data_received(self, data: bytes) -> None:
-        self._buffer += data
-        while True:
-            line, sep, rest = self._buffer.partition(b"\n")
-            if not sep:
-                return
-            self._buffer = rest
-            try:
-                msg = json.loads(line)
-                if not isinstance(msg, dict):
-                    raise ValueError("not an object")
-            except ValueError:
-                self.host._refuse(self.pid, f"not a clock-protocol message: {line[:60]!r}")
-                return
+        try:
+            messages = self._reader.feed(data)
+        except ValueError as exc:
+            self.host._refuse(self.pid, str(exc))
+            return
+        for msg in messages:
             self.host._message(self.pid, msg)
 
     def connection_lost(self, exc: Exception | None) -> None:
@@ -78,7 +71,7 @@ class _MemberConnection(asyncio.Protocol):
 
     def send(self, msg: Message) -> None:
         if self.transport is not None and not self.transport.is_closing():
-            self.transport.write(json.dumps(msg, separators=(",", ":")).encode() + b"\n")
+            self.transport.write(encode(msg))
 
     def close(self) -> None:
         if self.transport is not None:

@@ -23,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
-import json
 import logging
 import socket
 import time
@@ -33,6 +32,7 @@ from typing import Any, cast
 
 from skyrelay.lockstep.coordinator import PROTOCOL_VERSION, Message, Pair, ranks
 from skyrelay.lockstep.loop import LockstepLoop, wall_sleep
+from skyrelay.lockstep.wire import LineReader, encode
 
 log = logging.getLogger(__name__)
 GATHER_WARN_S = 2.0  # wall seconds a tick waits for datagrams the senders reported
@@ -61,23 +61,18 @@ class TcpLink(asyncio.Protocol, _Link):
     def __init__(self, participant: Participant) -> None:
         self.participant = participant
         self.transport: asyncio.Transport | None = None
-        self._buffer = b""
+        self._reader = LineReader()
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
         self.transport = cast(asyncio.Transport, transport)
 
     def data_received(self, data: bytes) -> None:
-        self._buffer += data
-        while True:
-            line, sep, rest = self._buffer.partition(b"\n")
-            if not sep:
-                return
-            self._buffer = rest
-            try:
-                msg = json.loads(line)
-            except ValueError:
-                self.participant._lost(f"the clock sent garbage: {line[:60]!r}")
-                return
+        try:
+            messages = self._reader.feed(data)
+        except ValueError as exc:
+            self.participant._lost(f"the clock sent garbage: {exc}")
+            return
+        for msg in messages:
             self.participant._on_message(msg)
 
     def connection_lost(self, exc: Exception | None) -> None:
@@ -86,7 +81,7 @@ class TcpLink(asyncio.Protocol, _Link):
 
     def send(self, msg: Message) -> bool:
         if self.transport is not None and not self.transport.is_closing():
-            self.transport.write(json.dumps(msg, separators=(",", ":")).encode() + b"\n")
+            self.transport.write(encode(msg))
         return False
 
     def close(self) -> None:

@@ -7,6 +7,7 @@ from typing import Any
 import pytest
 
 from skyrelay.lockstep import PROTOCOL_VERSION, Coordinator, ProtocolError
+from skyrelay.lockstep.wire import LineReader, encode
 
 TICK = 0.04
 
@@ -158,3 +159,15 @@ def test_reports_must_name_the_running_tick_and_ports_of_their_own() -> None:
     assert c.time_s() == 0.0
     c.start_tick()
     assert c.time_s() == pytest.approx(TICK)
+
+
+def test_messages_survive_any_split_of_the_stream_and_garbage_is_named() -> None:
+    stream = encode({"op": "done", "k": 3, "sent": [[1, 2, 3]]}) + encode({"op": "bye"})
+    for cut in range(len(stream) + 1):
+        reader = LineReader()
+        got = reader.feed(stream[:cut]) + reader.feed(stream[cut:])
+        assert got == [{"op": "done", "k": 3, "sent": [[1, 2, 3]]}, {"op": "bye"}]
+    with pytest.raises(ValueError, match="not a clock-protocol message: b'\\[1, 2\\]'"):
+        LineReader().feed(b"[1, 2]\n")
+    with pytest.raises(ValueError, match="not a clock-protocol message"):
+        LineReader().feed(b"{bad\n")
