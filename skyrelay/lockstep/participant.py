@@ -211,12 +211,11 @@ class Participant:
             link, self._link = self._link, None
             link.close()
         self._flush_held()  # anything still held goes out on the wall clock
-        rest = sorted((item for queue in self._inbox.values() for item in queue),
-                      key=lambda item: item[0])  # fmt: skip
-        self._inbox.clear()
-        for _, deliver, data, addr in rest:  # what came in the last tick: handed over now
+        # what came in the last tick is handed over now, in the order a tick would use
+        for *_, deliver, data, addr in self._batch(everything=True):
             with contextlib.suppress(Exception):
                 deliver(data, addr)
+        self._inbox.clear()
 
     def _lost(self, reason: str) -> None:
         if self.state in ("left", "lost"):
@@ -354,8 +353,15 @@ class Participant:
         rank = self._ranks.get(port)
         return (0, *rank) if rank is not None else (1, "", port)
 
-    def _deliver(self) -> None:
+    def _batch(self, *, everything: bool = False) -> list[tuple[Any, ...]]:
+        """Take what is due from the inbox in the canonical order: the datagrams of the
+        world by (receiving port, sender's rank, arrival on the pair), then those from
+        outside it in the order they came; ``everything``: all that is held, as the world
+        ends."""
         wanted = self._wanted()
+        if everything:
+            wanted = {pair: len(queue) for pair, queue in self._inbox.items()
+                      if queue and (pair in self._expected or pair[0] in self._ranks)}  # fmt: skip
         counted = set(self._ranks)
         batch: list[tuple[Any, ...]] = []
         for pair, n in wanted.items():
@@ -374,7 +380,10 @@ class Participant:
                     arrival, deliver, data, addr = queue.popleft()
                     batch.append((1, (), arrival, deliver, data, addr))
         batch.sort(key=lambda item: item[:3])
-        for *_, deliver, data, addr in batch:
+        return batch
+
+    def _deliver(self) -> None:
+        for *_, deliver, data, addr in self._batch():
             try:
                 deliver(data, addr)
             except Exception as exc:

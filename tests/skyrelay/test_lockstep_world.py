@@ -86,6 +86,9 @@ def test_datagrams_sent_in_a_tick_are_handled_at_the_next_in_a_canonical_order(
             b.sendto(b"B" + stamp(now), dst)  # B sends first, A ranks first
             a.sendto(b"A" + stamp(now), dst)
             await asyncio.sleep(TICK)
+        # tick K + 2 starts only once the member is done with K + 1, where it handled
+        # what was sent last (on a loaded machine the close could otherwise overtake it)
+        await asyncio.sleep(TICK)
         shared["host_end"] = loop.time()
         clock.close()
 
@@ -126,6 +129,64 @@ def test_datagrams_sent_in_a_tick_are_handled_at_the_next_in_a_canonical_order(
     outside = [t for t, _, data in member_log if data == b"outside"]
     assert len(outside) == 1
     assert "shutting down" in shared["lost"]
+
+
+def test_what_is_held_when_the_world_ends_is_handed_over_in_the_canonical_order(
+    tcp_port: int,
+) -> None:
+    """The host sends B then A and closes the world in the same instant: the member gets
+    them as the world ends, not at a tick, and still in rank order (A first)."""
+    shared: dict[str, Any] = {}
+    member_log: list[tuple[float, int, bytes]] = []
+    member_ready = threading.Event()
+    host_listening = threading.Event()
+
+    async def host() -> None:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, LockstepLoop)
+        p = Participant(loop, "fleet")
+        clock = ClockHost(loop, HostSettings(port=tcp_port, size=2, tick_s=TICK), p)
+        await clock.start()
+        host_listening.set()
+        await p.join()
+        a, _ = await open_udp(asyncio.DatagramProtocol, local_addr=("127.0.0.1", 0))
+        b, _ = await open_udp(asyncio.DatagramProtocol, local_addr=("127.0.0.1", 0))
+        shared["a"], shared["b"] = a.get_extra_info("sockname")[1], b.get_extra_info("sockname")[1]
+        p.ready()
+        while not member_ready.is_set():
+            await wall_sleep(0.01)
+        await asyncio.sleep(3 * TICK)  # both in the world, ranks known to the member
+        dst = ("127.0.0.1", shared["m"])
+        b.sendto(b"B", dst)
+        a.sendto(b"A", dst)
+        # no await: this tick's done (and its counts) never goes out; the member's loop,
+        # in its own thread, has them in its inbox when the world ends
+        time.sleep(0.3)  # noqa: ASYNC251 - blocking the loop on purpose
+        clock.close()
+
+    async def member() -> None:
+        loop = asyncio.get_running_loop()
+        p = Participant(loop, "gcs")
+        lost = loop.create_future()
+        p.on_lost = lambda why: lost.done() or lost.set_result(why)
+        while not host_listening.is_set():
+            await wall_sleep(0.01)
+        await p.connect("127.0.0.1", tcp_port)
+        m, _ = await open_udp(lambda: Recorder(member_log), local_addr=("127.0.0.1", 0))
+        shared["m"] = m.get_extra_info("sockname")[1]
+        p.ready()
+        member_ready.set()
+        await asyncio.wait_for(lost, 30.0)
+
+    threads = [in_thread(host), in_thread(member)]
+    for thread, errors in threads:
+        thread.join(60.0)
+        assert not thread.is_alive()
+        assert not errors, errors
+    assert [(port, data) for _, port, data in member_log] == [
+        (shared["a"], b"A"),
+        (shared["b"], b"B"),
+    ]
 
 
 def test_a_member_that_dies_stops_the_host(tcp_port: int) -> None:
