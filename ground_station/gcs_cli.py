@@ -81,7 +81,6 @@ from ground_station.executor.types import Control, ExecutorParams
 from ground_station.links import BACKENDS, LinkConfig
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, MissionError, load_mission, simulate, write_report
-from planner.plots import write_plots
 from skyrelay.lockstep import new_loop
 
 PROG = "skyrelay gcs"
@@ -359,6 +358,8 @@ def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:
             report = write_report(
                 outcome.result, out, run_kind=config.run_kind, emulator=summary.emulator
             )
+            from planner.plots import write_plots  # matplotlib: only for a run's end
+
             pictures = write_plots(outcome.result, report, out)
         except OSError as exc:
             print(f"{prog}: cannot write the results to {out}: {exc.strerror or exc}",

@@ -3,47 +3,122 @@
 Nothing in this package opens a socket, reads a clock or writes a file, except the
 terrain loader and mission reader (reading) and the report/plot writers (writing).
 The plots (matplotlib) are left out of these re-exports: import ``planner.plots``.
+
+The names load their module on first use (PEP 562), so that a process that needs a
+mission and a terrain (the fleet, the emulator) does not pay for scipy's graph search or
+the PSO at start-up.
 """
 
-from planner.behaviours import paper_velocity
-from planner.clearpath import plan_clear_path, segment_distances
-from planner.deployment import WATCHDOG_WINDOW_S, initial_state, step
-from planner.deployment_config import config_from_mission, run_search
-from planner.deployment_types import (
-    Command,
-    DeploymentConfig,
-    DeploymentState,
-    Event,
-    EventKind,
-    Leg,
-    Observation,
-    Phase,
-    SearchFn,
-    Status,
-)
-from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
-from planner.fitness import SearchProblem, fitness, fitness_terms
-from planner.geo import GeoOrigin, LocalFrame, geodetic_to_mission, mission_to_geodetic
-from planner.link_model import LinkModel, Links, delivered, loss_probability
-from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
-from planner.obstacles import Obstacles
-from planner.offline import SimulationResult, simulate
-from planner.params import (
-    BehaviorParams,
-    DeploymentParams,
-    PsoParams,
-    RadioParams,
-    SimulationParams,
-    UavParams,
-)
-from planner.pso import PsoResult
-from planner.pso import search as pso_search
-from planner.report import build_report, write_report
-from planner.routing import Route, Topology, Unreachable, best_routes, topology
-from planner.safety import ClearanceFilter
-from planner.sight import line_of_sight
-from planner.terrain import Terrain
-from planner.terrain_io import load_terrain
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+# a function named as its module: bound here, or importing the module would shadow it
+from planner.fitness import fitness
+
+if TYPE_CHECKING:
+    from planner.behaviours import paper_velocity
+    from planner.clearpath import plan_clear_path, segment_distances
+    from planner.deployment import WATCHDOG_WINDOW_S, initial_state, step
+    from planner.deployment_config import config_from_mission, run_search
+    from planner.deployment_types import (
+        Command,
+        DeploymentConfig,
+        DeploymentState,
+        Event,
+        EventKind,
+        Leg,
+        Observation,
+        Phase,
+        SearchFn,
+        Status,
+    )
+    from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
+    from planner.fitness import SearchProblem, fitness_terms
+    from planner.geo import GeoOrigin, LocalFrame, geodetic_to_mission, mission_to_geodetic
+    from planner.link_model import LinkModel, Links, delivered, loss_probability
+    from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
+    from planner.obstacles import Obstacles
+    from planner.offline import SimulationResult, simulate
+    from planner.params import (
+        BehaviorParams,
+        DeploymentParams,
+        PsoParams,
+        RadioParams,
+        SimulationParams,
+        UavParams,
+    )
+    from planner.pso import PsoResult
+    from planner.pso import search as pso_search
+    from planner.report import build_report, write_report
+    from planner.routing import Route, Topology, Unreachable, best_routes, topology
+    from planner.safety import ClearanceFilter
+    from planner.sight import line_of_sight
+    from planner.terrain import Terrain
+    from planner.terrain_io import load_terrain
+
+# name -> (module, attribute)
+_LAZY: dict[str, tuple[str, str]] = {
+    "paper_velocity": ("planner.behaviours", "paper_velocity"),
+    "plan_clear_path": ("planner.clearpath", "plan_clear_path"),
+    "segment_distances": ("planner.clearpath", "segment_distances"),
+    "WATCHDOG_WINDOW_S": ("planner.deployment", "WATCHDOG_WINDOW_S"),
+    "initial_state": ("planner.deployment", "initial_state"),
+    "step": ("planner.deployment", "step"),
+    "config_from_mission": ("planner.deployment_config", "config_from_mission"),
+    "run_search": ("planner.deployment_config", "run_search"),
+    "Command": ("planner.deployment_types", "Command"),
+    "DeploymentConfig": ("planner.deployment_types", "DeploymentConfig"),
+    "DeploymentState": ("planner.deployment_types", "DeploymentState"),
+    "Event": ("planner.deployment_types", "Event"),
+    "EventKind": ("planner.deployment_types", "EventKind"),
+    "Leg": ("planner.deployment_types", "Leg"),
+    "Observation": ("planner.deployment_types", "Observation"),
+    "Phase": ("planner.deployment_types", "Phase"),
+    "SearchFn": ("planner.deployment_types", "SearchFn"),
+    "Status": ("planner.deployment_types", "Status"),
+    "InfeasiblePlanError": ("planner.errors", "InfeasiblePlanError"),
+    "MissionError": ("planner.errors", "MissionError"),
+    "PlannerError": ("planner.errors", "PlannerError"),
+    "TerrainError": ("planner.errors", "TerrainError"),
+    "SearchProblem": ("planner.fitness", "SearchProblem"),
+    "fitness_terms": ("planner.fitness", "fitness_terms"),
+    "GeoOrigin": ("planner.geo", "GeoOrigin"),
+    "LocalFrame": ("planner.geo", "LocalFrame"),
+    "geodetic_to_mission": ("planner.geo", "geodetic_to_mission"),
+    "mission_to_geodetic": ("planner.geo", "mission_to_geodetic"),
+    "LinkModel": ("planner.link_model", "LinkModel"),
+    "Links": ("planner.link_model", "Links"),
+    "delivered": ("planner.link_model", "delivered"),
+    "loss_probability": ("planner.link_model", "loss_probability"),
+    "Mission": ("planner.mission", "Mission"),
+    "MissionFile": ("planner.mission", "MissionFile"),
+    "load_mission": ("planner.mission", "load_mission"),
+    "parse_mission_text": ("planner.mission", "parse_mission_text"),
+    "Obstacles": ("planner.obstacles", "Obstacles"),
+    "SimulationResult": ("planner.offline", "SimulationResult"),
+    "simulate": ("planner.offline", "simulate"),
+    "BehaviorParams": ("planner.params", "BehaviorParams"),
+    "DeploymentParams": ("planner.params", "DeploymentParams"),
+    "PsoParams": ("planner.params", "PsoParams"),
+    "RadioParams": ("planner.params", "RadioParams"),
+    "SimulationParams": ("planner.params", "SimulationParams"),
+    "UavParams": ("planner.params", "UavParams"),
+    "PsoResult": ("planner.pso", "PsoResult"),
+    "pso_search": ("planner.pso", "search"),
+    "build_report": ("planner.report", "build_report"),
+    "write_report": ("planner.report", "write_report"),
+    "Route": ("planner.routing", "Route"),
+    "Topology": ("planner.routing", "Topology"),
+    "Unreachable": ("planner.routing", "Unreachable"),
+    "best_routes": ("planner.routing", "best_routes"),
+    "topology": ("planner.routing", "topology"),
+    "ClearanceFilter": ("planner.safety", "ClearanceFilter"),
+    "line_of_sight": ("planner.sight", "line_of_sight"),
+    "Terrain": ("planner.terrain", "Terrain"),
+    "load_terrain": ("planner.terrain_io", "load_terrain"),
+}
 
 __all__ = [
     "WATCHDOG_WINDOW_S",
@@ -106,3 +181,13 @@ __all__ = [
     "topology",
     "write_report",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    try:
+        module, attribute = _LAZY[name]
+    except KeyError:
+        raise AttributeError(f"module 'planner' has no attribute {name!r}") from None
+    value = getattr(importlib.import_module(module), attribute)
+    globals()[name] = value  # the next lookup is a plain one
+    return value

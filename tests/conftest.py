@@ -32,6 +32,20 @@ def pytest_configure(config: pytest.Config) -> None:
     signal.signal(signal.SIGTERM, _interrupt)
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # ./dev test distributes with xdist's loadgroup: the tests of a module that share a
+    # module- or class-scoped fixture (a 20-plan batch, a fleet) form one group and run on
+    # one worker, so that the fixture is computed once; every other test goes to whichever
+    # worker is free (a module's long tests no longer queue behind each other).
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        scopes = {d.scope for defs in info.name2fixturedefs.values() for d in defs}
+        if scopes & {"module", "class", "package"}:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
 # No per-example deadline: the suite runs beside other work (xdist workers, idle priority),
 # where a slow example says nothing about the code under test.
 settings.register_profile("skyrelay", deadline=None)

@@ -44,7 +44,8 @@ from ground_station.links import (
     make_connection,
 )
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
-from ground_station.tlog import TlogError, TlogWriter
+from ground_station.tlog.errors import TlogError
+from ground_station.tlog.writer import TlogWriter
 from planner import LinkModel, Mission
 from skyrelay.clock import Clock, LoopClock, ScaledClock, check_speedup
 from skyrelay.lockstep import LockstepError, LockstepLoop, Participant

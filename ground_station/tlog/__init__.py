@@ -1,19 +1,31 @@
-"""Tlogs: a tolerant, fast reader, a crash-safe writer, and the replay / report verbs."""
+"""Tlogs: a tolerant, fast reader, a crash-safe writer, and the replay / report verbs.
 
-from ground_station.tlog.dialect import Dialect, load_dialect
-from ground_station.tlog.errors import TlogError
-from ground_station.tlog.reader import TlogChunk, TlogReader, TlogRecord, TlogStats, read_tlog
-from ground_station.tlog.writer import TlogWriter, wall_clock_us
+The names load their module on first use: the ground station writes tlogs and should not
+pay for the reader's compiled splitter (numba) at start-up.
+"""
 
-__all__ = [
-    "Dialect",
-    "TlogChunk",
-    "TlogError",
-    "TlogReader",
-    "TlogRecord",
-    "TlogStats",
-    "TlogWriter",
-    "load_dialect",
-    "read_tlog",
-    "wall_clock_us",
-]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "Dialect": "ground_station.tlog.dialect",
+    "load_dialect": "ground_station.tlog.dialect",
+    "TlogError": "ground_station.tlog.errors",
+    "TlogChunk": "ground_station.tlog.reader",
+    "TlogReader": "ground_station.tlog.reader",
+    "TlogRecord": "ground_station.tlog.reader",
+    "TlogStats": "ground_station.tlog.reader",
+    "read_tlog": "ground_station.tlog.reader",
+    "TlogWriter": "ground_station.tlog.writer",
+    "wall_clock_us": "ground_station.tlog.writer",
+}
+__all__ = sorted(_LAZY)  # noqa: PLE0605 - names resolved lazily by __getattr__
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ground_station.tlog' has no attribute {name!r}")
+    return getattr(importlib.import_module(module), name)
