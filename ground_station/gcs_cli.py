@@ -358,7 +358,7 @@ def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:
             report = write_report(
                 outcome.result, out, run_kind=config.run_kind, emulator=summary.emulator
             )
-            from planner.plots import write_plots  # matplotlib: only for a run's end
+            from planner.plots import write_plots  # noqa: PLC0415 - matplotlib: at the end only
 
             pictures = write_plots(outcome.result, report, out)
         except OSError as exc:
