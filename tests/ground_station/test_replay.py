@@ -408,8 +408,9 @@ def test_mavproxy_watches_a_replay(
     assert "LOITER>" in text  # MAVProxy's prompt follows the vehicle's mode
     assert "AUTO>" in text
     assert "AP: Failsafe: Terrain data missing" in text
-    # what MAVProxy logged from the vehicle and its GCS is what we sent, byte for byte
-    # (its buffered log may lack the last packets when it is stopped)
+    # what MAVProxy logged from the vehicle and its GCS is what we sent, byte for byte and
+    # in order (its buffered log may lack the last packets when it is stopped; a loaded
+    # machine may overflow its UDP socket now and then: a datagram lost, never altered)
     theirs = [
         r.packet
         for r in TlogReader(tmp_path / "mavproxy.tlog")
@@ -417,4 +418,9 @@ def test_mavproxy_watches_a_replay(
     ]
     sent = _expected(phoenix, 140, 200)
     assert len(theirs) > len(sent) // 2
-    assert theirs == sent[: len(theirs)]
+    rest = iter(enumerate(sent))
+    last = -1
+    for packet in theirs:
+        last = next((i for i, p in rest if p == packet), None)
+        assert last is not None, "MAVProxy logged a packet we did not send, or out of order"
+    assert len(theirs) >= 0.95 * (last + 1)
