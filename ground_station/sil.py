@@ -39,6 +39,7 @@ import argparse
 import contextlib
 import ctypes
 import json
+import math
 import os
 import random
 import signal
@@ -68,6 +69,16 @@ class SilError(Exception):
     """A runtime fault (exit 3)."""
 
 
+def _start_time(text: str) -> float:
+    # from 2000 to now: a tlog reader takes times outside that for damage (tlog/times.py)
+    value = number("start time", low=-math.inf, high=math.inf)(text)
+    if not 946684800 <= value <= time.time() + 86400:
+        raise argparse.ArgumentTypeError(
+            f"must be a UNIX time from 2000-01-01 (946684800) to now, got {text!r}"
+        )
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = RaisingParser(
         prog=PROG,
@@ -87,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=number("tick", low=1, high=1000),
         help=f"lockstep tick in simulated ms (default {DEFAULT_TICK_S * 1000:g})",
     )
-    p.add_argument("--start-time", type=number("start time", low=0, high=2**40),
+    p.add_argument("--start-time", type=_start_time,
                    metavar="UNIX_S", help="lockstep: UNIX time at simulated 0 (SYSTEM_TIME, "
                    "tlog times; default: now)")  # fmt: skip
     p.add_argument("--flavor", "--flavour", choices=["px4", "ardupilot"], default="px4")

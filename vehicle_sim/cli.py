@@ -249,8 +249,11 @@ def _lockstep(a: argparse.Namespace) -> HostSettings | None:
     if not (math.isfinite(a.tick_ms) and 1 <= a.tick_ms <= 1000):
         raise SimConfigError("--tick-ms", f"must be 1..1000 ms, got {a.tick_ms:g}")
     epoch = float(int(time.time())) if a.start_time is None else a.start_time
-    if not (math.isfinite(epoch) and 0 <= epoch < 2**40):
-        raise SimConfigError("--start-time", f"must be a UNIX time in seconds, got {epoch:g}")
+    # from 2000 to now: a tlog reader takes times outside that for damage
+    if not (math.isfinite(epoch) and 946684800 <= epoch <= time.time() + 86400):
+        raise SimConfigError(
+            "--start-time", f"must be a UNIX time from 2000-01-01 (946684800) to now, got {epoch:g}"
+        )
     return HostSettings(port=a.lockstep_port, host=a.lockstep_bind, size=1 + a.lockstep_peers,
                         tick_s=a.tick_ms / 1000.0, epoch_unix_s=epoch)  # fmt: skip
 

@@ -8,6 +8,11 @@ vehicle's series into flight metrics.
 Packet loss per (sysid, compid) stream: successive sequence numbers differing by d
 (mod 256) mean d - 1 packets lost; d = 0 is a duplicate, not a loss. Runs of 256 or more
 lost packets wrap around and are undercounted; no log can tell those apart.
+
+Times: ``t`` is seconds since the log's first record (negative for records a clock set
+back put earlier); the log's period is that of its believed times (the reader's judgement,
+:mod:`ground_station.tlog.times`). Nothing here is sized by the period: a log that
+spans years costs what its records cost.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ground_station.mqtt import modes
+from ground_station.tlog.framing import FLAG_TIME_REPAIRED
 from ground_station.tlog.reader import TlogReader, TlogStats
 
 FloatArray = npt.NDArray[np.float64]
@@ -97,8 +103,9 @@ class TlogAnalysis:
     size_bytes: int
     dialect: str
     stats: TlogStats = field(default_factory=TlogStats)
-    first_us: int | None = None
-    last_us: int | None = None
+    first_us: int | None = None  # the earliest believed time (None: no time believed)
+    last_us: int | None = None  # the latest
+    base_us: int = 0  # the first record's time: t = 0
     by_type: Counter[str] = field(default_factory=Counter)
     versions: Counter[int] = field(default_factory=Counter)
     streams: list[StreamLoss] = field(default_factory=list)
@@ -112,6 +119,11 @@ class TlogAnalysis:
             return 0.0
         return (self.last_us - self.first_us) * 1e-6
 
+    @property
+    def end_t_s(self) -> float:
+        """``t`` of the log's latest believed time (its end)."""
+        return 0.0 if self.last_us is None else (self.last_us - self.base_us) * 1e-6
+
 
 def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> TlogAnalysis:
     """Read ``path`` once and gather everything the report needs."""
@@ -122,19 +134,22 @@ def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> 
     seqs: list[npt.NDArray[np.uint8]] = []
     times: list[npt.NDArray[np.int64]] = []
     v2 = 0
+    base: int | None = None
     for chunk, records in reader.scan(DECODED):
-        if result.first_us is None:
-            result.first_us = int(chunk.timestamps_us[0])
-        result.last_us = int(chunk.timestamps_us[-1])
+        if base is None:
+            base = result.base_us = int(chunk.timestamps_us[0])
+        believed = chunk.timestamps_us[(chunk.flags & FLAG_TIME_REPAIRED) == 0]
+        if believed.size:
+            lo, hi = int(believed.min()), int(believed.max())
+            result.first_us = lo if result.first_us is None else min(result.first_us, lo)
+            result.last_us = hi if result.last_us is None else max(result.last_us, hi)
         ids.append(chunk.msgids)
         keys.append(chunk.sysids.astype(np.int64) * 256 + chunk.compids)
         seqs.append(chunk.seqs)
         times.append(chunk.timestamps_us)
         v2 += int(np.count_nonzero(chunk.flags & 4))
         for rec in records:
-            _take(
-                result, rec.msg, rec.sysid, rec.compid, (rec.timestamp_us - result.first_us) * 1e-6
-            )
+            _take(result, rec.msg, rec.sysid, rec.compid, (rec.timestamp_us - base) * 1e-6)
     result.stats = reader.stats
     if not ids:
         return result
@@ -144,8 +159,7 @@ def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> 
         result.by_type[reader.dialect.type_name(msgid)] = int(counts[msgid])
     result.versions[2] = v2
     result.versions[1] = int(all_ids.size) - v2
-    assert result.first_us is not None
-    rel_s = ((np.concatenate(times) - result.first_us) * 1e-6).astype(np.float64)
+    rel_s = ((np.concatenate(times) - result.base_us) * 1e-6).astype(np.float64)
     result.streams = _stream_losses(np.concatenate(keys), np.concatenate(seqs), rel_s)
     return result
 
@@ -235,15 +249,19 @@ def _stream_losses(
     order = np.argsort(keys, kind="stable")  # per stream, in log order
     keys, seqs, t_s = keys[order], seqs[order].astype(np.int64), t_s[order]
     bounds = np.flatnonzero(np.diff(keys)) + 1
-    n_windows = int(t_s.max() // LOSS_WINDOW_S) + 1 if t_s.size else 0
+    # the windows that hold a record, and after each that is followed by silence a
+    # silent one (NaN): as many as the records at most, whatever the log's span
+    occupied = np.unique(np.floor(t_s / LOSS_WINDOW_S).astype(np.int64))
+    silent_after = occupied[:-1][np.diff(occupied) > 1] + 1
+    windows = np.union1d(occupied, silent_after)
     out = []
     for lo, hi in zip(np.r_[0, bounds], np.r_[bounds, keys.size], strict=True):
         s, t = seqs[lo:hi], t_s[lo:hi]
         step = (np.diff(s) % 256) if s.size > 1 else np.zeros(0, np.int64)
         lost_at = np.where(step >= 2, step - 1, 0)
-        window = (t // LOSS_WINDOW_S).astype(np.int64)
-        got = np.bincount(window, minlength=n_windows).astype(np.float64)
-        lost = np.bincount(window[1:], weights=lost_at, minlength=n_windows)
+        window = np.searchsorted(windows, np.floor(t / LOSS_WINDOW_S).astype(np.int64))
+        got = np.bincount(window, minlength=windows.size).astype(np.float64)
+        lost = np.bincount(window[1:], weights=lost_at, minlength=windows.size)
         with np.errstate(invalid="ignore", divide="ignore"):
             pct = np.where(got > 0, 100.0 * lost / (got + lost), np.nan)
         key = int(keys[lo])
@@ -254,7 +272,7 @@ def _stream_losses(
                 packets=int(hi - lo),
                 lost=int(lost_at.sum()),
                 duplicates=int(np.count_nonzero(step == 0)),
-                windows_t_s=np.arange(n_windows, dtype=np.float64) * LOSS_WINDOW_S,
+                windows_t_s=windows.astype(np.float64) * LOSS_WINDOW_S,
                 windows_loss_pct=pct,
             )
         )

@@ -154,13 +154,45 @@ def _on_grid(
     # "still" that lasts SETTLE_S, from the moment it stopped; a hold the end of its data
     # cut short (a run ends soon after its chain is complete) counts from END_SETTLE_S.
     last_fresh = int(np.flatnonzero(fresh)[-1])
-    edges = np.diff(np.r_[0, still.astype(np.int8), 0])
     settled = np.zeros(len(grid), bool)
-    for start, stop in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+    for start, stop in _runs(still, grid):
         need = END_SETTLE_S if stop > last_fresh else SETTLE_S
-        if (stop - start) * GRID_S >= need:
+        if grid[stop - 1] - grid[start] + GRID_S >= need - 1e-9:
             settled[start:stop] = True
     return out, settled, departed
+
+
+def _grid(vehicles: dict[int, VehicleSeries], ratio: float, end_s: float) -> FloatArray:
+    """The times (on the vehicles' clock) at which the chain is judged: every GRID_S from
+    0 to the log's end, except where no vehicle's position is fresh (nothing changes
+    there: the chain is the base alone). Its size follows the samples, never the log's
+    span (a log that spans years, as a damaged or spliced one may, costs what its records
+    cost); ``_runs`` splits runs at the gaps."""
+    times = [v.positions()[:, 0] * ratio for v in vehicles.values()]
+    t = np.concatenate(times) if times else np.zeros(0)
+    t = t[np.isfinite(t)]
+    end_k = max(0, math.ceil(end_s * ratio / GRID_S - 1e-9))
+    # per sample, the grid steps where it is fresh, and one past (where it went stale)
+    lo = np.floor(t / GRID_S).astype(np.int64)
+    hi = np.floor((t + STALE_S) / GRID_S).astype(np.int64) + 1
+    order = np.argsort(lo, kind="stable")
+    lo, hi = lo[order], np.maximum.accumulate(hi[order]) if hi.size else hi
+    ks: list[npt.NDArray[np.int64]] = [np.array([0, end_k], np.int64)]
+    if lo.size:  # merge the overlapping ranges, then spell each out
+        starts = np.r_[True, lo[1:] > hi[:-1]]
+        first, last = lo[starts], np.r_[hi[np.flatnonzero(starts)[1:] - 1], hi[-1]]
+        for a, b in zip(first.tolist(), last.tolist(), strict=True):
+            ks.append(np.arange(a, b + 1, dtype=np.int64))
+    grid: FloatArray = np.unique(np.concatenate(ks)).astype(np.float64) * GRID_S
+    return grid
+
+
+def _runs(flags: npt.NDArray[np.bool_], grid: FloatArray) -> list[tuple[int, int]]:
+    """(start, stop) of each run of True on ``grid``, split where the grid has a gap."""
+    joined = np.r_[False, flags[1:] & flags[:-1] & (np.diff(grid) <= GRID_S * 1.5)]
+    starts = np.flatnonzero(flags & ~joined)
+    stops = np.flatnonzero(flags & ~np.r_[joined[1:], False]) + 1
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -185,7 +217,7 @@ def rebuild_chain(
     # network emulator judges; the run's constraint "within range" stays R_C itself
     reach = LinkModel.from_mission(mission).reach_m
     ratio = clock_ratio(vehicles)
-    grid = np.arange(0.0, end_s * ratio + GRID_S, GRID_S)
+    grid = _grid(vehicles, ratio, end_s)
     tracks: dict[int, FloatArray] = {}
     settled: dict[int, npt.NDArray[np.bool_]] = {}
     departed: dict[int, float | None] = {}

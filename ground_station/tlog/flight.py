@@ -80,9 +80,9 @@ def _armed_time_s(hb: list[tuple[float, str, bool]], end_s: float) -> float:
         if armed and since is None:
             since = t
         elif not armed and since is not None:
-            total += t - since
+            total += max(0.0, t - since)  # a clock set back between the two: nothing
             since = None
-    return total + (end_s - since if since is not None else 0.0)
+    return total + (max(0.0, end_s - since) if since is not None else 0.0)
 
 
 def _battery(v: VehicleSeries) -> dict[str, Any]:

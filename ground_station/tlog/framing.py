@@ -12,11 +12,15 @@ Rules, applied at each record position ``p`` (the same as pymavlink on a clean l
 - a well-formed packet with a bad CRC, or of an id the dialect does not know (no
   CRC_EXTRA to check it with), is trusted for its length only when the records after it
   chain up: a verified packet, the end of the data, or ``_CHAIN_DEPTH`` well-formed
-  records with plausible timestamps. Bad-CRC packets are then counted and skipped;
+  records with plausible timestamps. Bad-CRC packets are then counted and skipped
+  (up to a verified record that starts inside one: its length byte was damaged);
   unknown ids are kept (flagged) so a replay forwards them byte for byte;
 - anything else starts a resynchronisation: scan byte by byte for a position whose
   packet verifies and whose timestamp is within ``_TS_WINDOW_US`` of the last good
-  record; the bytes passed over are counted as garbage;
+  time, or is followed by another verified record within the window of its own; the
+  bytes passed over are counted as garbage. The last good time follows the records,
+  except one whose timestamp leaps out of the window while the record after it does not
+  follow (a flipped bit: no CRC covers a timestamp);
 - an incomplete record at the end of the data is counted as truncated.
 
 The kernel is written for numba (``cache=True``): ~1 ns per byte of CRC, so splitting
@@ -49,6 +53,7 @@ _TS_WINDOW_US = 3 * 24 * 3600 * 1_000_000
 FLAG_UNKNOWN_ID = 1
 FLAG_SIGNED = 2
 FLAG_V2 = 4
+FLAG_TIME_REPAIRED = 8  # set by ground_station.tlog.times, not by the splitter
 
 # Indices into the counters array.
 C_RECORDS = 0
@@ -148,6 +153,32 @@ def _plausible(ts: int, last_ts: int) -> bool:  # pragma: no cover
 
 
 @njit(cache=True, nogil=True)
+def _confirms(
+    buf: UInt8Array, q: int, n: int, table: Int16Array, ts: int
+) -> bool:  # pragma: no cover
+    """Is the record at ``q`` verified and within the window of ``ts``?"""
+    if n - q < 9:
+        return False
+    status, _, _, _ = _frame(buf, q, n, table)
+    return status == 0 and _plausible(_timestamp(buf, q), ts)
+
+
+@njit(cache=True, nogil=True)
+def _inner_record(  # noqa: PLR0917 - numba kernels take positional arguments only
+    buf: UInt8Array, p: int, length: int, n: int, table: Int16Array, last_ts: int
+) -> int:  # pragma: no cover
+    """Where a verified record starts inside the bad-CRC packet of the record at ``p``
+    (0: none). A flipped length byte can make a packet swallow the next record whole."""
+    for q in range(p + 8 + HEADER_V1 + 2, min(p + 8 + length, n - 9)):
+        if buf[q + 8] != MAGIC_V1 and buf[q + 8] != MAGIC_V2:
+            continue
+        status, _, _, _ = _frame(buf, q, n, table)
+        if status == 0 and _plausible(_timestamp(buf, q), last_ts):
+            return q
+    return 0
+
+
+@njit(cache=True, nogil=True)
 def _chain_ok(  # noqa: PLR0917 - numba kernels take positional arguments only
     buf: UInt8Array, q: int, n: int, final: bool, table: Int16Array, last_ts: int
 ) -> bool:  # pragma: no cover
@@ -196,7 +227,13 @@ def split_records(  # noqa: PLR0917 - numba kernels take positional arguments on
             break
         if resync:
             status, length, msgid, flags = _frame(buf, p, n, table)
-            if status == 0 and _plausible(_timestamp(buf, p), last_ts):
+            ts = _timestamp(buf, p)
+            # within the window of the last good time, or followed by a verified record
+            # in its own window (after a jump of the log's clock, or a reference time a
+            # flipped timestamp had thrown off)
+            if status == 0 and (
+                _plausible(ts, last_ts) or _confirms(buf, p + 8 + length, n, table, ts)
+            ):
                 resync = False
             else:
                 counters[C_GARBAGE_BYTES] += 1
@@ -232,12 +269,17 @@ def split_records(  # noqa: PLR0917 - numba kernels take positional arguments on
                 counters[C_UNKNOWN_ID] += 1
             if flags & FLAG_SIGNED:
                 counters[C_SIGNED] += 1
-            last_ts = out_i64[k - 1, O_TIMESTAMP]
+            # the reference for resynchronising follows the log's time, not a record
+            # whose (CRC-less) timestamp leaps away from its neighbours'
+            ts = out_i64[k - 1, O_TIMESTAMP]
+            if _plausible(ts, last_ts) or _confirms(buf, p + 8 + length, n, table, ts):
+                last_ts = ts
             p += 8 + length
             continue
         if status == 1 and trusted:
             counters[C_BAD_CRC] += 1
-            p += 8 + length
+            inner = _inner_record(buf, p, length, n, table, last_ts)
+            p = inner if inner else p + 8 + length
             continue
         if status == 4:
             # Only reachable when final: an incomplete last record, unless a verified

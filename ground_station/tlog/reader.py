@@ -3,7 +3,9 @@
 ``TlogReader`` reads a path, bytes, or any binary stream in chunks, splits every chunk
 with the compiled splitter of :mod:`ground_station.tlog.framing` (every CRC checked) and
 decodes only the message types it was asked for. Damage is never raised: it is counted
-in :class:`TlogStats` and the reader carries on from the next verified record.
+in :class:`TlogStats` and the reader carries on from the next verified record. Record
+times, which no CRC covers, are judged as well (:mod:`ground_station.tlog.times`): an
+implausible or outlying time is replaced by its neighbours' and counted as repaired.
 
 Three ways in, from convenient to fast:
 
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from collections.abc import Collection, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ground_station.tlog import framing as fr
+from ground_station.tlog import times as tj
 from ground_station.tlog.dialect import Decoder, Dialect, load_dialect
 from ground_station.tlog.errors import TlogError
 
@@ -89,18 +93,32 @@ class TlogStats:
     truncated_bytes: int = 0
     signed: int = 0  # MAVLink 2 signed packets (signatures are not verified)
     decode_errors: int = 0  # verified packets pymavlink's class could not build
+    repaired_times: int = 0  # records kept whose time was implausible or out of line
     empty: bool = False  # the source held no bytes at all
 
     @property
     def damaged(self) -> bool:
-        return bool(self.bad_crc or self.garbage_bytes or self.truncated or self.decode_errors)
+        return bool(
+            self.bad_crc
+            or self.garbage_bytes
+            or self.truncated
+            or self.decode_errors
+            or self.repaired_times
+        )
 
     def as_dict(self) -> dict[str, int | bool]:
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
     def summary(self) -> str:
         parts = [f"{self.records} records"]
-        for name in ("bad_crc", "unknown_id", "garbage_bytes", "resyncs", "truncated"):
+        for name in (
+            "bad_crc",
+            "unknown_id",
+            "garbage_bytes",
+            "resyncs",
+            "truncated",
+            "repaired_times",
+        ):
             if getattr(self, name):
                 parts.append(f"{getattr(self, name)} {name.replace('_', ' ')}")
         if self.empty:
@@ -113,6 +131,7 @@ class TlogChunk:
     """The records split from one buffer, as arrays (row i = record i of the chunk).
 
     ``starts`` index ``data``; ``offset`` is where ``data`` begins in the source.
+    ``timestamps_us`` are the judged times (``flags & FLAG_TIME_REPAIRED``: replaced).
     """
 
     data: bytes = field(repr=False)
@@ -139,7 +158,9 @@ class TlogReader:
 
     ``decode`` names the message types to decode (``"all"`` for every type the dialect
     knows); the others come with ``msg=None`` at almost no cost. ``stats`` describes the
-    last (or current) pass. A path can be read many times; a stream once.
+    last (or current) pass. A path can be read many times; a stream once. ``now_us``: the
+    UNIX time in microseconds that record times may not exceed by more than a day
+    (default: the clock when the reader is made).
     """
 
     def __init__(
@@ -149,6 +170,7 @@ class TlogReader:
         decode: DecodeSpec = (),
         dialect: str | Dialect = "ardupilotmega",
         chunk_size: int = DEFAULT_CHUNK,
+        now_us: int | None = None,
     ) -> None:
         if chunk_size < 1:
             raise ValueError(f"chunk_size must be positive, got {chunk_size}")
@@ -163,6 +185,9 @@ class TlogReader:
         self._decode_errors = 0
         self._empty = False
         self._decoders: dict[int, Decoder | None] = {}
+        now = round(time.time() * 1e6) if now_us is None else int(now_us)
+        self._plausible_us = (tj.PLAUSIBLE_FROM_US, now + tj.FUTURE_SLACK_US)
+        self._times = tj.new_state()
 
     @property
     def name(self) -> str:
@@ -185,6 +210,7 @@ class TlogReader:
             truncated_bytes=int(c[fr.C_TRUNCATED_BYTES]),
             signed=int(c[fr.C_SIGNED]),
             decode_errors=self._decode_errors,
+            repaired_times=int(self._times[tj.S_REPAIRED]),
             empty=self._empty,
         )
 
@@ -210,11 +236,30 @@ class TlogReader:
         yield from _read_all(src, self._chunk_size)
 
     def chunks(self) -> Iterator[TlogChunk]:
-        """Split the whole source, one :class:`TlogChunk` per buffer read."""
+        """Split the whole source, one :class:`TlogChunk` per buffer read, its times
+        judged (a chunk is held until the next is split: its last times need followers)."""
+        lo, hi = self._plausible_us
+        pending: TlogChunk | None = None
+        for chunk in self._split():
+            if pending is None:
+                tj.seed(self._times, chunk.timestamps_us, lo, hi)
+            else:
+                ahead = chunk.timestamps_us[: tj.LOOKAHEAD].copy()
+                tj.judge(pending.timestamps_us, ahead, pending.flags, self._times, lo, hi,
+                         tj.JUMP_US)  # fmt: skip
+                yield pending
+            pending = chunk
+        if pending is not None:
+            tj.judge(pending.timestamps_us, np.zeros(0, np.int64), pending.flags, self._times,
+                     lo, hi, tj.JUMP_US)  # fmt: skip
+            yield pending
+
+    def _split(self) -> Iterator[TlogChunk]:
         self._counters[:] = 0
         self._bytes_read = 0
         self._decode_errors = 0
         self._empty = False
+        self._times = tj.new_state()
         state = np.array([-1, 0], np.int64)
         carry = b""
         offset = 0  # of carry[0] in the source

@@ -61,7 +61,7 @@ def build_report(
     analysis: TlogAnalysis, chain: ChainResult | None, pictures: list[str]
 ) -> dict[str, Any]:
     """The whole report as a JSON-ready dict."""
-    end_s = analysis.duration_s
+    end_s = analysis.end_t_s
     radios = []
     for (sysid, compid), radio in sorted(analysis.radios.items()):
         a = radio.array()
@@ -85,7 +85,7 @@ def build_report(
         "dialect": analysis.dialect,
         "start_utc": _utc(analysis.first_us),
         "end_utc": _utc(analysis.last_us),
-        "duration_s": num(end_s),
+        "duration_s": num(analysis.duration_s),
         "reader": analysis.stats.as_dict(),
         "messages": sum(analysis.by_type.values()),
         "messages_by_type": dict(sorted(analysis.by_type.items(), key=lambda kv: (-kv[1], kv[0]))),
@@ -118,7 +118,7 @@ def build_report(
 def _write(out: Path, analysis: TlogAnalysis, mission: Mission | None) -> dict[str, Any]:
     chain = None
     if mission is not None:
-        chain = rebuild_chain(mission, analysis.vehicles, end_s=analysis.duration_s)
+        chain = rebuild_chain(mission, analysis.vehicles, end_s=analysis.end_t_s)
     pictures = ["track_map.png", "altitude_speed.png", "link_quality.png"]
     track_map(analysis, out / pictures[0], mission, chain)
     altitude_speed(analysis, out / pictures[1])
@@ -180,7 +180,8 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"{tlog.name}: {report['messages']} messages of {len(report['messages_by_type'])} types "
         f"over {report['duration_s']} s, {len(report['vehicles'])} vehicle(s); skipped "
-        f"{st.bad_crc} bad CRC, {st.garbage_bytes} garbage bytes, {st.truncated} truncated"
+        f"{st.bad_crc} bad CRC, {st.garbage_bytes} garbage bytes, {st.truncated} truncated; "
+        f"repaired {st.repaired_times} record times"
     )
     for v in report["vehicles"]:
         print(

@@ -33,7 +33,9 @@ def render(report: dict[str, Any]) -> str:
         f" dialect {r['dialect']}",
         f"- Skipped by the reader: {st['bad_crc']} bad CRC, {st['garbage_bytes']} garbage bytes "
         f"({st['resyncs']} resyncs), {st['truncated']} truncated record, "
-        f"{st['unknown_id']} of unknown id (kept)" + (", **empty file**" if st["empty"] else ""),
+        f"{st['unknown_id']} of unknown id (kept); repaired: {st['repaired_times']} record "
+        "times (implausible or out of line, taken from their neighbours)"
+        + (", **empty file**" if st["empty"] else ""),
         "",
     ]
     for v in r["vehicles"]:
