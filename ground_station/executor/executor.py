@@ -146,6 +146,7 @@ class MissionExecutor:
             emit=self._emit, log=self.log,
         )  # fmt: skip
         self._by_uav: dict[int, FleetVehicle] = {}
+        self._not_finite: set[int] = set()  # sysids whose target was replaced by a hold
         self._stations: dict[int, np.ndarray] = {}
         self._stations_key: tuple[object, ...] = ()
         self.link_model = LinkModel.from_mission(mission)
@@ -410,12 +411,36 @@ class MissionExecutor:
         under load only the executor keeps the 12.5 Hz."""
         assert self.frame is not None
         by_sysid = {v.sysid: v for v in self.vehicles}
-        for sp in to_global(targets, self.frame):
-            v = by_sysid[sp.sysid]
+        for target in targets:
+            v = by_sysid[target.sysid]
+            sp = self._setpoint(v, target)
+            if sp is None:
+                continue
             try:
                 await self._goto(v, sp)
             except (LinkError, ValueError) as exc:
                 self.log.warning("%s: setpoint not sent: %s", v.label, exc)
+
+    def _setpoint(self, v: FleetVehicle, target: Target) -> GlobalSetpoint | None:
+        """The target as a global setpoint; a non-finite one (a degenerate geometry, a
+        corrupt value) becomes a hold where the vehicle was last seen, for that vehicle
+        alone, with one event until its targets are finite again (None: nowhere to hold)."""
+        assert self.frame is not None
+        try:
+            sp = to_global([target], self.frame)[0]
+        except ValueError as exc:
+            if v.sysid not in self._not_finite:
+                self._not_finite.add(v.sysid)
+                self._emit("setpoint_replaced", sysid=v.sysid, uav_id=v.uav_id,
+                           reason=str(exc), by="hold")  # fmt: skip
+                self.log.warning("%s: %s; it holds where it was last seen", v.label, exc)
+            here = v.extra.get("position_m")
+            try:
+                return None if here is None else to_global([Target(v.sysid, here)], self.frame)[0]
+            except ValueError:
+                return None
+        self._not_finite.discard(v.sysid)
+        return sp
 
     @staticmethod
     async def _goto(v: FleetVehicle, sp: GlobalSetpoint) -> None:

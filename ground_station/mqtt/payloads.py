@@ -17,7 +17,10 @@ if TYPE_CHECKING:
     from planner import LinkModel
 
 COMMANDS = frozenset({"abort", "pause", "resume", "rtl"})
-_MAX_COMMAND_BYTES = 1024
+# Bounds checked before any parsing (README "MQTT commands"): a command is a word or a
+# small JSON object; deeper nesting would only let a payload exhaust the parser's stack.
+MAX_COMMAND_BYTES = 1024
+MAX_COMMAND_DEPTH = 4
 
 
 def to_json(payload: Mapping[str, Any]) -> bytes:
@@ -177,23 +180,56 @@ def network_payload(
     return payload
 
 
+def _nesting(text: str) -> int:
+    """The deepest nesting of JSON objects and arrays in ``text`` (strings skipped)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "{[":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "}]":
+            depth -= 1
+    return deepest
+
+
 def parse_command(payload: bytes) -> str:
-    """A command message -> one of COMMANDS; ValueError says why it is not one.
+    """A command message -> one of COMMANDS; ValueError says why it is not one (and
+    nothing else escapes: a payload is whatever anyone on the broker sent).
 
     Accepted forms: the bare word (``abort``, any case, surrounding blanks ignored) or a
-    JSON object ``{"command": "abort", ...}``.
+    JSON object ``{"command": "abort", ...}`` of at most MAX_COMMAND_BYTES and
+    MAX_COMMAND_DEPTH levels.
     """
-    if len(payload) > _MAX_COMMAND_BYTES:
-        raise ValueError(f"payload of {len(payload)} bytes is too long for a command")
+    if len(payload) > MAX_COMMAND_BYTES:
+        raise ValueError(
+            f"payload of {len(payload)} bytes is too long for a command "
+            f"(at most {MAX_COMMAND_BYTES})"
+        )
     try:
         text = payload.decode("utf-8").strip()
     except UnicodeDecodeError:
         raise ValueError("payload is not UTF-8 text") from None
     if text.startswith("{"):
+        if (depth := _nesting(text)) > MAX_COMMAND_DEPTH:
+            raise ValueError(
+                f"JSON nested {depth} levels deep (a command has at most {MAX_COMMAND_DEPTH})"
+            )
         try:
             obj = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ValueError(f"payload is not valid JSON: {exc.msg}") from None
+        except Exception as exc:  # the bounds above should make this unreachable
+            raise ValueError(f"payload is not valid JSON ({type(exc).__name__})") from None
         word = obj.get("command") if isinstance(obj, dict) else None
         if not isinstance(word, str):
             raise ValueError('JSON command needs a string "command" field')

@@ -119,9 +119,9 @@ def judge(  # noqa: PLR0917 - numba kernels take positional arguments only
                 times_us[i] = prev
             elif pending < 0:
                 pending = i
-    if pending >= 0:  # no believed time yet: unknown
+    if pending >= 0:  # no believed time yet: the seed's, else unknown
         for j in range(pending, n):
-            times_us[j] = 0
+            times_us[j] = prev if prev >= 0 else 0
     state[0] = prev
     state[2] += n
     state[3] = gap

@@ -602,3 +602,46 @@ def test_a_vehicle_whose_failsafe_sends_it_home_is_lost(demo: Mission) -> None:
     lost = rig.recorder.kinds("vehicle_lost")
     assert [e["uav_id"] for e in lost] == [1]
     assert "AUTO.RTL" in lost[0]["reason"]
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_a_non_finite_target_holds_that_vehicle_alone(
+    demo: Mission, bad: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A NaN or inf target (a degenerate geometry, a corrupt value) for one vehicle, 15 s of
+    mission time long: that vehicle holds where it was seen, with one event; the others
+    get their setpoints all along, and the mission completes."""
+    import ground_station.executor.executor as executor_module  # noqa: PLC0415
+
+    rig = make_rig(demo)
+    real = executor_module.regain_targets
+    poisoned: dict[str, Any] = {}
+
+    def poison(targets: list[Any], vehicles: Any) -> list[Any]:
+        out = real(targets, vehicles)
+        t = rig.executor.mission_time()
+        if 20.0 <= t < 35.0 and out:
+            victim = poisoned.setdefault("sysid", out[0].sysid)
+            out = [
+                type(x)(x.sysid, np.array([bad, 0.0, 0.0]), x.velocity_mps)
+                if x.sysid == victim
+                else x
+                for x in out
+            ]
+        return out
+
+    monkeypatch.setattr(executor_module, "regain_targets", poison)
+    outcome = rig.run()
+    assert outcome.status == "complete", outcome.reason
+    victim = poisoned["sysid"]
+    replaced = rig.recorder.kinds("setpoint_replaced")
+    assert [e["sysid"] for e in replaced] == [victim]  # once, not at every step
+    assert "not finite" in replaced[0]["reason"]
+    # while poisoned, the victim still got setpoints (holds) and so did every other flyer
+    start = rig.executor._t0
+    assert start is not None
+    for sysid, link in rig.links.items():
+        during = [s for s in link.setpoints if 22.0 <= s - start <= 33.0]
+        if sysid == victim or link.armed:
+            assert len(during) >= 10 * 11, (sysid, len(during))
+    assert all(np.isfinite(link.p).all() for link in rig.links.values())

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from pathlib import Path
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as apm
 
 from ground_station.mqtt import (
@@ -26,6 +29,7 @@ from ground_station.mqtt import (
     topic_safe,
     update_state,
 )
+from ground_station.mqtt.payloads import COMMANDS
 from ground_station.mqtt.vehicle_state import HANDLED_TYPES
 from ground_station.tlog import TlogReader
 from planner import GeoOrigin
@@ -127,11 +131,26 @@ def test_commands_accepted(payload: bytes, command: str) -> None:
         (b'{"cmd": "abort"}', 'needs a string "command"'),
         (b'{"command": 1}', 'needs a string "command"'),
         (b"a" * 5000, "too long"),
+        (b'{"a":' + b"[" * 1000, "nested 1001 levels deep"),  # RecursionError, unbounded
+        (b'{"command": "abort", "x": {"y": [[{"z": 1}]]}}', "nested 5 levels deep"),
     ],
 )
 def test_bad_commands_are_rejected_with_a_reason(payload: bytes, reason: str) -> None:
     with pytest.raises(ValueError, match=reason):
         parse_command(payload)
+
+
+def test_brackets_inside_strings_are_not_nesting() -> None:
+    payload = b'{"command": "pause", "note": "[[[[{{{{ \\" ]]]]"}'
+    assert parse_command(payload) == "pause"
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.one_of(st.binary(max_size=1100), st.text(alphabet='{}[]":,\\ a1', max_size=1100)))
+def test_any_payload_is_a_command_or_a_value_error(payload: bytes | str) -> None:
+    data = payload.encode() if isinstance(payload, str) else payload
+    with contextlib.suppress(ValueError):  # anything else fails the test
+        assert parse_command(data) in COMMANDS
 
 
 # -- events and network ---------------------------------------------------------------

@@ -331,6 +331,35 @@ async def test_commands_are_received_and_bad_ones_logged(
 
 
 @run_async
+async def test_poison_payloads_never_disturb_the_connection(mosquitto: Any) -> None:
+    """Nested brackets (RecursionError in json once), 1 MB, and 10,000 malformed payloads
+    in a burst, each followed at once by a good command: every good one is obeyed, the
+    bad ones are counted, and the publisher never reconnects."""
+    nested = b'{"a":' + b"[" * 1000
+    async with MqttPublisher(mosquitto.url, mission="m", **FAST) as pub:
+        await pub.wait_connected(DEADLINE_S)
+        commands = pub.commands()
+        async with aiomqtt.Client(
+            mosquitto.host, mosquitto.port, max_queued_outgoing_messages=0
+        ) as ops:
+            await ops.publish(T.command, nested, qos=1)
+            await ops.publish(T.command, b"pause", qos=1)
+            assert await asyncio.wait_for(anext(commands), DEADLINE_S) == "pause"
+            await ops.publish(T.command, b"{" * (1 << 20), qos=1)
+            await ops.publish(T.command, b"resume", qos=1)
+            assert await asyncio.wait_for(anext(commands), DEADLINE_S) == "resume"
+            for i in range(10_000):
+                await ops.publish(T.command, b'{"command": [' * (1 + i % 7) + b"\xff", qos=0)
+            await ops.publish(T.command, b"rtl", qos=1)
+            assert await asyncio.wait_for(anext(commands), DEADLINE_S * 4) == "rtl"
+        stats = pub.stats
+        assert stats.connects == 1
+        assert stats.connected
+        assert stats.commands_received == 3
+        assert stats.commands_rejected >= 2  # QoS 0: the broker may shed some of the burst
+
+
+@run_async
 async def test_retained_commands_are_ignored_on_connect(mosquitto: Any) -> None:
     async with aiomqtt.Client(mosquitto.host, mosquitto.port) as ops:
         await ops.publish(T.command, b"abort", qos=1, retain=True)
