@@ -78,7 +78,7 @@ from ground_station.executor.preflight import (
 )
 from ground_station.executor.preflight_checks import PreflightParams
 from ground_station.executor.types import Control, ExecutorParams
-from ground_station.links import BACKENDS, LinkConfig
+from ground_station.links import BACKENDS, EndpointMode, LinkConfig
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, MissionError, load_mission, simulate, write_report
 from skyrelay.lockstep import new_loop
@@ -113,7 +113,7 @@ def _seed(text: str) -> int:
 
 def _mqtt(text: str) -> MqttSettings:
     try:
-        return parse_mqtt_url(text)
+        return parse_mqtt_url(text, check_files=True)
     except MqttUrlError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -206,6 +206,16 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
         raise BadInputError(f"--out: {out} exists and is not a folder")
     if not args.vehicle:
         raise BadInputError("the following arguments are required: --vehicle (or --dry-run)")
+    listening: dict[int, str] = {}
+    for ep in args.vehicle:  # one socket per port: a second would fail to bind, later
+        if ep.mode is EndpointMode.UDPIN:
+            if ep.port in listening:
+                raise BadInputError(
+                    f"--vehicle: {ep} listens on port {ep.port}, as {listening[ep.port]} does"
+                )
+            listening[ep.port] = str(ep)
+    if len(set(args.vehicle)) != len(args.vehicle):
+        raise BadInputError("--vehicle: the same endpoint given twice")
     gate = _preflight_gate(args, mission)
     if args.lockstep is not None and args.speedup is not None:
         raise BadInputError("--speedup: not with --lockstep (the lockstep clock sets the pace)")
@@ -314,7 +324,7 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
         print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        print(f"{prog}: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=args.log_level.upper(), format=f"{prog}: %(levelname)s %(message)s")
     for noisy in ("aiomqtt", "asyncio"):

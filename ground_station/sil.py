@@ -264,7 +264,7 @@ def run(args: argparse.Namespace) -> int:
         from ground_station.mqtt import MqttUrlError, parse_mqtt_url  # noqa: PLC0415
 
         try:
-            parse_mqtt_url(args.mqtt)
+            parse_mqtt_url(args.mqtt, check_files=True)
         except MqttUrlError as exc:
             raise BadInputError(f"--mqtt: {exc}") from None
     out: Path = args.out if args.out is not None else Path("out") / mission.name
@@ -512,7 +512,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except SilError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)

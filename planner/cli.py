@@ -94,12 +94,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         mission = load_mission(args.mission, seed=args.seed)
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():
         print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
         return 2
+    try:  # before the minutes of planning, not after them
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"{PROG}: cannot create {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
     progress = _Progress(mission)
     try:
         result = simulate(mission, progress=progress)

@@ -193,6 +193,10 @@ def config_from_args(argv: list[str]) -> FleetConfig:
     if a.control_port is not None and not 1 <= a.control_port <= 65535:
         raise SimConfigError("--control-port", f"must be 1..65535, got {a.control_port}")
     lockstep = _lockstep(a)
+    if not 0 <= a.seed < 2**32:
+        raise SimConfigError("--seed", f"must be 0..{2**32 - 1}, got {a.seed}")
+    if not a.host.strip():
+        raise SimConfigError("--host", "must name a host, got ''")
     try:
         speedup = parse_speedup(a.speedup or ("max" if lockstep else "1"),
                                 allow_max=lockstep is not None)  # fmt: skip

@@ -187,7 +187,12 @@ class GcsApp:
             if not isinstance(loop, LockstepLoop):
                 raise GcsRuntimeError("lockstep needs a LockstepLoop (skyrelay.lockstep.new_loop)")
             self.clock = LoopClock(loop)
-        cfg.out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            cfg.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise GcsRuntimeError(
+                f"--out {cfg.out_dir}: cannot create it: {exc.strerror or exc}"
+            ) from None
         tlog_path = cfg.out_dir / "mission.tlog"
         try:
             writer = TlogWriter(tlog_path)

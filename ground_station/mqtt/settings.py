@@ -8,6 +8,8 @@ certificate). User names and passwords are percent-decoded (``p%40ss`` is ``p@ss
 
 from __future__ import annotations
 
+import os
+import ssl
 from dataclasses import dataclass
 from urllib.parse import parse_qsl, unquote, urlsplit
 
@@ -30,6 +32,33 @@ class TlsOptions:
     def __post_init__(self) -> None:
         if (self.cert_file is None) != (self.key_file is None):
             raise MqttUrlError("TLS client certificate and key go together: give both or none")
+
+    def check_files(self) -> None:
+        """MqttUrlError naming the option unless every file given is a readable file of
+        what it should hold (checked once, before connecting: at connect time a bad CA
+        file is indistinguishable from an unreachable broker)."""
+        for option, path in (("ca", self.ca_file), ("cert", self.cert_file),
+                             ("key", self.key_file)):  # fmt: skip
+            if path is None:
+                continue
+            if not os.path.exists(path):
+                raise MqttUrlError(f"{option}={path}: no such file")
+            if not os.path.isfile(path):
+                raise MqttUrlError(f"{option}={path}: not a file")
+        context = ssl.create_default_context()
+        try:
+            if self.ca_file is not None:
+                context.load_verify_locations(cafile=self.ca_file)
+        except (ssl.SSLError, OSError, ValueError) as exc:
+            raise MqttUrlError(f"ca={self.ca_file}: not a PEM certificate bundle ({exc})") from None
+        try:
+            if self.cert_file is not None:
+                context.load_cert_chain(self.cert_file, self.key_file)
+        except (ssl.SSLError, OSError, ValueError) as exc:
+            raise MqttUrlError(
+                f"cert={self.cert_file}, key={self.key_file}: not a PEM certificate and its key "
+                f"({exc})"
+            ) from None
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,33 +85,40 @@ class MqttSettings:
         return f"{scheme}://{user}{self.host}:{self.port}"
 
 
-def parse_mqtt_url(url: str) -> MqttSettings:
-    """``mqtt://`` / ``mqtts://`` URL -> MqttSettings; MqttUrlError says what is wrong."""
+def parse_mqtt_url(url: str, *, check_files: bool = False) -> MqttSettings:
+    """``mqtt://`` / ``mqtts://`` URL -> MqttSettings; MqttUrlError says what is wrong.
+
+    ``check_files`` (the command lines): the TLS files named must exist and hold PEM data.
+    """
+    shown = _without_password(url)  # messages go to terminals and logs
     try:
         parts = urlsplit(url)
         port = parts.port
     except ValueError as exc:
-        raise MqttUrlError(f"{url!r}: {exc}") from None
+        raise MqttUrlError(f"{shown!r}: {exc}") from None
     scheme = parts.scheme.lower()
     if scheme not in DEFAULT_PORTS:
         raise MqttUrlError(
-            f"{url!r}: scheme must be mqtt:// or mqtts://, got {parts.scheme or 'none'!r}"
+            f"{shown!r}: scheme must be mqtt:// or mqtts://, got {parts.scheme or 'none'!r}"
         )
     if not parts.hostname:
-        raise MqttUrlError(f"{url!r}: no broker host (expected mqtt://host:port)")
+        raise MqttUrlError(f"{shown!r}: no broker host (expected mqtt://host:port)")
     if parts.path not in {"", "/"}:
-        raise MqttUrlError(f"{url!r}: unexpected path {parts.path!r} (the topic root is fixed)")
+        raise MqttUrlError(f"{shown!r}: unexpected path {parts.path!r} (the topic root is fixed)")
     query = dict(parse_qsl(parts.query, keep_blank_values=True))
     unknown = sorted(set(query) - {"ca", "cert", "key", "insecure"})
     if unknown:
         raise MqttUrlError(
-            f"{url!r}: unknown option {', '.join(unknown)} (known: ca, cert, key, insecure)"
+            f"{shown!r}: unknown option {', '.join(unknown)} (known: ca, cert, key, insecure)"
         )
     tls = None
     if scheme == "mqtts":
         insecure = query.get("insecure", "0").lower()
         if insecure not in _TRUE | _FALSE:
-            raise MqttUrlError(f"{url!r}: insecure must be 0 or 1, got {insecure!r}")
+            raise MqttUrlError(f"{shown!r}: insecure must be 0 or 1, got {insecure!r}")
+        for option in ("ca", "cert", "key"):
+            if option in query and not query[option]:
+                raise MqttUrlError(f"{shown!r}: {option}= names no file")
         try:
             tls = TlsOptions(
                 ca_file=query.get("ca") or None,
@@ -90,17 +126,31 @@ def parse_mqtt_url(url: str) -> MqttSettings:
                 key_file=query.get("key") or None,
                 insecure=insecure in _TRUE,
             )
+            if check_files:
+                tls.check_files()
         except MqttUrlError as exc:
-            raise MqttUrlError(f"{url!r}: {exc}") from None
+            raise MqttUrlError(f"{shown!r}: {exc}") from None
     elif query:
-        raise MqttUrlError(f"{url!r}: TLS options need mqtts://, not mqtt://")
+        raise MqttUrlError(f"{shown!r}: TLS options need mqtts://, not mqtt://")
     try:
         return MqttSettings(
             host=parts.hostname,
             port=port if port is not None else DEFAULT_PORTS[scheme],
-            username=unquote(parts.username) if parts.username is not None else None,
+            # an empty user name ("mqtt://:pw@host") is none: a password then needs one
+            username=unquote(parts.username) or None if parts.username is not None else None,
             password=unquote(parts.password) if parts.password is not None else None,
             tls=tls,
         )
     except MqttUrlError as exc:
-        raise MqttUrlError(f"{url!r}: {exc}") from None
+        raise MqttUrlError(f"{shown!r}: {exc}") from None
+
+
+def _without_password(url: str) -> str:
+    """``url`` with any password replaced by ``***``."""
+    scheme, sep, rest = url.partition("://")
+    if not sep:
+        return url
+    userinfo, at, host = rest.rpartition("@")
+    if not at or ":" not in userinfo:
+        return url
+    return f"{scheme}://{userinfo.split(':', 1)[0]}:***@{host}"

@@ -178,6 +178,8 @@ def main(argv: list[str] | None = None) -> int:
         mission = load_mission(args.mission)
         if args.stats is not None and not args.stats.parent.is_dir():
             raise BadInputError(f"--stats: folder {args.stats.parent} does not exist")
+        if args.stats is not None and args.stats.is_dir():
+            raise BadInputError(f"--stats: {args.stats} is a folder; name the file to write")
         if args.lockstep is not None and args.speedup is not None:
             raise BadInputError("--speedup: not with --lockstep (the lockstep clock sets the "
                                 "pace)")  # fmt: skip
@@ -201,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     except MissionError as exc:
-        print(str(exc), file=sys.stderr)
+        print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     try:
         with asyncio.Runner(loop_factory=new_loop if config.lockstep else None) as runner:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from tqdm import tqdm  # type: ignore[import-untyped]
 
-from ground_station.cli_args import BadInputError, RaisingParser, endpoint
+from ground_station.cli_args import BadInputError, RaisingParser, endpoint, number
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError, parse_mqtt_url
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.reader import TlogRecord
@@ -42,6 +42,10 @@ def parse_time(text: str) -> float:
         ) from None
     if len(parts) > 3 or any(p < 0 or not math.isfinite(p) for p in parts):
         raise argparse.ArgumentTypeError(f"{text!r} is not a time (seconds or [HH:]MM:SS)")
+    if len(parts) > 1 and any(p >= 60 for p in parts[1:]):  # 99:99:99 is no time of day
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: minutes and seconds after a colon are below 60"
+        )
     seconds = 0.0
     for p in parts:
         seconds = seconds * 60 + p
@@ -62,7 +66,7 @@ def parse_speed(text: str) -> float:
 
 def _mqtt(text: str) -> MqttSettings:
     try:
-        return parse_mqtt_url(text)
+        return parse_mqtt_url(text, check_files=True)
     except TelemetryError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -131,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--mqtt-wait",
-        type=float,
+        type=number("--mqtt-wait", low=0.0, high=3600.0),
         default=10.0,
         metavar="S",
         help="how long to wait for the broker at start (default 10)",

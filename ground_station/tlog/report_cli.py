@@ -170,6 +170,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
     out: Path = args.out or Path(f"report-{tlog.stem}")
+    if out.exists() and not out.is_dir():
+        print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
+        return 2
     try:
         out.mkdir(parents=True, exist_ok=True)
         report = _write(out, analysis, mission)

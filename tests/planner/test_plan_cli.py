@@ -86,7 +86,7 @@ def test_a_malformed_mission_exits_2_naming_file_and_key(tmp_path: Path) -> None
     bad = tmp_path / "bad.toml"
     bad.write_text(SCENARIO.read_text().replace("comm_range = 300.0", 'comm_range = "300"'))
     line = _one_line_no_traceback(plan(str(bad)))
-    assert line.startswith(str(bad))
+    assert line.startswith(f"skyrelay plan: {bad}")
     assert "uav.comm_range" in line
 
 
@@ -103,7 +103,7 @@ def test_python_m_planner_plan_is_the_same_verb(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=60, cwd=tmp_path, env=env, check=False,
     )  # fmt: skip
     assert proc.returncode == 2
-    assert proc.stderr.strip() == "nowhere.toml: file not found"
+    assert proc.stderr.strip() == "skyrelay plan: nowhere.toml: file not found"
 
 
 def test_the_demo_mission_completes_with_at_least_three_relays(tmp_path: Path) -> None:
