@@ -6,8 +6,7 @@ The names below load their subpackage on first use, so that a verb such as
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from skyrelay.lazy import lazy_getattr
 
 _LAZY = {
     "VehicleLink": "ground_station.links",
@@ -33,8 +32,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)  # noqa: PLE0605 - names resolved lazily by __getattr__
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'ground_station' has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())

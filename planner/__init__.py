@@ -11,11 +11,11 @@ the PSO at start-up.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 # a function named as its module: bound here, or importing the module would shadow it
 from planner.fitness import fitness
+from skyrelay.lazy import lazy_getattr
 
 if TYPE_CHECKING:
     from planner.behaviours import paper_velocity
@@ -183,11 +183,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    try:
-        module, attribute = _LAZY[name]
-    except KeyError:
-        raise AttributeError(f"module 'planner' has no attribute {name!r}") from None
-    value = getattr(importlib.import_module(module), attribute)
-    globals()[name] = value  # the next lookup is a plain one
-    return value
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())

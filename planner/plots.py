@@ -19,6 +19,7 @@ from matplotlib.figure import Figure  # no pyplot: no global state, no GUI backe
 from matplotlib.patches import Circle
 
 from planner.offline import SimulationResult
+from skyrelay.outputs import save_figure
 
 DPI = 120
 _MARGIN_M = 80.0  # around everything that is drawn
@@ -101,7 +102,7 @@ def top_view(result: SimulationResult, report: dict[str, Any], path: Path) -> No
     )
     ax.legend(loc="upper left", fontsize=7, framealpha=0.8)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def convergence(report: dict[str, Any], path: Path) -> None:
@@ -131,7 +132,7 @@ def convergence(report: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
+    save_figure(fig, path)
 
 
 def write_plots(result: SimulationResult, report: dict[str, Any], out_dir: Path) -> list[Path]:

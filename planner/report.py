@@ -49,6 +49,7 @@ import numpy.typing as npt
 from planner.deployment_types import EventKind, FloatArray, UavState
 from planner.offline import SimulationResult
 from planner.report_network import chain_network, network_markdown
+from skyrelay.outputs import write_atomic
 
 REPORT_VERSION = 1
 RUN_KINDS = ("offline", "SIL", "live")
@@ -350,6 +351,6 @@ def write_report(
     """Write report.json and report.md into ``out_dir`` (created); returns the report."""
     out_dir.mkdir(parents=True, exist_ok=True)
     report = build_report(result, run_kind=run_kind, emulator=emulator)
-    (out_dir / "report.json").write_text(report_json(report), encoding="utf-8")
-    (out_dir / "report.md").write_text(report_markdown(report), encoding="utf-8")
+    write_atomic(out_dir / "report.json", report_json(report))
+    write_atomic(out_dir / "report.md", report_markdown(report))
     return report

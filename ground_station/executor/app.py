@@ -122,7 +122,7 @@ class TlogSink:
         if self.error is not None:
             return
         try:
-            self.writer.write(raw, int(unix_time_s * 1e6))
+            self.writer.write(raw, round(unix_time_s * 1e6))  # rounded: see transport.boot_ms
         except TlogError as exc:  # the mission goes on; the exit code will say so
             self.error = exc
             log.error("mission.tlog: %s; no more packets are logged", exc)

@@ -24,6 +24,7 @@ from typing import Any
 
 from ground_station.executor.preflight_checks import MissionFence, mission_fence
 from planner import EventKind, GeoOrigin, Mission, SimulationResult, mission_to_geodetic
+from skyrelay.outputs import write_atomic
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_FRAME_GLOBAL = 0  # altitude AMSL
@@ -184,7 +185,7 @@ def write_plan(plan: DryRunPlan, path: Path, *, firmware: str = "generic") -> Pa
     """Write the ``.plan`` (OSError if it cannot be written)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     text = json.dumps(qgc_plan(plan, firmware=firmware), indent=4, allow_nan=False)
-    path.write_text(text + "\n", encoding="utf-8")
+    write_atomic(path, text + "\n")
     return path
 
 

@@ -3,7 +3,9 @@
 ``TelemetryTracker`` is synchronous and clock-injected: the endpoint feeds it every accepted
 message of one system id and asks it for frozen ``Telemetry`` snapshots. Types that carry
 nothing for the snapshot are listed in ``IGNORED`` so that a new type is a decision, not
-an accident; everything else is counted in ``unhandled``.
+an accident; everything else is counted in ``unhandled``. A message whose values cannot
+be (a latitude past the pole, an altitude in orbit: a corrupt or hostile packet with a
+valid CRC) changes nothing and is counted in ``rejected``: the planner never sees it.
 """
 
 from __future__ import annotations
@@ -38,6 +40,23 @@ MAV_COMP_ID_AUTOPILOT1 = 1
 _U16_UNKNOWN = 0xFFFF
 
 Message = Any  # a pymavlink MAVLink_message; its fields are dynamic attributes
+
+# What a position may be: on the globe, and from a deep mine to the edge of space (m AMSL).
+ALT_RANGE_M = (-1_000.0, 100_000.0)
+
+
+class _Rejected(Exception):  # noqa: N818 - a control-flow signal inside the tracker
+    """A handler's message holds values no vehicle can have."""
+
+
+def _check_position(lat_deg: float, lon_deg: float, alt_m: float) -> None:
+    if not (
+        -90.0 <= lat_deg <= 90.0
+        and -180.0 <= lon_deg <= 180.0
+        and ALT_RANGE_M[0] <= alt_m <= ALT_RANGE_M[1]
+    ):
+        raise _Rejected(f"lat {lat_deg:g}, lon {lon_deg:g}, alt {alt_m:g} m")
+
 
 # Streamed state: a late (overtaken) copy is older than what was already applied.
 SUPERSEDED = frozenset(
@@ -123,6 +142,7 @@ class TelemetryTracker:
         self._status_text: str | None = None
         self._time_boot_ms: int | None = None
         self.unhandled: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
         self._handlers: dict[str, Callable[[Message], None]] = {
             "HEARTBEAT": self._on_heartbeat,
             "GLOBAL_POSITION_INT": self._on_global_position_int,
@@ -158,7 +178,14 @@ class TelemetryTracker:
             return False
         if kind != "HEARTBEAT" and not self._from_autopilot(msg):
             return False
-        handler(msg)
+        try:
+            handler(msg)
+        except _Rejected as exc:
+            if not self.rejected[kind]:
+                logger.warning("system %d: %s dropped: %s (counted from now on)", self.sysid,
+                               kind, exc)  # fmt: skip
+            self.rejected[kind] += 1
+            return False
         return True
 
     def _from_autopilot(self, msg: Message) -> bool:
@@ -214,15 +241,18 @@ class TelemetryTracker:
         self.heartbeats += 1
 
     def _on_global_position_int(self, msg: Message) -> None:
+        lat, lon, alt = msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3
+        _check_position(lat, lon, alt)
+        _check_position(0.0, 0.0, msg.relative_alt * 1e-3)
         self._time_boot_ms = msg.time_boot_ms
         self._position = GlobalPosition(
-            lat_deg=msg.lat * 1e-7,
-            lon_deg=msg.lon * 1e-7,
-            alt_amsl_m=msg.alt * 1e-3,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
             alt_rel_m=msg.relative_alt * 1e-3,
         )
         self._velocity = (msg.vx * 0.01, msg.vy * 0.01, msg.vz * 0.01)
-        self._heading_deg = None if msg.hdg == _U16_UNKNOWN else msg.hdg * 0.01
+        self._heading_deg = None if msg.hdg > 35999 else msg.hdg * 0.01  # UINT16_MAX: unknown
 
     def _on_sys_status(self, msg: Message) -> None:
         self._health = SensorHealth(
@@ -253,7 +283,9 @@ class TelemetryTracker:
         )
 
     def _on_home_position(self, msg: Message) -> None:
-        self._home = HomePosition(msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        lat, lon, alt = msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3
+        _check_position(lat, lon, alt)
+        self._home = HomePosition(lat, lon, alt)
 
     def _on_extended_sys_state(self, msg: Message) -> None:
         try:
@@ -262,6 +294,8 @@ class TelemetryTracker:
             self._landed = LandedState.UNDEFINED
 
     def _on_vfr_hud(self, msg: Message) -> None:
+        if not 0 <= msg.heading <= 360:
+            raise _Rejected(f"heading {msg.heading}")
         self._vfr_heading_deg = float(msg.heading)
 
     def _on_statustext(self, msg: Message) -> None:

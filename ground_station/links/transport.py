@@ -201,7 +201,9 @@ class MavlinkConnection:
 
     # --- wire -------------------------------------------------------------------------------
     def boot_ms(self) -> int:
-        return int((self._clock() - self._start_s) * 1000)
+        # rounded, not truncated: on a virtual clock t = k * tick lands a hair either side
+        # of a whole millisecond, and which side must not depend on the run
+        return round((self._clock() - self._start_s) * 1000)
 
     def send(
         self, sysid: int | None, msg: Message, *, patch: tuple[int, bytes] | None = None

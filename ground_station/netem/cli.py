@@ -23,7 +23,6 @@ import argparse
 import asyncio
 import json
 import logging
-import os
 import signal
 import sys
 from pathlib import Path
@@ -42,6 +41,7 @@ from ground_station.links import parse_endpoint
 from ground_station.netem.forwarder import Emulator, NetemConfig
 from planner import MissionError, load_mission
 from skyrelay.lockstep import LockstepError, call_later_wall, new_loop, wall_sleep
+from skyrelay.outputs import write_atomic
 
 PROG = "skyrelay netem"  # also run as python -m ground_station.netem (by skyrelay sil)
 log = logging.getLogger(__name__)
@@ -93,9 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def write_stats(path: Path, snapshot: dict[str, Any]) -> None:
     """Atomically replace ``path`` with the snapshot (a reader never sees half a file)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(snapshot, indent=1, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(snapshot, indent=1, allow_nan=False) + "\n")
 
 
 class _Control(asyncio.DatagramProtocol):

@@ -6,8 +6,7 @@ pay for the reader's compiled splitter (numba) at start-up.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from skyrelay.lazy import lazy_getattr
 
 _LAZY = {
     "Dialect": "ground_station.tlog.dialect",
@@ -24,8 +23,4 @@ _LAZY = {
 __all__ = sorted(_LAZY)  # noqa: PLE0605 - names resolved lazily by __getattr__
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'ground_station.tlog' has no attribute {name!r}")
-    return getattr(importlib.import_module(module), name)
+__getattr__ = lazy_getattr(__name__, _LAZY, globals())

@@ -31,6 +31,7 @@ from ground_station.tlog.report_plots import (
     track_map,
 )
 from planner import Mission, MissionError, load_mission
+from skyrelay.outputs import write_atomic
 
 PROG = "skyrelay report"
 
@@ -128,8 +129,8 @@ def _write(out: Path, analysis: TlogAnalysis, mission: Mission | None) -> dict[s
         chain_over_time(chain, out / "chain.png")
     report = build_report(analysis, chain, pictures)
     text = json.dumps(report, indent=1, allow_nan=False, default=_jsonable)
-    (out / "report.json").write_text(text + "\n")
-    (out / "report.md").write_text(render(report))
+    write_atomic(out / "report.json", text + "\n")
+    write_atomic(out / "report.md", render(report))
     return report
 
 

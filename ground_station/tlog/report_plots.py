@@ -19,13 +19,14 @@ from matplotlib.patches import Circle
 from ground_station.tlog.analysis import TlogAnalysis
 from ground_station.tlog.chain import ChainResult
 from planner import Mission
+from skyrelay.outputs import save_figure
 
 DPI = 110
 
 
 def _save(fig: Figure, path: Path) -> None:
     FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
 
 
 def _no_data(ax: Axes, what: str) -> None:

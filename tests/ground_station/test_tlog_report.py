@@ -328,7 +328,7 @@ def test_empty_log_gives_an_empty_report(tmp_path: Path) -> None:
         (["missing.tlog"], 2, "missing.tlog: no such file"),
         (["{tlog}", "--mission", "nope.toml"], 2, "nope.toml: file not found"),
         (["{tlog}", "--dialect", "nope"], 2, "unknown MAVLink dialect"),
-        (["{tlog}", "--out", "{file}"], 3, "cannot write"),
+        (["{tlog}", "--out", "{file}"], 2, "not a folder"),
         (["{tlog}", "--bogus"], 2, "unrecognized arguments"),
     ],
 )

@@ -52,9 +52,15 @@ def test_write_then_read_round_trip(tmp_path_factory: pytest.TempPathFactory, re
         for ts, pkt in recs[: len(recs) // 2]:
             writer.write(pkt, ts)
         writer.write_many(recs[len(recs) // 2 :])
+    # byte for byte what was given (any 64-bit time: the writer does not judge them) ...
+    assert path.read_bytes() == b"".join(ts.to_bytes(8, "big") + pkt for ts, pkt in recs)
+    # ... and read back record by record (the reader judges the times: tlog/times.py)
     reader = TlogReader(path)
-    assert [(r.timestamp_us, r.packet) for r in reader] == recs
+    got = list(reader)
+    assert [r.packet for r in got] == [pkt for _, pkt in recs]
     assert reader.stats.bad_crc == reader.stats.garbage_bytes == 0
+    if reader.stats.repaired_times == 0:
+        assert [r.timestamp_us for r in got] == [ts for ts, _ in recs]
 
 
 def test_mavutil_reads_what_we_write(tmp_path: Path) -> None:

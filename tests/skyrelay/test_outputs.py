@@ -1,0 +1,94 @@
+"""Outputs are written whole or not at all (skyrelay/outputs.py): killed at any moment, a
+writer leaves the previous file or the new one, never a part of one."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from skyrelay.outputs import save_figure, write_atomic
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+TLOG = REPO_ROOT.parent / "shared" / "data" / "tlogs" / "phoenix_2018-09-17_16-44-06.tlog"
+
+# A writer that rewrites one file forever, each version 4 MB of one repeated digit.
+_WRITER = r"""
+import sys
+from pathlib import Path
+from skyrelay.outputs import write_atomic
+path = Path(sys.argv[1])
+print("ready", flush=True)
+k = 0
+while True:
+    k = (k + 1) % 10
+    write_atomic(path, str(k) * 4_000_000)
+"""
+
+
+def test_a_writer_killed_at_any_moment_leaves_a_whole_version(tmp_path: Path) -> None:
+    target = tmp_path / "report.json"
+    write_atomic(target, "0" * 4_000_000)
+    rnd = random.Random(7)
+    for _ in range(25):
+        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(target)],
+                                stdout=subprocess.PIPE, text=True)  # fmt: skip
+        assert proc.stdout is not None
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(rnd.uniform(0.0, 0.3))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(10)
+        proc.stdout.close()
+        data = target.read_bytes()
+        assert len(data) == 4_000_000
+        assert data == data[:1] * 4_000_000
+    # what a kill can leave behind is a hidden partial file, never the output itself
+    leftovers = [p.name for p in tmp_path.iterdir() if p != target]
+    assert all(name.startswith(".report.json.partial-") for name in leftovers), leftovers
+
+
+def test_a_failed_write_keeps_the_previous_file_and_leaves_nothing(tmp_path: Path) -> None:
+    target = tmp_path / "report.md"
+    write_atomic(target, "before\n")
+
+    class Broken:
+        def savefig(self, fname: object, **kwargs: object) -> None:
+            raise RuntimeError("the renderer failed")
+
+    with pytest.raises(RuntimeError):
+        save_figure(Broken(), tmp_path / "pic.png")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["report.md"]
+    assert target.read_text() == "before\n"
+
+
+@pytest.mark.slow
+def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "ground_station.cli", "report", str(TLOG), "--out", str(out)]
+    t0 = time.monotonic()
+    subprocess.run(cmd, check=True, capture_output=True, timeout=120)
+    whole_s = time.monotonic() - t0
+    previous = json.loads((out / "report.json").read_text())
+    rnd = random.Random(11)
+    for i in range(20):
+        (out / "report.json").write_text(json.dumps({**previous, "run": i}))  # the previous run's
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        time.sleep(rnd.uniform(0.3, 1.1) * whole_s)  # most moments late, where it writes
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(30)
+        report = json.loads((out / "report.json").read_text())  # complete JSON, never a part
+        assert report.get("run") in (i, None), report.get("run")  # the previous, or the new
+        assert report["tlog_name"] == TLOG.name
+        md = (out / "report.md").read_text()
+        assert md.startswith("# Flight log report")
+        assert md.endswith("\n")
+    outputs = {"report.json", "report.md", "track_map.png", "altitude_speed.png",
+               "link_quality.png"}  # fmt: skip
+    assert {p for p in os.listdir(out) if not p.startswith(".")} == outputs
