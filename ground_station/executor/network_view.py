@@ -9,7 +9,9 @@ Two sources, both optional:
   "status"}`` on loopback UDP), asked every second of wall time: its counters go to the
   network topic and, at the end, to ``report.json``'s ``network.emulator``
   (:func:`emulator_summary`). An emulator that does not answer leaves the last answer in
-  place; it never holds up the mission.
+  place; it never holds up the mission. The questions and their time-outs are paced by
+  the wall clock, also in lockstep: the answers come in at wall-clock moments, and a
+  virtual-clock timer set from such a moment would make a run differ from its twin.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ import logging
 import math
 from collections.abc import Mapping
 from typing import Any, cast
+
+from skyrelay.lockstep import wall_sleep
 
 log = logging.getLogger(__name__)
 POLL_WALL_S = 1.0  # between two status questions
@@ -56,12 +60,18 @@ class EmulatorStatus:
             _Asker, remote_addr=(self.host, self.port)
         )
         try:
-            proto.answer = loop.create_future()
+            answer = proto.answer = loop.create_future()
             transport.sendto(b'{"cmd": "status"}')
+            waited = asyncio.ensure_future(wall_sleep(timeout_s))
             try:
-                data = await asyncio.wait_for(proto.answer, timeout_s)
-                reply = json.loads(data)
-            except (TimeoutError, ValueError):
+                await asyncio.wait({answer, waited}, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                waited.cancel()
+            if not answer.done():
+                return None
+            try:
+                reply = json.loads(answer.result())
+            except ValueError:
                 return None
         finally:
             transport.close()
@@ -75,7 +85,7 @@ class EmulatorStatus:
         while True:
             with contextlib.suppress(OSError):
                 await self.ask()
-            await asyncio.sleep(every_s)
+            await wall_sleep(every_s)
 
 
 def emulator_summary(
