@@ -4,8 +4,9 @@ Nothing in this package opens a socket, reads a clock or writes a file, except t
 terrain loader and mission reader (reading) and the report/plot writers (writing).
 The plots (matplotlib) are left out of these re-exports: import ``planner.plots``.
 
-The names load their module on first use (PEP 562), so that a process that needs a
-mission and a terrain (the fleet, the emulator) does not pay for scipy's graph search or
+``fitness`` itself is imported from ``planner.fitness`` (in the package, the name is its
+module's). The names load their module on first use (PEP 562), so that a process that
+needs a mission and a terrain (the fleet, the emulator) does not pay for scipy's graph search or
 the PSO at start-up.
 """
 
@@ -13,8 +14,6 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-# a function named as its module: bound here, or importing the module would shadow it
-from planner.fitness import fitness
 from skyrelay.lazy import lazy_getattr
 
 if TYPE_CHECKING:
@@ -161,7 +160,6 @@ __all__ = [
     "build_report",
     "config_from_mission",
     "delivered",
-    "fitness",
     "fitness_terms",
     "geodetic_to_mission",
     "initial_state",

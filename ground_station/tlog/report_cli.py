@@ -14,13 +14,12 @@ import math
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ground_station.cli_args import BadInputError, RaisingParser
 from ground_station.tlog.analysis import TlogAnalysis, analyse
-from ground_station.tlog.chain import ChainResult, rebuild_chain
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.flight import num, vehicle_summary
 from ground_station.tlog.report_md import render
@@ -32,6 +31,9 @@ from ground_station.tlog.report_plots import (
 )
 from planner import Mission, MissionError, load_mission
 from skyrelay.outputs import write_atomic
+
+if TYPE_CHECKING:
+    from ground_station.tlog.chain import ChainResult
 
 PROG = "skyrelay report"
 
@@ -119,6 +121,9 @@ def build_report(
 def _write(out: Path, analysis: TlogAnalysis, mission: Mission | None) -> dict[str, Any]:
     chain = None
     if mission is not None:
+        # only with --mission: the chain pulls in the link model and the MQTT payloads
+        from ground_station.tlog.chain import rebuild_chain  # noqa: PLC0415
+
         chain = rebuild_chain(mission, analysis.vehicles, end_s=analysis.end_t_s)
     pictures = ["track_map.png", "altitude_speed.png", "link_quality.png"]
     track_map(analysis, out / pictures[0], mission, chain)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -17,9 +18,11 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
 from ground_station.tlog.analysis import TlogAnalysis
-from ground_station.tlog.chain import ChainResult
-from planner import Mission
 from skyrelay.outputs import save_figure
+
+if TYPE_CHECKING:
+    from ground_station.tlog.chain import ChainResult
+    from planner import Mission
 
 DPI = 110
 

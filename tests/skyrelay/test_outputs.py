@@ -70,8 +70,11 @@ def test_a_failed_write_keeps_the_previous_file_and_leaves_nothing(tmp_path: Pat
 
 @pytest.mark.slow
 def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: Path) -> None:
+    # the first 300 kB of a real log: the run is mostly start-up and writing, where it counts
+    tlog = tmp_path / "slice.tlog"
+    tlog.write_bytes(TLOG.read_bytes()[:300_000])
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "ground_station.cli", "report", str(TLOG), "--out", str(out)]
+    cmd = [sys.executable, "-m", "ground_station.cli", "report", str(tlog), "--out", str(out)]
     t0 = time.monotonic()
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
     whole_s = time.monotonic() - t0
@@ -80,12 +83,12 @@ def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: P
     for i in range(20):
         (out / "report.json").write_text(json.dumps({**previous, "run": i}))  # the previous run's
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rnd.uniform(0.3, 1.1) * whole_s)  # most moments late, where it writes
+        time.sleep(rnd.uniform(0.5, 1.1) * whole_s)  # most moments late, where it writes
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)
         report = json.loads((out / "report.json").read_text())  # complete JSON, never a part
         assert report.get("run") in (i, None), report.get("run")  # the previous, or the new
-        assert report["tlog_name"] == TLOG.name
+        assert report["tlog_name"] == tlog.name
         md = (out / "report.md").read_text()
         assert md.startswith("# Flight log report")
         assert md.endswith("\n")
