@@ -89,7 +89,11 @@ def repair_run(tmp_path_factory: pytest.TempPathFactory) -> RepairRun:
         ):
             assert time.monotonic() < deadline, "the fleet's clock stands still"
             time.sleep(0.1)
+        # a crash that takes the relay's radio with it: killed alone, a relay that falls
+        # close enough (the range-only radio) could go on relaying from the ground, and
+        # whether it does depends on the moment this command lands
         assert control(control_port, {"cmd": "kill", "sysid": killed})["ok"]
+        assert control(control_port, {"cmd": "silence", "sysid": killed})["ok"]
         kill_index = len(run.lines)
         code = run.wait(RUN_S)
     finally:
