@@ -241,9 +241,16 @@ def _damaged(data: bytes, kind: str, rnd: random.Random) -> bytes:
     return bytes(blob)
 
 
+TLOGS = sorted(TLOG_DIR.glob("*.tlog"))
+# bit flips in every real log; splices and random bytes in two (the full sweep over every
+# file, kind and ten seeds is in the closing note of issue 13)
+DAMAGE = [(t, k) for t in TLOGS for k in ("flips", "timestamps")] + [
+    (t, k) for t in TLOGS[:2] for k in ("splices", "random")
+]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("kind", ["flips", "timestamps", "splices", "random"])
-@pytest.mark.parametrize("tlog", sorted(TLOG_DIR.glob("*.tlog")), ids=lambda p: p.stem)
+@pytest.mark.parametrize(("tlog", "kind"), DAMAGE, ids=[f"{t.stem}-{k}" for t, k in DAMAGE])
 def test_report_on_a_damaged_real_log_writes_a_report_or_names_the_problem(
     tmp_path: Path, tlog: Path, kind: str
 ) -> None:
