@@ -272,7 +272,10 @@ def split_records(  # noqa: PLR0917 - numba kernels take positional arguments on
             # the reference for resynchronising follows the log's time, not a record
             # whose (CRC-less) timestamp leaps away from its neighbours'
             ts = out_i64[k - 1, O_TIMESTAMP]
-            if _plausible(ts, last_ts) or _confirms(buf, p + 8 + length, n, table, ts):
+            # (the very first time, too, only once its follower confirms it)
+            if (last_ts >= 0 and _plausible(ts, last_ts)) or _confirms(
+                buf, p + 8 + length, n, table, ts
+            ):
                 last_ts = ts
             p += 8 + length
             continue

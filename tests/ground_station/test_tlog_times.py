@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from ground_station.tlog import TlogReader
 from ground_station.tlog import times as tj
 from ground_station.tlog.analysis import analyse
-from ground_station.tlog.framing import FLAG_TIME_REPAIRED
+from ground_station.tlog.framing import FLAG_TIME_REPAIRED, FLAG_UNKNOWN_ID
 from ground_station.tlog.report_cli import main as report_main
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -140,6 +140,13 @@ def _records(data: bytes) -> list[tuple[int, int, bytes, int]]:
 
 _SLICE = SMALL.read_bytes()[:120_000]
 _CLEAN = _records(_SLICE)
+_UNVERIFIED = {  # records kept without a CRC check (ids the dialect lacks)
+    k
+    for k, flags in enumerate(
+        f for chunk in TlogReader(_SLICE, now_us=NOW_US).chunks() for f in chunk.flags.tolist()
+    )
+    if flags & FLAG_UNKNOWN_ID
+}
 
 
 @settings(max_examples=150, deadline=None)
@@ -175,7 +182,9 @@ def test_a_flipped_timestamp_keeps_its_record_and_a_time_near_its_own(data: st.D
     drawn = sorted(set(data.draw(st.lists(st.integers(0, n - 1), max_size=20))))
     picks: list[int] = []
     for k in drawn:  # three in a row could outvote their neighbours: at least 3 apart
-        if not picks or k - picks[-1] >= 3:
+        # a packet of an id the dialect lacks has no CRC to check: with its time damaged
+        # too it is not trusted (the splitter's rule), so only verified records are hit
+        if k not in _UNVERIFIED and (not picks or k - picks[-1] >= 3):
             picks.append(k)
     blob = bytearray(_SLICE)
     for k in picks:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -192,7 +193,11 @@ def test_a_killed_relay_is_replaced_by_the_spare_and_the_events_tell_it_in_order
     assert end.index > complete.index
     assert "status complete" in end.text
     assert "exit_code 0" in end.text
-    assert f"lost: UAV {lost.uav_id} (sysid {killed}): disarmed in flight" in repair_run.output
+    # disarmed in flight, or silent first: the two fault commands land at wall-clock moments
+    assert re.search(
+        rf"lost: UAV {lost.uav_id} \(sysid {killed}\): (disarmed in flight|no HEARTBEAT)",
+        repair_run.output,
+    ), repair_run.output
 
 
 def test_the_runs_tlog_reports_the_same_chain_as_the_run_itself(
