@@ -229,6 +229,11 @@ class Participant:
         if self.on_lost is not None:
             self.on_lost(reason)
 
+    @property
+    def pending(self) -> int:
+        """Datagrams received and not yet handed over (they wait for the next tick)."""
+        return sum(len(queue) for queue in self._inbox.values())
+
     # --- sockets ------------------------------------------------------------------------------
     def register(self, port: int) -> None:
         if self.state not in ("new", "joined"):

@@ -160,13 +160,16 @@ def test_what_is_held_when_the_world_ends_is_handed_over_in_the_canonical_order(
         b.sendto(b"B", dst)
         a.sendto(b"A", dst)
         # no await: this tick's done (and its counts) never goes out; the member's loop,
-        # in its own thread, has them in its inbox when the world ends
-        time.sleep(0.3)  # noqa: ASYNC251 - blocking the loop on purpose
+        # in its own thread, holds them in its inbox when the world ends
+        deadline = time.monotonic() + 30.0
+        while shared["member"].pending < 2:
+            assert time.monotonic() < deadline, "the member never received the two datagrams"
+            time.sleep(0.005)  # noqa: ASYNC251 - blocking this loop on purpose
         clock.close()
 
     async def member() -> None:
         loop = asyncio.get_running_loop()
-        p = Participant(loop, "gcs")
+        p = shared["member"] = Participant(loop, "gcs")
         lost = loop.create_future()
         p.on_lost = lambda why: lost.done() or lost.set_result(why)
         while not host_listening.is_set():
