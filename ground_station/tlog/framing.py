@@ -187,14 +187,14 @@ def _chain_ok(  # noqa: PLR0917 - numba kernels take positional arguments only
         if n - q < 9:
             return final
         status, length, _, _ = _frame(buf, q, n, table)
+        if status == 0:  # a verified packet, whatever its (CRC-less) timestamp
+            return True
         if status == 3:
             return False
         if status == 4:
             return final
         if not _plausible(_timestamp(buf, q), last_ts):
             return False
-        if status == 0:
-            return True
         q += 8 + length
     return True
 
