@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import heapq
 import itertools
+import os
 import selectors
 import time
 from collections.abc import Callable, Coroutine, Mapping
@@ -212,6 +213,16 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         hook = self.idle
         return bool(hook()) if hook is not None else False
 
+    def io_ready(self) -> bool:
+        """Is a file descriptor ready right now? A datagram sent over loopback is readable
+        once ``sendto`` returns, unless the kernel deferred its delivery to a softirq
+        thread: one yield of the CPU lets that land before time jumps past it."""
+        inner = self._selector._inner  # type: ignore[attr-defined]
+        if inner.select(0):
+            return True
+        os.sched_yield()
+        return bool(inner.select(0))
+
     def jump_to_next_timer(self) -> bool:
         """Advance the virtual clock to the earliest timer (an idle hook for a process on
         its own: time jumps over what nobody waits through, as trio's autojump_clock does).
@@ -267,14 +278,15 @@ def call_later_wall(delay_s: float, callback: Callable[..., object], *args: Any)
 
 def run_on_virtual_time(main: Coroutine[Any, Any, T], *, start_s: float = 0.0) -> T:
     """Run ``main`` on a LockstepLoop of its own whose virtual clock jumps from timer to
-    timer whenever nothing else can run: seconds of timeouts and sleeps take no wall time,
-    and the outcome does not depend on the machine (for tests of timing logic)."""
+    timer whenever nothing else can run (no callback ready, no socket readable): seconds of
+    timeouts and sleeps take no wall time, and the outcome does not depend on the machine
+    (for tests of timing logic, loopback sockets between the parts included)."""
 
     async def virtual() -> T:
         loop = asyncio.get_running_loop()
         assert isinstance(loop, LockstepLoop)
         loop.enter_virtual(start_s)
-        loop.idle = loop.jump_to_next_timer
+        loop.idle = lambda: loop.io_ready() or loop.jump_to_next_timer()
         return await main
 
     with asyncio.Runner(loop_factory=new_loop) as runner:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 from collections.abc import AsyncIterator, Callable, Sequence
 from typing import Any
@@ -46,7 +47,13 @@ def connected(make_peer: Callable[..., Any], udp_port: int) -> Connect:
         **peer_kwargs: Any,
     ) -> AsyncIterator[tuple[Any, ScriptedPeer]]:
         async with (
-            make_connection(backend, f"udpin://127.0.0.1:{udp_port}", config=config) as conn,
+            # the loop's clock: virtual under run_virtual (link_peer.py), else monotonic
+            make_connection(
+                backend,
+                f"udpin://127.0.0.1:{udp_port}",
+                config=config,
+                clock=asyncio.get_running_loop().time,
+            ) as conn,  # fmt: skip
             make_peer(list(sysids), gcs_port=udp_port, **peer_kwargs) as peer,
         ):
             await conn.wait_vehicles(len(sysids), 5)

@@ -26,6 +26,7 @@ from typing import Any, TypeVar
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ground_station.links.codec import patch_payload, raw_payload
+from skyrelay.lockstep import run_on_virtual_time
 
 T = TypeVar("T")
 # the ``connected`` fixture: (config, sysids, connection=..., **peer kwargs) -> (conn, peer)
@@ -63,6 +64,18 @@ def run(coro: Coroutine[Any, Any, T], timeout_s: float = 30.0) -> T:
             return await coro
 
     return asyncio.run(bounded())
+
+
+def run_virtual(coro: Coroutine[Any, Any, T], timeout_s: float = 30.0) -> T:
+    """:func:`run` on virtual time: the connection and the peer share this loop, so every
+    timeout, retry and heartbeat follows one clock that jumps over idle waits; a loaded
+    machine cannot make a reply come "late" (tests with a peer in this process only)."""
+
+    async def bounded() -> T:
+        async with asyncio.timeout(timeout_s):
+            return await coro
+
+    return run_on_virtual_time(bounded())
 
 
 async def eventually(cond: Callable[[], bool], timeout_s: float = 5.0) -> None:

@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, PX4, Connect, eventually, run
+from link_peer import ARDUPILOT, PX4, Connect, eventually, run_virtual
 
 from ground_station.links import (
     CommandRejectedError,
@@ -71,7 +71,7 @@ def test_connect_detect_flavour_and_read_telemetry(connected: Connect) -> None:
                 await link.wait_heartbeat(2)
             await eventually(lambda: peer.gcs_heartbeats >= 2)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_udpout_sends_first_so_a_listening_vehicle_learns_our_address(
@@ -87,7 +87,7 @@ def test_udpout_sends_first_so_a_listening_vehicle_learns_our_address(
                 await link.arm()
                 assert link.latest().armed
 
-    run(body())
+    run_virtual(body())
 
 
 def test_arm_set_mode_takeoff_accepted(connected: Connect) -> None:
@@ -108,7 +108,7 @@ def test_arm_set_mode_takeoff_accepted(connected: Connect) -> None:
             await link.set_mode("GUIDED")  # already there: no command sent
             assert len(v.commands) == 3
 
-    run(body())
+    run_virtual(body())
 
 
 def test_px4_takeoff_altitude_is_sent_amsl(connected: Connect) -> None:
@@ -119,7 +119,7 @@ def test_px4_takeoff_altitude_is_sent_amsl(connected: Connect) -> None:
             await link.takeoff(15.0)
             assert peer.vehicles[1].alt_rel_m == pytest.approx(15.0)  # 503 AMSL - 488 home
 
-    run(body())
+    run_virtual(body())
 
 
 @pytest.mark.parametrize(
@@ -141,7 +141,7 @@ def test_refusal_raises_naming_command_sysid_result(
                 assert peer.vehicles[3].commands == [(400, 0)]  # a refusal is not retried
                 assert not link.latest().armed
 
-    run(body())
+    run_virtual(body())
 
 
 def test_refusal_carries_the_vehicles_reason(connected: Connect) -> None:
@@ -161,7 +161,7 @@ def test_refusal_carries_the_vehicles_reason(connected: Connect) -> None:
             )
             assert not v.armed
 
-    run(body())
+    run_virtual(body())
 
 
 def test_lost_command_is_retried_with_rising_confirmation(connected: Connect) -> None:
@@ -172,7 +172,7 @@ def test_lost_command_is_retried_with_rising_confirmation(connected: Connect) ->
                 await link.arm()
             assert peer.vehicles[1].commands == [(400, 2)]
 
-    run(body())
+    run_virtual(body())
 
 
 def test_lost_ack_after_the_command_worked_is_not_resent(connected: Connect) -> None:
@@ -189,7 +189,7 @@ def test_lost_ack_after_the_command_worked_is_not_resent(connected: Connect) -> 
                 await link.takeoff(10.0)
                 assert [c for c in v.commands if c[0] == 22] == [(22, 0)]
 
-    run(body())
+    run_virtual(body())
 
 
 def test_refusal_of_a_retry_counts_as_success_when_the_effect_shows(connected: Connect) -> None:
@@ -214,7 +214,7 @@ def test_refusal_of_a_retry_counts_as_success_when_the_effect_shows(connected: C
                 assert v.commands == [(22, 0), (22, 1)]
                 assert link.latest().landed_state is LandedState.IN_AIR
 
-    run(body())
+    run_virtual(body())
 
 
 def test_silent_vehicle_times_out_naming_command_and_attempts(connected: Connect) -> None:
@@ -239,7 +239,7 @@ def test_silent_vehicle_times_out_naming_command_and_attempts(connected: Connect
                 with pytest.raises(LinkTimeoutError, match=r"no HEARTBEAT within 0\.2 s"):
                     await link.wait_heartbeat(0.2)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_no_arming_on_a_stale_heartbeat(connected: Connect) -> None:
@@ -257,7 +257,7 @@ def test_no_arming_on_a_stale_heartbeat(connected: Connect) -> None:
             assert (info.value.result, info.value.sysid) == ("STALE_HEARTBEAT", 1)
             assert v.commands == []
 
-    run(body())
+    run_virtual(body())
 
 
 def test_commands_before_any_heartbeat_fail_clearly(udp_port: int) -> None:
@@ -270,7 +270,7 @@ def test_commands_before_any_heartbeat_fail_clearly(udp_port: int) -> None:
             with pytest.raises(LinkTimeoutError, match=r"heard 0 of 1 vehicles"):
                 await conn.wait_vehicles(1, timeout_s=0.2)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_unknown_mode_is_bad_input(connected: Connect) -> None:
@@ -280,7 +280,7 @@ def test_unknown_mode_is_bad_input(connected: Connect) -> None:
                 await conn.link(1).set_mode("GUIDED")
             assert peer.vehicles[1].commands == []
 
-    run(body())
+    run_virtual(body())
 
 
 def test_mode_acked_but_never_shown_is_not_confirmed(connected: Connect) -> None:
@@ -295,7 +295,7 @@ def test_mode_acked_but_never_shown_is_not_confirmed(connected: Connect) -> None
                 "NOT_CONFIRMED",
             )
 
-    run(body())
+    run_virtual(body())
 
 
 def test_opening_a_busy_port_is_an_endpoint_error(udp_port: int) -> None:
@@ -311,7 +311,7 @@ def test_opening_a_busy_port_is_an_endpoint_error(udp_port: int) -> None:
             async with MavlinkConnection("udpout://no-such-host.invalid:14550"):
                 pass
 
-    run(body())
+    run_virtual(body())
 
 
 def test_request_message_and_set_message_interval(connected: Connect) -> None:
@@ -338,4 +338,4 @@ def test_request_message_and_set_message_interval(connected: Connect) -> None:
             with pytest.raises(ValueError, match="rate_hz must be >= 0"):
                 await link.set_message_interval(33, -1)
 
-    run(body())
+    run_virtual(body())

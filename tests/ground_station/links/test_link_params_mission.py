@@ -5,7 +5,7 @@ from __future__ import annotations
 import struct
 
 import pytest
-from link_peer import ARDUPILOT, PX4, Connect, run
+from link_peer import ARDUPILOT, PX4, Connect, run_virtual
 
 from ground_station.links import (
     AltitudeFrame,
@@ -48,7 +48,7 @@ def test_px4_int_params_are_bytewise(connected: Connect) -> None:
                 assert v.params["MAV_SYS_ID"][0] == struct.pack("<i", 0x7F800001)
                 assert await link.param_set("COM_OF_LOSS_T", 2.5) == pytest.approx(2.5)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_ardupilot_int_params_are_c_cast(connected: Connect) -> None:
@@ -63,7 +63,7 @@ def test_ardupilot_int_params_are_c_cast(connected: Connect) -> None:
                 with pytest.raises(ValueError, match=r"param_set\(FS_GCS_ENABLE, 1.5\)"):
                     await link.param_set("FS_GCS_ENABLE", 1.5)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_refused_and_unknown_params(connected: Connect) -> None:
@@ -83,7 +83,7 @@ def test_refused_and_unknown_params(connected: Connect) -> None:
                 assert missing.value.command == "param_get(NO_SUCH_PARAM)"
                 assert "no PARAM_VALUE after 5 attempts" in str(missing.value)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_params_survive_lost_requests_and_echoes(connected: Connect) -> None:
@@ -100,7 +100,7 @@ def test_params_survive_lost_requests_and_echoes(connected: Connect) -> None:
                 assert await link.param_set("GF_ACTION", 3) == 3
             assert v.received["PARAM_SET"] == 2  # the dropped one is not counted by the peer
 
-    run(body())
+    run_virtual(body())
 
 
 WAYPOINTS = [
@@ -127,7 +127,7 @@ def test_mission_upload(connected: Connect, autopilot: int) -> None:
             assert (got[1].x, got[1].y, got[1].z) == (473990000, 85460000, 30.0)
             assert all(it.mission_type == 0 for it in got)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_fence_upload_and_refusal(connected: Connect) -> None:
@@ -147,7 +147,7 @@ def test_fence_upload_and_refusal(connected: Connect) -> None:
             assert (err.sysid, err.result) == (2, "UNSUPPORTED")
             assert err.command == "upload_mission(FENCE, 4 items)"
 
-    run(body())
+    run_virtual(body())
 
 
 def test_mission_upload_over_a_lossy_link(connected: Connect) -> None:
@@ -162,7 +162,7 @@ def test_mission_upload_over_a_lossy_link(connected: Connect) -> None:
             got = peer.vehicles[1].missions[0]
             assert [it.x for it in got] == [round((47.39 + i * 1e-4) * 1e7) for i in range(12)]
 
-    run(body(), timeout_s=60)
+    run_virtual(body(), timeout_s=60)
 
 
 @pytest.mark.parametrize("px4_style", [False, True])
@@ -178,7 +178,7 @@ def test_a_lost_item_is_resent_not_restarted(connected: Connect, px4_style: bool
             assert len(v.missions[0]) == 1
             assert v.received["MISSION_COUNT"] == 1
 
-    run(body())
+    run_virtual(body())
 
 
 @pytest.mark.parametrize("stray_item_error", [False, True])
@@ -193,7 +193,7 @@ def test_a_lost_final_ack_restarts_the_upload(connected: Connect, stray_item_err
             assert [it.param1 for it in v.missions[1]] == [250.0]
             assert v.received["MISSION_COUNT"] == 2  # the second upload got the ACK through
 
-    run(body())
+    run_virtual(body())
 
 
 @pytest.mark.parametrize(("gives_up", "uploaded"), [(2, True), (99, False)])
@@ -219,7 +219,7 @@ def test_a_vehicle_that_gave_up_waiting_gets_the_upload_again(
                 assert info.value.result == "OPERATION_CANCELLED"
                 assert v.received["MISSION_COUNT"] >= FAST.mission_retries + 1
 
-    run(body())
+    run_virtual(body())
 
 
 def test_content_refusals_are_final_even_after_a_resend(connected: Connect) -> None:
@@ -232,7 +232,7 @@ def test_content_refusals_are_final_even_after_a_resend(connected: Connect) -> N
                 await conn.link(1).upload_mission(WAYPOINTS)
             assert info.value.result == "NO_SPACE"
 
-    run(body())
+    run_virtual(body())
 
 
 def test_mission_upload_to_a_silent_vehicle_times_out(connected: Connect) -> None:
@@ -245,4 +245,4 @@ def test_mission_upload_to_a_silent_vehicle_times_out(connected: Connect) -> Non
             assert info.value.result == "TIMEOUT"
             assert "no answer after MISSION_COUNT" in str(info.value)
 
-    run(body())
+    run_virtual(body())

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, Connect, eventually, run
+from link_peer import ARDUPILOT, Connect, eventually, run_virtual
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ground_station.links import LinkConfig, MavlinkConnection, PacketDirection
@@ -35,7 +35,7 @@ def test_multiplexed_sysids_behind_one_address(connected: Connect) -> None:
             assert not conn.link(1).latest().armed
             assert conn.link(2).latest().armed
 
-    run(body())
+    run_virtual(body())
 
 
 def test_each_vehicle_is_answered_at_its_own_address(
@@ -56,7 +56,7 @@ def test_each_vehicle_is_answered_at_its_own_address(
             # Both hear our heartbeat (sent to every known address).
             await eventually(lambda: a.gcs_heartbeats > 2 and b.gcs_heartbeats > 2)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_loss_duplicates_and_reordering_are_counted_and_ignored(connected: Connect) -> None:
@@ -77,7 +77,7 @@ def test_loss_duplicates_and_reordering_are_counted_and_ignored(connected: Conne
             await link.arm()
             assert link.latest().armed
 
-    run(body(), timeout_s=40)
+    run_virtual(body(), timeout_s=40)
 
 
 def test_packet_hook_sees_every_packet_both_ways(
@@ -102,7 +102,7 @@ def test_packet_hook_sees_every_packet_both_ways(
             assert any(parser.parse_buffer(raw)[0].get_type() == "COMMAND_ACK" for raw in ins)
             assert all(t > 1.6e9 for _, t, _ in seen)  # UNIX seconds, as a tlog wants
 
-    run(body())
+    run_virtual(body())
 
 
 def test_a_failing_packet_hook_never_breaks_the_link(
@@ -119,7 +119,7 @@ def test_a_failing_packet_hook_never_breaks_the_link(
             await conn.wait_vehicles(1, 5)
             await conn.link(1).arm()
 
-    run(body())
+    run_virtual(body())
 
 
 def test_reflected_own_packets_and_other_ground_stations_are_not_vehicles(udp_port: int) -> None:
@@ -142,7 +142,7 @@ def test_reflected_own_packets_and_other_ground_stations_are_not_vehicles(udp_po
             finally:
                 transport.close()
 
-    run(body())
+    run_virtual(body())
 
 
 def test_telemetry_iterator_yields_fresh_snapshots(connected: Connect) -> None:
@@ -157,7 +157,7 @@ def test_telemetry_iterator_yields_fresh_snapshots(connected: Connect) -> None:
             assert snap.armed
             assert link.latest().link.received >= snap.link.received
 
-    run(body())
+    run_virtual(body())
 
 
 def test_packet_hook_feeds_a_tlog_writer(
@@ -176,7 +176,7 @@ def test_packet_hook_feeds_a_tlog_writer(
                 await conn.link(1).arm()
             return int(tlog.records_written)
 
-    written = run(body())
+    written = run_virtual(body())
     records = list(read_tlog(tmp_path / "mission.tlog", decode=("COMMAND_LONG", "COMMAND_ACK")))
     assert len(records) == written > 0
     kinds = {r.msg.get_type() for r in records if r.msg is not None}

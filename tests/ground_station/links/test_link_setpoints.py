@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from link_peer import ARDUPILOT, PX4, Connect, eventually, run
+from link_peer import ARDUPILOT, PX4, Connect, eventually, run_virtual
 
 from ground_station.links import AltitudeFrame, CommandRejectedError, LinkConfig
 
@@ -43,7 +43,7 @@ def test_position_setpoint_is_streamed_until_land(connected: Connect) -> None:
                 await asyncio.sleep(PERIOD_S * 5)  # long enough for several more, were any due
                 assert link.setpoints_sent == stopped_at
 
-    run(body())
+    run_virtual(body())
 
 
 def test_velocity_setpoint_decays_to_hover(connected: Connect) -> None:
@@ -61,7 +61,7 @@ def test_velocity_setpoint_decays_to_hover(connected: Connect) -> None:
                 first_hover = next(i for i, m in enumerate(v.setpoints) if m.vx == 0.0)
                 assert all(m.vx == 0.0 for m in v.setpoints[first_hover:])
 
-    run(body())
+    run_virtual(body())
 
 
 def test_px4_streams_setpoints_before_offboard_then_arms(connected: Connect) -> None:
@@ -82,7 +82,7 @@ def test_px4_streams_setpoints_before_offboard_then_arms(connected: Connect) -> 
             assert mode_cmd == [(176, 0)]
             assert v.custom_mode == 6 << 16
 
-    run(body())
+    run_virtual(body())
 
 
 def test_ardupilot_guided_arm_takeoff_then_targets(connected: Connect) -> None:
@@ -97,7 +97,7 @@ def test_ardupilot_guided_arm_takeoff_then_targets(connected: Connect) -> None:
             assert v.events.index("sp") > v.events.index("cmd 22")
             assert v.custom_mode == 4
 
-    run(body())
+    run_virtual(body())
 
 
 def test_lost_setpoints_are_covered_by_the_stream(connected: Connect) -> None:
@@ -116,7 +116,7 @@ def test_lost_setpoints_are_covered_by_the_stream(connected: Connect) -> None:
                 assert t.position is not None
                 assert t.position.lat_deg == pytest.approx(47.3985)
 
-    run(body())
+    run_virtual(body())
 
 
 def test_a_refused_disarm_keeps_the_stream_alive(connected: Connect) -> None:
@@ -131,4 +131,4 @@ def test_a_refused_disarm_keeps_the_stream_alive(connected: Connect) -> None:
                 before = len(v.setpoints)
                 await eventually(lambda: len(v.setpoints) > before + 3)
 
-    run(body())
+    run_virtual(body())
