@@ -202,6 +202,19 @@ def test_a_flipped_timestamp_keeps_its_record_and_a_time_near_its_own(data: st.D
             assert rec.timestamp_us == clean_t
 
 
+def test_a_flipped_time_right_after_a_bad_crc_packet_keeps_its_record() -> None:
+    # the slice holds packets with a bad CRC (skipped, a gap between two records): the
+    # record after one has its time thrown centuries off, and is still read, for its CRC
+    after_gap = [k for k in range(1, len(_CLEAN)) if _CLEAN[k][0] != _CLEAN[k - 1][1]]
+    assert after_gap, "the slice has no bad-CRC packet"
+    for k in after_gap:
+        blob = bytearray(_SLICE)
+        blob[_CLEAN[k][0]] ^= 1
+        got = list(TlogReader(bytes(blob), now_us=NOW_US))
+        assert [r.packet for r in got] == [p for _, _, p, _ in _CLEAN], k
+        assert abs(got[k].timestamp_us - _CLEAN[k][3]) <= tj.JUMP_US
+
+
 def test_a_log_spanning_decades_costs_its_records_not_its_span(tmp_path: Path) -> None:
     # two real logs five years apart back to back (both believed: the span is 5 years),
     # and the very first record thrown millennia ahead by a flip in its time's top byte;
