@@ -208,7 +208,7 @@ class MavlinkConnection:
     def send(
         self, sysid: int | None, msg: Message, *, patch: tuple[int, bytes] | None = None
     ) -> None:
-        """Send to one system (its address) or, with ``sysid=None``, to every known address."""
+        """Send to one system (its address) or, with ``sysid=None``, to every vehicle's."""
         if self._transport is None:
             raise RuntimeError(f"{self.endpoint} is not open")
         for addr in self._destinations(sysid):
@@ -221,7 +221,7 @@ class MavlinkConnection:
 
     def send_raw(self, packet: bytes) -> Message | None:
         """Send a packet another stack built in our name: to the system it targets (to every
-        known address if it targets none), re-stamped with our sequence numbers. Returns
+        vehicle's address if it targets none), re-stamped with our sequence numbers. Returns
         the packet decoded (None if it is not one our dialect knows)."""
         if self._transport is None:
             raise RuntimeError(f"{self.endpoint} is not open")
@@ -242,7 +242,15 @@ class MavlinkConnection:
         if sysid is not None:
             addr = self._channels[sysid].address if sysid in self._channels else None
             return [addr] if addr is not None else []
-        return list({ch.address for ch in self._channels.values() if ch.address is not None})
+        # to everyone: every vehicle's address, and no other (a stranger that sends us a
+        # packet, spoofed or not, gets no heartbeats and no broadcasts back)
+        return list(
+            {
+                ch.address
+                for ch in self._channels.values()
+                if ch.address is not None and ch.tracker.is_vehicle
+            }
+        )
 
     def _emit(self, direction: PacketDirection, raw: bytes) -> None:
         if self._sink is None:
@@ -282,10 +290,12 @@ class MavlinkConnection:
         verdict = ch.check(compid, seq, crc if crc is not None else hash(bytes(raw)))
         if not (verdict.accept or verdict.late):
             return  # a duplicate
-        if verdict.accept and ch.address != addr:
+        moved = verdict.accept and ch.address != addr
+        if moved:
             ch.address = addr
-            self._greet(addr)
         ch.dispatch(msg, late=verdict.late)
+        if ch.tracker.is_vehicle and (moved or ch.became_vehicle):
+            self._greet(addr)  # a vehicle, new or at a new address: never a stranger
         if self.raw_tap is not None:
             self._tap(bytes(raw))
         if ch.became_vehicle:

@@ -145,6 +145,47 @@ def test_reflected_own_packets_and_other_ground_stations_are_not_vehicles(udp_po
     run_virtual(body())
 
 
+def test_strangers_get_no_heartbeats_only_vehicles_do(
+    make_peer: Callable[..., Any], udp_port: int
+) -> None:
+    """Any packet from a new address used to earn it our HEARTBEATs (a reflector for spoofed
+    sources): only an autopilot's HEARTBEAT makes an address a destination."""
+
+    async def body() -> None:
+        loop = asyncio.get_running_loop()
+        async with MavlinkConnection(_url(udp_port), config=FAST) as conn:
+            strangers = []
+            for sysid, kind, autopilot in ((40, 6, 8), (41, 30, 8)):  # a GCS, a camera
+                got: list[bytes] = []
+                transport, _ = await loop.create_datagram_endpoint(
+                    lambda got=got: _Collect(got), local_addr=("127.0.0.1", 0)
+                )
+                mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=100)
+                for msg in (mav.heartbeat_encode(kind, autopilot, 0, 0, 4),
+                            mav.param_value_encode(b"X", 1.0, 9, 1, 0),
+                            mav.statustext_encode(6, b"hello")):  # fmt: skip
+                    transport.sendto(msg.pack(mav), ("127.0.0.1", udp_port))
+                strangers.append((transport, got))
+            async with make_peer([1], gcs_port=udp_port) as vehicle:
+                await conn.wait_vehicles(1, 5)
+                await eventually(lambda: vehicle.gcs_heartbeats > 5)
+                await conn.link(1).arm()  # replies and broadcasts flow meanwhile
+            for transport, got in strangers:
+                transport.close()
+                assert got == [], f"{len(got)} packets to a stranger"
+            assert conn.vehicles() == [1]
+
+    run_virtual(body())
+
+
+class _Collect(asyncio.DatagramProtocol):
+    def __init__(self, got: list[bytes]) -> None:
+        self.got = got
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.got.append(data)
+
+
 def test_telemetry_iterator_yields_fresh_snapshots(connected: Connect) -> None:
     async def body() -> None:
         async with connected(FAST, [5]) as (conn, peer), conn.link(5) as link:
