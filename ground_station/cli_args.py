@@ -16,9 +16,10 @@ from typing import Any, NoReturn
 from ground_station.links import Endpoint, parse_endpoint
 from planner import GeoOrigin
 from skyrelay.clock import parse_speedup
+from skyrelay.errors import InputError
 
 
-class BadInputError(Exception):
+class BadInputError(InputError):
     """A bad command-line value: exit 2 with this one line."""
 
 

@@ -80,8 +80,10 @@ from ground_station.executor.preflight_checks import PreflightParams
 from ground_station.executor.types import Control, ExecutorParams
 from ground_station.links import BACKENDS, EndpointMode, LinkConfig
 from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
-from planner import Mission, MissionError, load_mission, simulate, write_report
+from planner import Mission, load_mission, simulate, write_report
+from skyrelay.errors import run_verb
 from skyrelay.lockstep import new_loop
+from skyrelay.run_folder import FolderBusyError, RunFolder, adopt, claim
 
 PROG = "skyrelay gcs"
 
@@ -171,6 +173,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         action="store_true",
         help="the vehicles are simulated (skyrelay sil says so): a SIL run",
     )
+    # skyrelay sil claims --out for the whole run (skyrelay/run_folder.py) and says so here
+    p.add_argument("--out-claimed", action="store_true", help=argparse.SUPPRESS)
     return p
 
 
@@ -271,10 +275,22 @@ def dry_run(args: argparse.Namespace, prog: str) -> int:
     print(describe(plan))
     path = out / f"{mission.name}.plan"
     try:
+        folder = claim(out, "gcs --dry-run")
+    except FolderBusyError as exc:
+        print(f"{prog}: --out: {exc}", file=sys.stderr)
+        return 3
+    except OSError as exc:
+        print(f"{prog}: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    if (moved := folder.notice(prog)) is not None:
+        print(moved, file=sys.stderr)
+    try:
         write_plan(plan, path, firmware=args.firmware)
     except OSError as exc:
         print(f"{prog}: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
         return 3
+    finally:
+        folder.release()
     print(f"plan:     {path}  (QGroundControl .plan, {len(plan.nodes)} waypoints)")
     return 0 if plan.reached_target else 1
 
@@ -312,20 +328,14 @@ async def run_app(app: GcsApp) -> RunSummary | None:
 
 
 def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
-    parser = build_parser(prog)
-    try:
-        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-        if args.dry_run:
-            return dry_run(args, prog)
-        config = config_from_args(args)
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
-    except BadInputError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
-    except MissionError as exc:
-        print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
+    return run_verb(prog, lambda: _main(sys.argv[1:] if argv is None else argv, prog))
+
+
+def _main(argv: list[str], prog: str) -> int:
+    args = build_parser(prog).parse_args(argv)
+    if args.dry_run:
+        return dry_run(args, prog)
+    config = config_from_args(args)
     logging.basicConfig(level=args.log_level.upper(), format=f"{prog}: %(levelname)s %(message)s")
     for noisy in ("aiomqtt", "asyncio"):
         logging.getLogger(noisy).setLevel(max(logging.WARNING, logging.getLogger().level))
@@ -336,27 +346,59 @@ def main(argv: list[str] | None = None, *, prog: str = PROG) -> int:
     # full passes, which would otherwise stall the loop for 100+ ms mid-flight
     gc.collect()
     gc.freeze()
+    try:
+        folder = _claim(config.out_dir, "gcs", adopted=args.out_claimed)
+    except FolderBusyError as exc:
+        print(f"{prog}: --out: {exc}", file=sys.stderr)
+        return 3
+    except OSError as exc:
+        print(f"{prog}: --out {config.out_dir}: cannot create it: {exc.strerror or exc}",
+              file=sys.stderr)  # fmt: skip
+        return 3
+    if (moved := folder.notice(prog)) is not None:
+        print(moved, file=sys.stderr)
+    why = "the ground station stopped before its report"
+    try:
+        code, why = _run(config, prog)
+        return code
+    finally:
+        if not (config.out_dir / "report.json").exists():
+            folder.mark_interrupted(why, mission=config.mission.name)
+        folder.release()
+
+
+def _run(config: GcsConfig, prog: str) -> tuple[int, str]:
+    """The run: its exit code, and why it ended (for a marker if no report was written)."""
     app = GcsApp(config)
     try:
         with asyncio.Runner(loop_factory=new_loop if config.lockstep else None) as runner:
             summary = runner.run(run_app(app))
     except GcsRuntimeError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
-        return 3
+        return 3, f"runtime fault: {exc}"
     except PreflightRefusedError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
-        return 2
+        return 2, f"refused before take-off: {exc}"
     except PreflightStoppedError as exc:
         print(f"{prog}: {exc}", file=sys.stderr)
-        return 1
+        return 1, f"stopped before take-off: {exc}"
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)
-        return 1
+        return 1, "interrupted"
     if summary is None:
         print(f"{prog}: stopped at once (second interrupt); the vehicles' failsafes take over",
               file=sys.stderr)  # fmt: skip
-        return 1
-    return _finish(summary, config, prog)
+        return 1, "stopped at once (second interrupt)"
+    return _finish(summary, config, prog), summary.outcome.reason or summary.outcome.status
+
+
+def _claim(out: Path, verb: str, *, adopted: bool) -> RunFolder:
+    """The output folder, claimed; or, started by ``skyrelay sil`` (which claimed it and
+    writes beside us), adopted as it is."""
+    if adopted:
+        out.mkdir(parents=True, exist_ok=True)
+        return adopt(out, verb)
+    return claim(out, verb)
 
 
 def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:

@@ -53,9 +53,11 @@ from types import FrameType
 from typing import Any
 
 from ground_station.cli_args import BadInputError, RaisingParser, number
-from planner import MissionError, load_mission
+from planner import Mission, load_mission
 from skyrelay.clock import parse_speedup
+from skyrelay.errors import RuntimeFaultError, run_verb
 from skyrelay.lockstep import DEFAULT_TICK_S
+from skyrelay.run_folder import FolderBusyError, claim
 
 PROG = "skyrelay sil"
 FLEET_READY_S = 20.0  # wall seconds for the fleet's control port to answer
@@ -65,7 +67,7 @@ _PORTS = (20000, 32000)  # below the ephemeral range, like the tests' free ports
 PR_SET_PDEATHSIG = 1
 
 
-class SilError(Exception):
+class SilError(RuntimeFaultError):
     """A runtime fault (exit 3)."""
 
 
@@ -270,11 +272,31 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():
         raise BadInputError(f"--out: {out} exists and is not a folder")
-    count = mission.uav.count
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        folder = claim(out, "sil")
+    except FolderBusyError as exc:
+        raise SilError(f"--out: {exc}") from None
     except OSError as exc:
         raise SilError(f"cannot create {out}: {exc.strerror or exc}") from None
+    if (moved := folder.notice(PROG)) is not None:
+        print(moved, file=sys.stderr)
+    why = "skyrelay sil ended before the ground station wrote its report"
+    try:
+        code = _run_in(out, args, mission, speedup)
+        why = f"the ground station exited with code {code} without a report"
+        return code
+    except SilError as exc:
+        why = str(exc)
+        raise
+    finally:
+        if not (out / "report.json").exists():
+            folder.mark_interrupted(why, mission=mission.name)
+        folder.release()
+
+
+def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: float | None) -> int:
+    """The run, in the claimed folder ``out``."""
+    count = mission.uav.count
     base = args.base_port if args.base_port is not None else free_ports(count)
     if base + count - 1 > 65535:
         raise BadInputError(f"--base-port: ports {base}..{base + count - 1} do not fit")
@@ -301,7 +323,7 @@ def run(args: argparse.Namespace) -> int:
         "--control-port", str(control), "--no-status", "--log-level", args.log_level,
     ]  # fmt: skip
     gcs_cmd = [py, "-m", "ground_station.cli", "gcs", str(args.mission), "--out", str(out),
-               "--log-level", args.log_level, "--sil"]  # fmt: skip
+               "--log-level", args.log_level, "--sil", "--out-claimed"]  # fmt: skip
     if lockstep:  # the fleet hosts the clock on a port of its choosing (told in its status)
         fleet_cmd += ["--lockstep-port", "0", "--lockstep-peers", "1" if net is None else "2"]
         if args.tick_ms is not None:
@@ -502,21 +524,8 @@ def _wait_ready(sup: Supervisor, child: Child, port: int, log: Path) -> dict[str
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    try:
-        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-        return run(args)
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
-    except BadInputError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except MissionError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except SilError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 3
+    args = sys.argv[1:] if argv is None else argv
+    return run_verb(PROG, lambda: run(build_parser().parse_args(args)))
 
 
 if __name__ == "__main__":

@@ -22,11 +22,13 @@ import numpy as np
 from tqdm import tqdm
 
 from planner.deployment_types import DeploymentState, Phase
-from planner.errors import MissionError, PlannerError
+from planner.errors import PlannerError
 from planner.mission import Mission, load_mission
 from planner.offline import simulate
 from planner.plots import write_plots
 from planner.report import write_report
+from skyrelay.errors import run_verb
+from skyrelay.run_folder import FolderBusyError, claim, interrupt_on_sigterm
 
 PROG = "skyrelay plan"
 
@@ -86,25 +88,39 @@ class _Progress:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = _parser()
-    try:
-        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    except SystemExit as exc:  # argparse has printed its one-line usage error (or --help)
-        return int(exc.code or 0)
-    try:
-        mission = load_mission(args.mission, seed=args.seed)
-    except MissionError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
+    return run_verb(PROG, lambda: _main(sys.argv[1:] if argv is None else argv))
+
+
+def _main(argv: list[str]) -> int:
+    # argparse prints its own one-line usage error and exits 2 (run_verb passes it on)
+    args = _parser().parse_args(argv)
+    mission = load_mission(args.mission, seed=args.seed)
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():
         print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
         return 2
     try:  # before the minutes of planning, not after them
-        out.mkdir(parents=True, exist_ok=True)
+        folder = claim(out, "plan")
+    except FolderBusyError as exc:
+        print(f"{PROG}: --out: {exc}", file=sys.stderr)
+        return 3
     except OSError as exc:
         print(f"{PROG}: cannot create {out}: {exc.strerror or exc}", file=sys.stderr)
         return 3
+    if (moved := folder.notice(PROG)) is not None:
+        print(moved, file=sys.stderr)
+    try:
+        with interrupt_on_sigterm():
+            return _plan(mission, out)
+    except KeyboardInterrupt:
+        folder.mark_interrupted("interrupted (SIGINT/SIGTERM)", mission=mission.name)
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 1
+    finally:
+        folder.release()
+
+
+def _plan(mission: Mission, out: Path) -> int:
     progress = _Progress(mission)
     try:
         result = simulate(mission, progress=progress)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from skyrelay.errors import InputError
+
 
 class PlannerError(Exception):
     """Root of every error the planner raises on purpose."""
 
 
-class MissionError(PlannerError):
+class MissionError(PlannerError, InputError):
     """A mission file (or a value in it) is unusable.
 
     ``str(err)`` is one line: ``FILE: KEY: REASON`` (key omitted when the whole file is

@@ -15,9 +15,10 @@ import sys
 import time
 from pathlib import Path
 
-from planner import GeoOrigin, MissionError
+from planner import GeoOrigin
 from skyrelay.clock import parse_speedup
-from skyrelay.lockstep import DEFAULT_TICK_S, HostSettings, new_loop
+from skyrelay.errors import run_verb
+from skyrelay.lockstep import DEFAULT_TICK_S, HostSettings, LockstepError, new_loop
 from vehicle_sim.errors import SimConfigError
 from vehicle_sim.flavours import FLAVOURS
 from vehicle_sim.fleet import FleetConfig
@@ -280,31 +281,21 @@ async def _run(fleet: Fleet) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    # a fleet runs until it is stopped: Ctrl-C is its normal end, 0 (skyrelay/errors.py)
+    return run_verb(PROG, lambda: _main(sys.argv[1:] if argv is None else argv), interrupted=0)
+
+
+def _main(args: list[str]) -> int:
     if any(a in ("-h", "--help") for a in args):
         parser().print_help()
         return 0
-    try:
-        cfg = config_from_args(args)
-        level = next((args[i + 1] for i, a in enumerate(args[:-1]) if a == "--log-level"),
-                     "warning")  # fmt: skip
-        logging.basicConfig(level=level.upper(), format="%(levelname)s %(name)s: %(message)s")
-        fleet = Fleet(cfg)
-    except SimConfigError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except MissionError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    try:
-        with asyncio.Runner(loop_factory=new_loop if cfg.lockstep is not None else None) as r:
-            r.run(_run(fleet))
-        if fleet.lost_reason is not None:
-            print(f"{PROG}: lockstep: {fleet.lost_reason}", file=sys.stderr)
-            return 3
-    except OSError as exc:
-        print(f"{PROG}: {exc.strerror or exc}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        return 0
+    cfg = config_from_args(args)
+    level = next((args[i + 1] for i, a in enumerate(args[:-1]) if a == "--log-level"),
+                 "warning")  # fmt: skip
+    logging.basicConfig(level=level.upper(), format="%(levelname)s %(name)s: %(message)s")
+    fleet = Fleet(cfg)
+    with asyncio.Runner(loop_factory=new_loop if cfg.lockstep is not None else None) as r:
+        r.run(_run(fleet))
+    if fleet.lost_reason is not None:
+        raise LockstepError(f"lockstep: {fleet.lost_reason}")
     return 0

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from skyrelay.errors import InputError
+
 
 class SimError(Exception):
     """Root of every error vehicle_sim raises on purpose."""
 
 
-class SimConfigError(SimError, ValueError):
+class SimConfigError(SimError, ValueError, InputError):
     """A fleet option or input file is wrong; the text names the option and the value."""
 
     def __init__(self, option: str, reason: str) -> None:

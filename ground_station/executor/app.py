@@ -48,6 +48,7 @@ from ground_station.tlog.errors import TlogError
 from ground_station.tlog.writer import TlogWriter
 from planner import LinkModel, Mission
 from skyrelay.clock import Clock, LoopClock, ScaledClock, check_speedup
+from skyrelay.errors import RuntimeFaultError
 from skyrelay.lockstep import LockstepError, LockstepLoop, Participant
 
 log = logging.getLogger(__name__)
@@ -59,7 +60,7 @@ MIN_CONFIRM_TIMEOUT_S = 0.25  # wall: a HEARTBEAT showing the new mode
 _STOPS = (Control.INTERRUPT, Control.ABORT, Control.RTL)
 
 
-class GcsRuntimeError(Exception):
+class GcsRuntimeError(RuntimeFaultError):
     """A runtime fault: exit code 3, one line."""
 
 

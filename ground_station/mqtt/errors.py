@@ -6,16 +6,18 @@ these are for bad settings and for callers that choose to wait for a connection.
 
 from __future__ import annotations
 
+from skyrelay.errors import InputError, RuntimeFaultError
+
 
 class TelemetryError(Exception):
     """Root of the MQTT telemetry errors."""
 
 
-class MqttUrlError(TelemetryError, ValueError):
+class MqttUrlError(TelemetryError, ValueError, InputError):
     """A broker URL or option that cannot be used; the message names the part."""
 
 
-class MqttUnavailableError(TelemetryError):
+class MqttUnavailableError(TelemetryError, RuntimeFaultError):
     """No connection to the broker within the time the caller was willing to wait."""
 
     def __init__(self, url: str, waited_s: float, reason: str) -> None:

@@ -39,7 +39,8 @@ from ground_station.cli_args import (
 )
 from ground_station.links import parse_endpoint
 from ground_station.netem.forwarder import Emulator, NetemConfig
-from planner import MissionError, load_mission
+from planner import load_mission
+from skyrelay.errors import run_verb
 from skyrelay.lockstep import LockstepError, call_later_wall, new_loop, wall_sleep
 from skyrelay.outputs import write_atomic
 
@@ -169,49 +170,36 @@ async def run(config: NetemConfig, args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # stopped by SIGINT is how a forwarder ends: 0 (skyrelay/errors.py maps the rest)
+    return run_verb(PROG, lambda: _main(sys.argv[1:] if argv is None else argv), interrupted=0)
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(),
+                        format="%(levelname)s %(name)s: %(message)s")  # fmt: skip
+    mission = load_mission(args.mission)
+    if args.stats is not None and not args.stats.parent.is_dir():
+        raise BadInputError(f"--stats: folder {args.stats.parent} does not exist")
+    if args.stats is not None and args.stats.is_dir():
+        raise BadInputError(f"--stats: {args.stats} is a folder; name the file to write")
+    if args.lockstep is not None and args.speedup is not None:
+        raise BadInputError("--speedup: not with --lockstep (the lockstep clock sets the "
+                            "pace)")  # fmt: skip
     try:
-        args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-        logging.basicConfig(level=args.log_level.upper(),
-                            format="%(levelname)s %(name)s: %(message)s")  # fmt: skip
-        mission = load_mission(args.mission)
-        if args.stats is not None and not args.stats.parent.is_dir():
-            raise BadInputError(f"--stats: folder {args.stats.parent} does not exist")
-        if args.stats is not None and args.stats.is_dir():
-            raise BadInputError(f"--stats: {args.stats} is a folder; name the file to write")
-        if args.lockstep is not None and args.speedup is not None:
-            raise BadInputError("--speedup: not with --lockstep (the lockstep clock sets the "
-                                "pace)")  # fmt: skip
-        try:
-            config = NetemConfig(
-                mission=mission,
-                count=mission.uav.count if args.count is None else args.count,
-                vehicles=args.vehicles,
-                gcs=args.gcs,
-                speedup=1.0 if args.speedup is None else args.speedup,
-                seed=args.seed,
-                origin=args.origin,
-                stale_after_s=args.stale_after,
-                lockstep=args.lockstep,
-            )
-        except ValueError as exc:
-            raise BadInputError(str(exc)) from None
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
-    except BadInputError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except MissionError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    try:
-        with asyncio.Runner(loop_factory=new_loop if config.lockstep else None) as runner:
-            runner.run(run(config, args))
-    except OSError as exc:
-        print(f"{PROG}: {exc.strerror or exc}", file=sys.stderr)
-        return 3
-    except LockstepError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 3
-    except KeyboardInterrupt:
-        return 0
+        config = NetemConfig(
+            mission=mission,
+            count=mission.uav.count if args.count is None else args.count,
+            vehicles=args.vehicles,
+            gcs=args.gcs,
+            speedup=1.0 if args.speedup is None else args.speedup,
+            seed=args.seed,
+            origin=args.origin,
+            stale_after_s=args.stale_after,
+            lockstep=args.lockstep,
+        )
+    except ValueError as exc:
+        raise BadInputError(str(exc)) from None
+    with asyncio.Runner(loop_factory=new_loop if config.lockstep else None) as runner:
+        runner.run(run(config, args))
     return 0

@@ -7,6 +7,8 @@ mistakes and for files that cannot be opened at all.
 
 from __future__ import annotations
 
+from skyrelay.errors import InputError
 
-class TlogError(Exception):
+
+class TlogError(InputError):
     """A tlog could not be read or written as asked; the message says what and where."""

@@ -22,11 +22,11 @@ from tqdm import tqdm  # type: ignore[import-untyped]
 
 from ground_station.cli_args import BadInputError, RaisingParser, endpoint, number
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError, parse_mqtt_url
-from ground_station.tlog.errors import TlogError
 from ground_station.tlog.reader import TlogRecord
 from ground_station.tlog.replay import ReplaySummary, ReplayWindow, log_span, replay
 from ground_station.tlog.sinks import MQTT_TYPES, MqttSink, UdpSink
-from planner import GeoOrigin, MissionError, load_mission
+from planner import GeoOrigin, load_mission
+from skyrelay.errors import run_verb
 
 PROG = "skyrelay replay"
 log = logging.getLogger("ground_station.tlog.replay")
@@ -230,45 +230,31 @@ async def _run(args: argparse.Namespace, origin: GeoOrigin | None, name: str) ->
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    # an interrupted replay did not deliver the log: a runtime fault (skyrelay/errors.py)
+    return run_verb(PROG, lambda: _main(sys.argv[1:] if argv is None else argv), interrupted=3)
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
+    if not args.to and args.mqtt is None:
+        raise BadInputError("nothing to replay to: give --to URL and/or --mqtt URL")
+    if not args.max_gap > 0:
+        raise BadInputError(f"--max-gap must be positive, got {args.max_gap:g}")
     try:
-        args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-        if not args.to and args.mqtt is None:
-            raise BadInputError("nothing to replay to: give --to URL and/or --mqtt URL")
-        if not args.max_gap > 0:
-            raise BadInputError(f"--max-gap must be positive, got {args.max_gap:g}")
         ReplayWindow(args.from_s, args.to_s, frozenset(args.sysid))
-    except BadInputError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
     except ValueError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
+        raise BadInputError(str(exc)) from None
     logging.basicConfig(level=args.log_level, format=f"{PROG}: %(levelname)s %(message)s")
     origin = None
     name = args.name or args.tlog.stem
     if args.mission is not None:
-        try:
-            mission = load_mission(args.mission)
-        except MissionError as exc:
-            print(f"{PROG}: {exc}", file=sys.stderr)
-            return 2
+        mission = load_mission(args.mission)
         origin = mission.origin
         name = args.name or mission.name
     if not args.tlog.is_file():
         what = "no such file" if not args.tlog.exists() else "not a file"
-        print(f"{PROG}: {args.tlog}: {what}", file=sys.stderr)
-        return 2
-    try:
-        return asyncio.run(_run(args, origin, name))
-    except TlogError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 3
+        raise BadInputError(f"{args.tlog}: {what}")
+    return asyncio.run(_run(args, origin, name))
 
 
 if __name__ == "__main__":

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ground_station.cli_args import BadInputError, RaisingParser
+from ground_station.cli_args import RaisingParser
 from ground_station.tlog.analysis import TlogAnalysis, analyse
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.flight import num, vehicle_summary
@@ -30,7 +30,9 @@ from ground_station.tlog.report_plots import (
     track_map,
 )
 from planner import Mission, MissionError, load_mission
+from skyrelay.errors import run_verb
 from skyrelay.outputs import write_atomic
+from skyrelay.run_folder import FolderBusyError, claim, interrupt_on_sigterm
 
 if TYPE_CHECKING:
     from ground_station.tlog.chain import ChainResult
@@ -134,8 +136,8 @@ def _write(out: Path, analysis: TlogAnalysis, mission: Mission | None) -> dict[s
         chain_over_time(chain, out / "chain.png")
     report = build_report(analysis, chain, pictures)
     text = json.dumps(report, indent=1, allow_nan=False, default=_jsonable)
-    write_atomic(out / "report.json", text + "\n")
     write_atomic(out / "report.md", render(report))
+    write_atomic(out / "report.json", text + "\n")  # last: its presence says the rest is there
     return report
 
 
@@ -147,13 +149,11 @@ def _jsonable(x: Any) -> Any:
 
 
 def main(argv: list[str] | None = None) -> int:
-    try:
-        args = build_parser().parse_args(sys.argv[1:] if argv is None else argv)
-    except BadInputError as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 2
-    except SystemExit as exc:  # --help
-        return int(exc.code or 0)
+    return run_verb(PROG, lambda: _main(sys.argv[1:] if argv is None else argv))
+
+
+def _main(argv: list[str]) -> int:
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=args.log_level, format=f"{PROG}: %(levelname)s %(message)s")
     logging.getLogger("matplotlib").setLevel(logging.WARNING)
     tlog: Path = args.tlog
@@ -171,20 +171,41 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{PROG}: {exc}", file=sys.stderr)
             return 2
     try:
-        analysis = analyse(tlog, dialect=args.dialect)
+        with interrupt_on_sigterm():
+            analysis = analyse(tlog, dialect=args.dialect)
     except TlogError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 1
     out: Path = args.out or Path(f"report-{tlog.stem}")
     if out.exists() and not out.is_dir():
         print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
         return 2
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        report = _write(out, analysis, mission)
+        folder = claim(out, "report", keep=(tlog,))
+    except FolderBusyError as exc:
+        print(f"{PROG}: --out: {exc}", file=sys.stderr)
+        return 3
     except OSError as exc:
         print(f"{PROG}: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
         return 3
+    if (moved := folder.notice(PROG)) is not None:
+        print(moved, file=sys.stderr)
+    try:
+        with interrupt_on_sigterm():
+            report = _write(out, analysis, mission)
+    except KeyboardInterrupt:
+        folder.mark_interrupted("interrupted (SIGINT/SIGTERM) while writing the report",
+                                tlog=str(tlog))  # fmt: skip
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"{PROG}: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 3
+    finally:
+        folder.release()
     st = analysis.stats
     print(
         f"{tlog.name}: {report['messages']} messages of {len(report['messages_by_type'])} types "

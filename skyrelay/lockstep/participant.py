@@ -30,6 +30,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any, cast
 
+from skyrelay.errors import RuntimeFaultError
 from skyrelay.lockstep.coordinator import PROTOCOL_VERSION, Message, Pair, ranks
 from skyrelay.lockstep.loop import LockstepLoop, wall_sleep
 from skyrelay.lockstep.wire import LineReader, encode
@@ -40,7 +41,7 @@ RECV_BUFFER_BYTES = 1 << 20
 Address = tuple[str, int]
 
 
-class LockstepError(Exception):
+class LockstepError(RuntimeFaultError):
     """The clock protocol failed (the coordinator refused us, or went away)."""
 
 

@@ -80,18 +80,38 @@ def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: P
     whole_s = time.monotonic() - t0
     previous = json.loads((out / "report.json").read_text())
     rnd = random.Random(11)
+    kept = set()
     for i in range(20):
         (out / "report.json").write_text(json.dumps({**previous, "run": i}))  # the previous run's
+        aside = _moved_aside(out)
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         time.sleep(rnd.uniform(0.5, 1.1) * whole_s)  # most moments late, where it writes
         proc.send_signal(signal.SIGKILL)
         proc.wait(30)
-        report = json.loads((out / "report.json").read_text())  # complete JSON, never a part
-        assert report.get("run") in (i, None), report.get("run")  # the previous, or the new
-        assert report["tlog_name"] == tlog.name
-        md = (out / "report.md").read_text()
-        assert md.startswith("# Flight log report")
-        assert md.endswith("\n")
+        claimed = _moved_aside(out) > aside  # killed after it claimed the folder
+        if claimed:
+            kept.add(i)
+        # in the folder: one run's files: the previous run's if this one had not claimed it
+        # yet, else nothing of it, or this run's complete report
+        if (out / "report.json").exists():
+            report = json.loads((out / "report.json").read_text())  # complete JSON
+            assert report.get("run") == (None if claimed else i), (claimed, report.get("run"))
+            assert report["tlog_name"] == tlog.name
+            if claimed:  # written last: report.md is there, whole
+                md = (out / "report.md").read_text()
+                assert md.startswith("# Flight log report")
+                assert md.endswith("\n")
+    # every report ever written is whole, and every previous run's is kept, moved aside
+    runs = [json.loads(p.read_text()).get("run") for p in out.rglob("report.json")]
+    assert kept <= set(runs)
+    assert len(kept) >= 10  # most moments were after the claim
+    code = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
+    assert code.returncode == 0, code.stderr
+    assert json.loads((out / "report.json").read_text())["tlog_name"] == tlog.name
     outputs = {"report.json", "report.md", "track_map.png", "altitude_speed.png",
-               "link_quality.png"}  # fmt: skip
+               "link_quality.png", "previous"}  # fmt: skip
     assert {p for p in os.listdir(out) if not p.startswith(".")} == outputs
+
+
+def _moved_aside(out: Path) -> int:
+    return len(list((out / "previous").glob("*"))) if (out / "previous").is_dir() else 0

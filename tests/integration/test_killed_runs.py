@@ -1,0 +1,112 @@
+"""``skyrelay sil`` or its ground station killed with SIGKILL at 20 moments, one after the
+other in the same --out folder (skyrelay/run_folder.py): every report.json there is whole
+(a report, or a marker saying interrupted), what the folder holds belongs to one run, and
+each earlier run is kept under previous/, the killed ones named interrupted.
+
+The moments are drawn over the length of a whole run (start-up, flight, the report), so
+whatever the machine's speed each falls somewhere in a run; the claims hold at any moment.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import random
+import signal
+import socket
+import time
+from pathlib import Path
+
+import pytest
+from siltools import SilRun, free_port, processes_with, wait_gone
+
+pytestmark = pytest.mark.integration
+
+ONE = Path(__file__).parent / "missions" / "demo_one.toml"
+RUN_S = 120.0
+MOMENTS = 20
+
+
+def _start(out: Path, base: int) -> SilRun:
+    return SilRun.start(str(ONE), "--out", str(out), "--base-port", str(base), "--direct")
+
+
+def _top_files(out: Path) -> dict[str, float]:
+    return {p.name: p.stat().st_mtime for p in out.iterdir() if p.is_file()}
+
+
+def _aside(out: Path) -> list[Path]:
+    return sorted((out / "previous").iterdir()) if (out / "previous").is_dir() else []
+
+
+def _gcs_pid(run: SilRun, deadline: float) -> int | None:
+    """The ground station that ``run`` started, once it is there (None: the run ended)."""
+    while time.monotonic() < deadline and run.process.poll() is None:
+        for line in processes_with(" gcs "):
+            pid = int(line.split(":")[0])
+            try:
+                stat = Path(f"/proc/{pid}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == run.process.pid:  # its parent
+                return pid
+        time.sleep(0.02)
+    return None
+
+
+def test_runs_killed_at_20_moments_leave_whole_reports_and_one_run_per_folder(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "out"
+    base = free_port(socket.SOCK_DGRAM, block=2)
+    t0 = time.monotonic()
+    first = _start(out, base)
+    assert first.wait(RUN_S) in (0, 1), first.output
+    whole_s = time.monotonic() - t0
+    rnd = random.Random(13)
+    sil_kills_after_claim = killed_gcs = 0
+    for i in range(MOMENTS):
+        target = "sil" if i % 2 == 0 else "gcs"
+        before, aside = _top_files(out), len(_aside(out))
+        started_at = time.time()
+        run = _start(out, base)
+        try:
+            at = time.monotonic() + rnd.uniform(0.05, 1.0) * whole_s
+            pid: int | None = run.process.pid
+            if target == "gcs":
+                pid = _gcs_pid(run, at + RUN_S)
+            time.sleep(max(0.0, at - time.monotonic()))
+            if pid is not None and run.process.poll() is None:
+                with contextlib.suppress(ProcessLookupError):  # it may have just ended
+                    os.kill(pid, signal.SIGKILL)
+            code = run.wait(RUN_S)
+        finally:
+            run.kill()
+        wait_gone(base, timeout_s=30.0)
+        claimed = len(_aside(out)) > aside
+        now = _top_files(out)
+        where = f"moment {i} ({target}), exit {code}:\n{run.output[-2000:]}"
+        if not claimed:  # killed before it claimed the folder: the earlier run, untouched
+            assert now == before, where
+            continue
+        # this run's files only: none older than its start
+        assert all(mtime >= started_at - 1.0 for mtime in now.values()), (now, where)
+        if "report.json" in now:
+            report = json.loads((out / "report.json").read_text())  # whole: it parses
+            assert report["status"] == "interrupted" or "uavs" in report, where
+        if target == "gcs" and code == 3:  # sil saw its ground station killed: a report
+            assert "report.json" in now, where  # (the marker, unless it had written its own)
+            killed_gcs += 1
+        if target == "sil" and ".skyrelay-run.json" in now:
+            sil_kills_after_claim += 1
+    last = _start(out, base)
+    assert last.wait(RUN_S) in (0, 1), last.output
+    wait_gone(base)
+    # every report ever written in the folder is whole, and each killed sil's run is named
+    for path in out.rglob("report.json"):
+        json.loads(path.read_text())
+    interrupted = [p for p in _aside(out) if p.name.endswith("-interrupted")]
+    assert len(interrupted) >= sil_kills_after_claim, [p.name for p in _aside(out)]
+    assert "report.json" in _top_files(out)
+    assert killed_gcs >= MOMENTS // 4  # most ground station kills met it mid-run
