@@ -136,18 +136,19 @@ def test_demo_survives_a_broker_restart_on_the_wall_clock(tmp_path: Path, mosqui
     # --realtime: each process paced by the wall clock, as before lockstep, and a broker
     # outage of 5 wall seconds. --direct: the sequence-gap check below is of the tlog
     # writer; the network emulator's own (counted) drops would hide a lost record
-    run, base = sil(tmp_path, "demo.toml", "--mqtt", mosquitto.url, "--direct", "--realtime",
+    # (the shortened demo: four vehicles, the same outage, a third less wall time)
+    run, base = sil(tmp_path, SHORT, "--mqtt", mosquitto.url, "--direct", "--realtime",
                     "--speedup", f"{BROKER_RESTART_SPEEDUP:g}")  # fmt: skip
     try:
         run.wait_line(r"UAV 1 \(sysid \d+\): explore -> occupied", RUN_S)
         mosquitto.stop()
         time.sleep(5.0)  # the outage itself: the broker is gone for 5 s
         mosquitto.start()
-        sub = Subscriber(mosquitto.host, mosquitto.port, "skyrelay/demo/#")
+        sub = Subscriber(mosquitto.host, mosquitto.port, "skyrelay/demo-short/#")
         try:
             # re-published after the reconnect: every vehicle's state on the new broker
-            sub.wait_for(lambda: len({t for t in sub.topics() if t.endswith("/state")}) == 6,
-                         60.0, "state of 6 vehicles after the restart", run=run)  # fmt: skip
+            sub.wait_for(lambda: len({t for t in sub.topics() if t.endswith("/state")}) == 4,
+                         60.0, "state of 4 vehicles after the restart", run=run)  # fmt: skip
             code = run.wait(RUN_S)
             events = sub.json("/events")
         finally:

@@ -2,7 +2,7 @@
 ground station, so that a seed gives one run whatever else the machine does; a member that
 dies ends the run with 3 and a line naming it.
 
-The twin runs fly the demo through the emulator (its seeded loss model, line of sight)
+The twin runs fly the shortened demo through the emulator (its seeded loss model, line of sight)
 with the same seed at the same time, beside a CPU-bound process at normal priority, so
 that each gets whatever share of the two cores the others leave it (the issue's own check,
 one run alone and one beside two such processes, is in the closing note).
@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from siltools import MISSIONS, SHORT_DEMO, SilRun, free_port, processes_with, wait_gone
+from siltools import SHORT_DEMO, SilRun, free_port, processes_with, wait_gone
 
 from ground_station.tlog import TlogReader
 
@@ -53,7 +53,7 @@ def cpu_hogs(n: int) -> Iterator[None]:
 
 def start(out: Path) -> tuple[SilRun, int]:
     base = free_port(socket.SOCK_DGRAM, block=6)
-    run = SilRun.start(str(MISSIONS / "demo.toml"), "--out", str(out), "--seed", SEED,
+    run = SilRun.start(str(SHORT_DEMO), "--out", str(out), "--seed", SEED,
                        "--base-port", str(base))  # fmt: skip
     return run, base
 
@@ -107,7 +107,7 @@ def test_each_system_sends_the_same_messages_in_the_same_order(twins: tuple[Run,
     alone, loaded = twins
     a, b = messages(alone.out / "mission.tlog"), messages(loaded.out / "mission.tlog")
     assert set(a) == set(b)
-    assert {sysid for sysid, _, _ in a} == {1, 2, 3, 4, 5, 6, GCS_SYSID}
+    assert {sysid for sysid, _, _ in a} == {1, 2, 3, 4, GCS_SYSID}  # the four of demo_short
     for key, sent in a.items():
         again = b[key]
         first = next((i for i, (x, y) in enumerate(zip(sent, again, strict=False)) if x != y),
