@@ -69,7 +69,7 @@ def test_a_failed_write_keeps_the_previous_file_and_leaves_nothing(tmp_path: Pat
 
 
 @pytest.mark.slow
-def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: Path) -> None:
+def test_report_killed_while_it_writes_never_leaves_a_truncated_report(tmp_path: Path) -> None:
     # the first 300 kB of a real log: the run is mostly start-up and writing, where it counts
     tlog = tmp_path / "slice.tlog"
     tlog.write_bytes(TLOG.read_bytes()[:300_000])
@@ -81,7 +81,9 @@ def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: P
     previous = json.loads((out / "report.json").read_text())
     rnd = random.Random(11)
     kept = set()
-    for i in range(20):
+    # 10 moments, most late, where it writes (tests/integration/test_killed_runs.py kills
+    # report, sil and its ground station at 20 moments over their whole runs)
+    for i in range(10):
         (out / "report.json").write_text(json.dumps({**previous, "run": i}))  # the previous run's
         aside = _moved_aside(out)
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -104,7 +106,7 @@ def test_report_killed_at_20_moments_never_leaves_a_truncated_report(tmp_path: P
     # every report ever written is whole, and every previous run's is kept, moved aside
     runs = [json.loads(p.read_text()).get("run") for p in out.rglob("report.json")]
     assert kept <= set(runs)
-    assert len(kept) >= 10  # most moments were after the claim
+    assert len(kept) >= 5  # most moments were after the claim
     code = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
     assert code.returncode == 0, code.stderr
     assert json.loads((out / "report.json").read_text())["tlog_name"] == tlog.name
