@@ -83,7 +83,7 @@ from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, load_mission, simulate, write_report
 from skyrelay.errors import run_verb
 from skyrelay.lockstep import new_loop
-from skyrelay.run_folder import FolderBusyError, RunFolder, adopt, claim
+from skyrelay.run_folder import adopt, claim_out
 
 PROG = "skyrelay gcs"
 
@@ -274,16 +274,7 @@ def dry_run(args: argparse.Namespace, prog: str) -> int:
         raise BadInputError(str(exc)) from None
     print(describe(plan))
     path = out / f"{mission.name}.plan"
-    try:
-        folder = claim(out, "gcs --dry-run")
-    except FolderBusyError as exc:
-        print(f"{prog}: --out: {exc}", file=sys.stderr)
-        return 3
-    except OSError as exc:
-        print(f"{prog}: cannot write {path}: {exc.strerror or exc}", file=sys.stderr)
-        return 3
-    if (moved := folder.notice(prog)) is not None:
-        print(moved, file=sys.stderr)
+    folder = claim_out(out, "gcs --dry-run", prog)
     try:
         write_plan(plan, path, firmware=args.firmware)
     except OSError as exc:
@@ -346,25 +337,16 @@ def _main(argv: list[str], prog: str) -> int:
     # full passes, which would otherwise stall the loop for 100+ ms mid-flight
     gc.collect()
     gc.freeze()
-    try:
-        folder = _claim(config.out_dir, "gcs", adopted=args.out_claimed)
-    except FolderBusyError as exc:
-        print(f"{prog}: --out: {exc}", file=sys.stderr)
-        return 3
-    except OSError as exc:
-        print(f"{prog}: --out {config.out_dir}: cannot create it: {exc.strerror or exc}",
-              file=sys.stderr)  # fmt: skip
-        return 3
-    if (moved := folder.notice(prog)) is not None:
-        print(moved, file=sys.stderr)
+    # started by skyrelay sil, which claimed the folder and writes beside us: adopted as it is
+    folder = (
+        adopt(config.out_dir, "gcs") if args.out_claimed else claim_out(config.out_dir, "gcs", prog)
+    )
     why = "the ground station stopped before its report"
     try:
         code, why = _run(config, prog)
         return code
     finally:
-        if not (config.out_dir / "report.json").exists():
-            folder.mark_interrupted(why, mission=config.mission.name)
-        folder.release()
+        folder.end(why, mission=config.mission.name)
 
 
 def _run(config: GcsConfig, prog: str) -> tuple[int, str]:
@@ -390,15 +372,6 @@ def _run(config: GcsConfig, prog: str) -> tuple[int, str]:
               file=sys.stderr)  # fmt: skip
         return 1, "stopped at once (second interrupt)"
     return _finish(summary, config, prog), summary.outcome.reason or summary.outcome.status
-
-
-def _claim(out: Path, verb: str, *, adopted: bool) -> RunFolder:
-    """The output folder, claimed; or, started by ``skyrelay sil`` (which claimed it and
-    writes beside us), adopted as it is."""
-    if adopted:
-        out.mkdir(parents=True, exist_ok=True)
-        return adopt(out, verb)
-    return claim(out, verb)
 
 
 def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:

@@ -57,7 +57,7 @@ from planner import Mission, load_mission
 from skyrelay.clock import parse_speedup
 from skyrelay.errors import RuntimeFaultError, run_verb
 from skyrelay.lockstep import DEFAULT_TICK_S
-from skyrelay.run_folder import FolderBusyError, claim
+from skyrelay.run_folder import claim_out
 
 PROG = "skyrelay sil"
 FLEET_READY_S = 20.0  # wall seconds for the fleet's control port to answer
@@ -272,14 +272,7 @@ def run(args: argparse.Namespace) -> int:
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():
         raise BadInputError(f"--out: {out} exists and is not a folder")
-    try:
-        folder = claim(out, "sil")
-    except FolderBusyError as exc:
-        raise SilError(f"--out: {exc}") from None
-    except OSError as exc:
-        raise SilError(f"cannot create {out}: {exc.strerror or exc}") from None
-    if (moved := folder.notice(PROG)) is not None:
-        print(moved, file=sys.stderr)
+    folder = claim_out(out, "sil", PROG)
     why = "skyrelay sil ended before the ground station wrote its report"
     try:
         code = _run_in(out, args, mission, speedup)
@@ -289,9 +282,7 @@ def run(args: argparse.Namespace) -> int:
         why = str(exc)
         raise
     finally:
-        if not (out / "report.json").exists():
-            folder.mark_interrupted(why, mission=mission.name)
-        folder.release()
+        folder.end(why, mission=mission.name)
 
 
 def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: float | None) -> int:

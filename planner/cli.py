@@ -28,7 +28,7 @@ from planner.offline import simulate
 from planner.plots import write_plots
 from planner.report import write_report
 from skyrelay.errors import run_verb
-from skyrelay.run_folder import FolderBusyError, claim, interrupt_on_sigterm
+from skyrelay.run_folder import claim_out, interrupt_on_sigterm
 
 PROG = "skyrelay plan"
 
@@ -99,16 +99,7 @@ def _main(argv: list[str]) -> int:
     if out.exists() and not out.is_dir():
         print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
         return 2
-    try:  # before the minutes of planning, not after them
-        folder = claim(out, "plan")
-    except FolderBusyError as exc:
-        print(f"{PROG}: --out: {exc}", file=sys.stderr)
-        return 3
-    except OSError as exc:
-        print(f"{PROG}: cannot create {out}: {exc.strerror or exc}", file=sys.stderr)
-        return 3
-    if (moved := folder.notice(PROG)) is not None:
-        print(moved, file=sys.stderr)
+    folder = claim_out(out, "plan", PROG)  # before the minutes of planning, not after them
     try:
         with interrupt_on_sigterm():
             return _plan(mission, out)

@@ -24,6 +24,7 @@ import json
 import os
 import signal
 import socket
+import sys
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -59,6 +60,10 @@ OUTPUT_PATTERNS = (
 
 class FolderBusyError(RuntimeFaultError):
     """Another run, still going, holds the folder."""
+
+
+class FolderUnwritableError(RuntimeFaultError):
+    """The folder cannot be created or written."""
 
 
 @dataclass(frozen=True)
@@ -106,6 +111,13 @@ class RunFolder:
         with contextlib.suppress(OSError):
             write_atomic(self.path / "report.json", json.dumps(marker, indent=1) + "\n")
 
+    def end(self, why: str, **extra: Any) -> None:
+        """The run is over: the marker if it wrote no report.json (``why`` it ended), then
+        :meth:`release`."""
+        if not (self.path / "report.json").exists():
+            self.mark_interrupted(why, **extra)
+        self.release()
+
     def release(self) -> None:
         """Remove the lock (once); the folder then holds a finished run."""
         if not self._released:
@@ -132,6 +144,21 @@ def interrupt_on_sigterm() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+def claim_out(folder: Path, verb: str, prog: str, *, keep: tuple[Path, ...] = ()) -> RunFolder:
+    """:func:`claim` for a verb's ``--out``: a folder that cannot be written or is held is a
+    runtime fault naming it (exit 3 through skyrelay/errors.py), and what the claim moved
+    aside is said on stderr."""
+    try:
+        run = claim(folder, verb, keep=keep)
+    except OSError as exc:
+        raise FolderUnwritableError(
+            f"--out {folder}: cannot write it: {exc.strerror or exc}"
+        ) from None
+    if (line := run.notice(prog)) is not None:
+        print(line, file=sys.stderr)
+    return run
+
+
 def claim(folder: Path, verb: str, *, keep: tuple[Path, ...] = ()) -> RunFolder:
     """Claim ``folder`` (created) for a run of ``verb``; ``keep`` are files the run reads
     (never moved). FolderBusyError if a live run holds it, OSError if it cannot be
@@ -142,7 +169,8 @@ def claim(folder: Path, verb: str, *, keep: tuple[Path, ...] = ()) -> RunFolder:
     held = _read_lock(lock)
     if held is not None and _alive(held):
         raise FolderBusyError(
-            f"{folder} is in use by another run ({_who(held)}); wait for it or pick another --out"
+            f"--out {folder}: in use by another run ({_who(held)}); wait for it or pick "
+            "another folder"
         )
     started = _now()
     me = {"verb": verb, "pid": os.getpid(), "pid_start": _pid_start(os.getpid()),
@@ -151,7 +179,7 @@ def claim(folder: Path, verb: str, *, keep: tuple[Path, ...] = ()) -> RunFolder:
     try:  # exclusive: of two runs started at once, one claims the folder
         fd = os.open(lock, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
     except FileExistsError:
-        raise FolderBusyError(f"{folder} was claimed by another run just now") from None
+        raise FolderBusyError(f"--out {folder}: claimed by another run just now") from None
     with os.fdopen(fd, "w", encoding="utf-8") as handle:
         handle.write(json.dumps(me) + "\n")
         handle.flush()
@@ -162,6 +190,7 @@ def claim(folder: Path, verb: str, *, keep: tuple[Path, ...] = ()) -> RunFolder:
 def adopt(folder: Path, verb: str) -> RunFolder:
     """A folder another process of this run has claimed (``skyrelay sil`` for its ground
     station): written into, not cleared, and its lock left to the claimer."""
+    Path(folder).mkdir(parents=True, exist_ok=True)
     return RunFolder(Path(folder), verb, _now(), None, _released=True)
 
 

@@ -32,7 +32,7 @@ from ground_station.tlog.report_plots import (
 from planner import Mission, MissionError, load_mission
 from skyrelay.errors import run_verb
 from skyrelay.outputs import write_atomic
-from skyrelay.run_folder import FolderBusyError, claim, interrupt_on_sigterm
+from skyrelay.run_folder import claim_out, interrupt_on_sigterm
 
 if TYPE_CHECKING:
     from ground_station.tlog.chain import ChainResult
@@ -183,16 +183,7 @@ def _main(argv: list[str]) -> int:
     if out.exists() and not out.is_dir():
         print(f"{PROG}: --out: {out} exists and is not a folder", file=sys.stderr)
         return 2
-    try:
-        folder = claim(out, "report", keep=(tlog,))
-    except FolderBusyError as exc:
-        print(f"{PROG}: --out: {exc}", file=sys.stderr)
-        return 3
-    except OSError as exc:
-        print(f"{PROG}: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
-        return 3
-    if (moved := folder.notice(PROG)) is not None:
-        print(moved, file=sys.stderr)
+    folder = claim_out(out, "report", PROG, keep=(tlog,))
     try:
         with interrupt_on_sigterm():
             report = _write(out, analysis, mission)
