@@ -65,7 +65,8 @@ def _gcs_pid(run: SilRun, deadline: float) -> int | None:
                 continue
             if int(stat.rsplit(")", 1)[1].split()[1]) == run.process.pid:  # its parent
                 return pid
-        time.sleep(0.02)
+        with contextlib.suppress(subprocess.TimeoutExpired):  # ends at once if sil does
+            run.process.wait(0.02)
     return None
 
 
@@ -93,7 +94,9 @@ def test_runs_killed_at_20_moments_leave_whole_reports_and_one_run_per_folder(
             pid: int | None = run.process.pid
             if target == "gcs":
                 pid = _gcs_pid(run, at + RUN_S)
-            time.sleep(max(0.0, at - time.monotonic()))
+            # the moment, or the run's own end if that comes first
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                run.process.wait(max(0.0, at - time.monotonic()))
             if pid is not None and run.process.poll() is None:
                 with contextlib.suppress(ProcessLookupError):  # it may have just ended
                     os.kill(pid, signal.SIGKILL)

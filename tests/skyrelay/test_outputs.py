@@ -3,6 +3,7 @@ writer leaves the previous file or the new one, never a part of one."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -87,8 +88,10 @@ def test_report_killed_while_it_writes_never_leaves_a_truncated_report(tmp_path:
         (out / "report.json").write_text(json.dumps({**previous, "run": i}))  # the previous run's
         aside = _moved_aside(out)
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        time.sleep(rnd.uniform(0.5, 1.1) * whole_s)  # most moments late, where it writes
-        proc.send_signal(signal.SIGKILL)
+        # the moment (most late, where it writes), or the run's own end if that comes first
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(rnd.uniform(0.5, 1.1) * whole_s)
+        proc.send_signal(signal.SIGKILL)  # a no-op on a process that has ended
         proc.wait(30)
         claimed = _moved_aside(out) > aside  # killed after it claimed the folder
         if claimed:
