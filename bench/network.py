@@ -318,8 +318,8 @@ def latency_bench(pings: int) -> None:
     n = 20_000
     net = Network(mission, 1, rng=np.random.default_rng(0))  # default refresh: 0.1 s
     begin = time.perf_counter()
-    for k in range(n):  # 100 vehicle packets per simulated second
-        t = k * 0.01
+    for i in range(n):  # 100 vehicle packets per simulated second
+        t = i * 0.01
         net.observe(1, payload, t)
         net.verdict(1, Direction.UP, len(payload), t)
     average = (time.perf_counter() - begin) / n * 1e6

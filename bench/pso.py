@@ -212,17 +212,17 @@ def reference_loop_port(problem: SearchProblem) -> Search:
         for _ in range(max_it):
             for p in particles:
                 for k in range(3):
-                    v = (
+                    vel = (
                         w * p.velocity[k]
                         + pso.c1 * rand() * (p.best_position[k] - p.position[k])
                         + pso.c2 * rand() * (global_best[k] - p.position[k])
                     )
-                    v = min(max(v, -vel_max[k]), vel_max[k])
-                    position = p.position[k] + v
-                    if position < var_min[k] or position > var_max[k]:  # velocity mirroring
-                        v = -v
-                    p.velocity[k] = v
-                    p.position[k] = min(max(position, var_min[k]), var_max[k])
+                    vel = min(max(vel, -vel_max[k]), vel_max[k])
+                    x = p.position[k] + vel
+                    if x < var_min[k] or x > var_max[k]:  # velocity mirroring
+                        vel = -vel
+                    p.velocity[k] = vel
+                    p.position[k] = min(max(x, var_min[k]), var_max[k])
                 p.cost = my_cost(p.position)
                 if p.cost < p.best_cost:
                     p.best_position, p.best_cost = list(p.position), p.cost

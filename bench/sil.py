@@ -40,6 +40,7 @@ from ground_station.executor.tlog_check import check_tlog  # noqa: E402
 from skyrelay.lockstep import (  # noqa: E402
     ClockHost,
     HostSettings,
+    LockstepLoop,
     Participant,
     new_loop,
     wall_sleep,
@@ -51,9 +52,15 @@ LOCKSTEP_LINE = re.compile(
 TICK_S = 0.04
 
 
+def _lockstep_loop() -> LockstepLoop:
+    loop = asyncio.get_running_loop()
+    assert isinstance(loop, LockstepLoop), "run under skyrelay.lockstep's loop"
+    return loop
+
+
 # --- 1. the protocol alone ------------------------------------------------------------------
 async def _null_host(port: int, ticks: int) -> None:
-    loop = asyncio.get_running_loop()
+    loop = _lockstep_loop()
     p = Participant(loop, "fleet")
     host = ClockHost(loop, HostSettings(port=port, size=3, tick_s=TICK_S), p)
     await host.start()
@@ -70,10 +77,15 @@ async def _null_host(port: int, ticks: int) -> None:
 
 
 async def _null_member(port: int) -> None:
-    loop = asyncio.get_running_loop()
+    loop = _lockstep_loop()
     p = Participant(loop, "member")
-    lost = loop.create_future()
-    p.on_lost = lambda why: lost.done() or lost.set_result(why)
+    lost: asyncio.Future[str] = loop.create_future()
+
+    def on_lost(why: str) -> None:
+        if not lost.done():
+            lost.set_result(why)
+
+    p.on_lost = on_lost
     await p.connect("127.0.0.1", port)
     p.ready()
     await lost

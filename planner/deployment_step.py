@@ -48,7 +48,7 @@ class StepContext:
     def set_phase(self, u: UavState, phase: Phase, **changes: object) -> UavState:
         if phase is not u.phase:
             self.emit(EventKind.PHASE, u.uav_id, **{"from": u.phase.value, "to": phase.value})
-        new = replace(u, phase=phase, **changes)  # type: ignore[arg-type]
+        new = replace(u, phase=phase, **changes)  # type: ignore[arg-type]  # replace() checks the keys at run time
         self.uavs[u.uav_id] = new
         return new
 

@@ -53,7 +53,7 @@ def update_progress(cfg: DeploymentConfig, u: UavState) -> UavState:
 def _with(u: UavState, **changes: object) -> UavState:
     from dataclasses import replace  # noqa: PLC0415
 
-    return replace(u, **changes)  # type: ignore[arg-type]
+    return replace(u, **changes)  # type: ignore[arg-type]  # replace() checks the keys at run time
 
 
 def steering_point(cfg: DeploymentConfig, u: UavState) -> FloatArray:

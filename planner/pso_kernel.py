@@ -98,12 +98,12 @@ def pack(problem: SearchProblem) -> KernelInputs:
 # counting the inlined helpers no longer incref/decref their array arguments for every
 # candidate, atomic operations that numba's pruning cannot remove across the branches
 # here and that cost 4x the cost function itself.
-_helper = njit(cache=True, error_model="numpy", inline="always", _nrt=False)  # type: ignore[call-overload]
-_entry = njit(cache=True, error_model="numpy", _nrt=False)  # type: ignore[call-overload]
+_helper = njit(cache=True, error_model="numpy", inline="always", _nrt=False)  # type: ignore[call-overload]  # numba's stubs lack _nrt
+_entry = njit(cache=True, error_model="numpy", _nrt=False)  # type: ignore[call-overload]  # numba's stubs lack _nrt
 
 
 @_helper
-def _height_at(heights, grid, x, y):  # type: ignore[no-untyped-def]
+def _height_at(heights, grid, x, y):
     """Bilinear terrain height, clamped at the edges (``Terrain.height_at``)."""
     rows, cols = heights.shape
     u = min(max((x - grid[0]) / grid[2], 0.0), cols - 1.0)
@@ -118,14 +118,14 @@ def _height_at(heights, grid, x, y):  # type: ignore[no-untyped-def]
 
 
 @_helper
-def _range_term(range_m, dx, dy, dz):  # type: ignore[no-untyped-def]
+def _range_term(range_m, dx, dy, dz):
     """|range - r| while r <= range else inf, r = |(dx, dy, dz)| (F3, F4)."""
     r = math.sqrt(dx * dx + dy * dy + dz * dz)
     return range_m - r if r <= range_m else math.inf
 
 
 @_helper
-def _obstacle_term(x, y, obstacles, D, S):  # type: ignore[no-untyped-def]
+def _obstacle_term(x, y, obstacles, D, S):
     """F1: summed intrusion into the sensed obstacles' danger zones, inf on collision."""
     f1 = 0.0
     for k in range(obstacles.shape[0]):
@@ -142,7 +142,7 @@ def _obstacle_term(x, y, obstacles, D, S):  # type: ignore[no-untyped-def]
 
 
 @_helper
-def _angle_term(points, x, y, z):  # type: ignore[no-untyped-def]
+def _angle_term(points, x, y, z):
     """F2: angle between a = P_new - P_i and b = E - P_i, in degrees."""
     ax = x - points[0, 0]
     ay = y - points[0, 1]
@@ -159,7 +159,7 @@ def _angle_term(points, x, y, z):  # type: ignore[no-untyped-def]
 
 
 @_helper
-def _visible(heights, grid, blockers, px, py, pz, qx, qy, qz, step, clearance):  # type: ignore[no-untyped-def]
+def _visible(heights, grid, blockers, px, py, pz, qx, qy, qz, step, clearance):
     """Does p see q? ``planner.sight.line_of_sight``, the same operations in order."""
     if px > qx or (px == qx and (py > qy or (py == qy and pz > qz))):  # canonical order
         ax, ay, az, bx, by, bz = qx, qy, qz, px, py, pz
@@ -202,7 +202,7 @@ def _visible(heights, grid, blockers, px, py, pz, qx, qy, qz, step, clearance): 
 
 
 @_helper
-def _terms(x, y, z_agl, heights, grid, points, obstacles, limits):  # type: ignore[no-untyped-def]
+def _terms(x, y, z_agl, heights, grid, points, obstacles, limits):
     """(F1, F2, F3, F4) of one candidate ``[x, y, z_agl]`` (see planner.fitness)."""
     z = z_agl + _height_at(heights, grid, x, y)
     return (
@@ -214,12 +214,12 @@ def _terms(x, y, z_agl, heights, grid, points, obstacles, limits):  # type: igno
 
 
 @_helper
-def _surely_beyond(reach2, dx, dy):  # type: ignore[no-untyped-def]
+def _surely_beyond(reach2, dx, dy):
     return dx * dx + dy * dy > reach2
 
 
 @_helper
-def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights, blockers):  # type: ignore[no-untyped-def]
+def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights, blockers):
     """sum_k b_k F_k, summed in order; inf as soon as one term is.
 
     The terms are the ones ``_terms`` computes, but the cheap verdicts come first. A
@@ -255,7 +255,7 @@ def _cost(x, y, z_agl, heights, grid, points, obstacles, limits, weights, blocke
 
 
 @_entry
-def evaluate_terms(particles, heights, grid, points, obstacles, limits, out):  # type: ignore[no-untyped-def]
+def evaluate_terms(particles, heights, grid, points, obstacles, limits, out):
     """(n, 3) particles -> ``out`` (n, 4): unweighted F1..F4 (tests compare with numpy)."""
     for i in range(particles.shape[0]):
         f1, f2, f3, f4 = _terms(
@@ -275,7 +275,7 @@ def evaluate_terms(particles, heights, grid, points, obstacles, limits, out):  #
 
 
 @_entry
-def evaluate(particles, heights, grid, points, obstacles, limits, weights, blockers, out):  # type: ignore[no-untyped-def]
+def evaluate(particles, heights, grid, points, obstacles, limits, weights, blockers, out):
     """(n, 3) particles -> ``out`` (n,): cost F = sum b_k F_k (inf when any term is)."""
     for i in range(particles.shape[0]):
         out[i] = _cost(
@@ -293,7 +293,7 @@ def evaluate(particles, heights, grid, points, obstacles, limits, weights, block
 
 
 @_entry
-def visible_pairs(heights, grid, blockers, a, b, step, clearance, out):  # type: ignore[no-untyped-def]
+def visible_pairs(heights, grid, blockers, a, b, step, clearance, out):
     """(n, 3) ``a``, ``b`` -> ``out`` (n,) booleans: ``planner.sight.line_of_sight``."""
     for i in range(a.shape[0]):
         out[i] = _visible(
@@ -303,14 +303,14 @@ def visible_pairs(heights, grid, blockers, a, b, step, clearance, out):  # type:
 
 
 @_helper
-def _record(history, row, x):  # type: ignore[no-untyped-def]
+def _record(history, row, x):
     for i in range(x.shape[0]):
         for k in range(3):
             history[row, i, k] = x[i, k]
 
 
 @_entry
-def run_swarm(  # type: ignore[no-untyped-def]
+def run_swarm(
     x,
     v,
     pbest,

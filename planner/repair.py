@@ -173,15 +173,16 @@ def offset_node(ctx: StepContext, index: int, lost: UavState) -> None:
 
 def return_to_node(ctx: StepContext, u: UavState, away_m: float) -> None:
     """A relay heard again away from its node (a failsafe flew it off): back to the node."""
-    assert u.node_m is not None
+    node = u.node_m
+    assert node is not None
     ctx.emit(EventKind.NODE_LEFT, u.uav_id, chain_index=u.chain_index, away_m=away_m)
     u = ctx.set_phase(
         u, Phase.ASSIGNED, task=Task.REPLACE, returning=True, watchdog=Watchdog(since_s=ctx.t)
     )
     route = None
     if ctx.cfg.safe:
-        route = Route.through(clear_leg(ctx.cfg, u.position_m, u.node_m))
-    goal = route.end_m if route is not None else u.node_m
+        route = Route.through(clear_leg(ctx.cfg, u.position_m, node))
+    goal = route.end_m if route is not None else node
     ctx.uavs[u.uav_id] = replace(
-        u, leg=Leg.TRANSIT, goal_m=goal, route=route, route_s=0.0, vias=(u.node_m,), via_index=0
+        u, leg=Leg.TRANSIT, goal_m=goal, route=route, route_s=0.0, vias=(node,), via_index=0
     )

@@ -97,7 +97,7 @@ def _jacksboro_dataset() -> DatasetReader:
     """matplotlib's sample DEM (3 arc-second, Jacksboro fault, Tennessee) as a dataset."""
     from matplotlib import cbook  # noqa: PLC0415 - only the built-in DEM needs matplotlib here
 
-    with cbook.get_sample_data("jacksboro_fault_dem.npz") as sample:
+    with np.load(cbook.get_sample_data("jacksboro_fault_dem.npz", asfileobj=False)) as sample:
         elevation = np.asarray(sample["elevation"], dtype=np.float32)
         north = float(max(sample["ymin"], sample["ymax"]))  # the file names them swapped
         west = float(sample["xmin"])

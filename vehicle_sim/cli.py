@@ -14,6 +14,7 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import NoReturn
 
 from planner import GeoOrigin
 from skyrelay.clock import parse_speedup
@@ -46,7 +47,7 @@ clock.
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         raise SimConfigError("usage", message)
 
 

@@ -27,7 +27,11 @@ from vehicle_sim.intents import (
 )
 
 if TYPE_CHECKING:
-    from vehicle_sim.autopilot import Autopilot
+    from planner import LocalFrame
+    from vehicle_sim.dynamics import DynamicsParams, VehicleState
+    from vehicle_sim.failsafe import FailsafeMemory
+    from vehicle_sim.params import ParamStore
+    from vehicle_sim.world import Ground
 
 _NAN = math.nan
 _HOLD_MODES = frozenset(
@@ -43,7 +47,29 @@ NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 20, 21, 22, 178
 class Guidance:
     """Mode state and the demand of each mode; mixed into Autopilot."""
 
-    def __init__(self: Autopilot) -> None:
+    # What guidance reads and writes of the Autopilot it is mixed into (set there).
+    state: VehicleState
+    px4: bool
+    params: ParamStore
+    mode: Mode
+    frame: LocalFrame
+    events: list[tuple[str, int]]
+    ground: Ground
+    armed: bool
+    origin: tuple[float, float, float]
+    home: tuple[float, float, float] | None
+    fs_memory: FailsafeMemory
+    setpoint: Setpoint | None
+    setpoint_s: float
+    gps_ok: bool
+    dyn: DynamicsParams
+    changed: bool
+
+    if TYPE_CHECKING:
+
+        def say(self, severity: int, text: str) -> None: ...
+
+    def __init__(self) -> None:
         st = self.state
         self.hold = (st.x_m, st.y_m, st.z_m)
         self.hold_yaw = _NAN
@@ -64,7 +90,7 @@ class Guidance:
 
     # -- speeds from parameters ---------------------------------------------------------
 
-    def speeds(self: Autopilot) -> tuple[float, float, float, float, float, float, float, float]:
+    def speeds(self) -> tuple[float, float, float, float, float, float, float, float]:
         """(cruise, max_h, up, down, takeoff_up, land_slow, land_fast, slow_below_m)."""
         p = self.params
         if p.version != self._speeds_version:
@@ -100,7 +126,7 @@ class Guidance:
 
     # -- mode entry ---------------------------------------------------------------------
 
-    def enter_mode(self: Autopilot, mode: Mode, now_s: float) -> None:
+    def enter_mode(self, mode: Mode, now_s: float) -> None:
         self.mode = mode
         self.changed = True
         self.phase_since_s = now_s
@@ -126,17 +152,17 @@ class Guidance:
         elif mode is Mode.MISSION:
             self.item_started = False
 
-    def home_z(self: Autopilot) -> float:
+    def home_z(self) -> float:
         return (self.home or self.origin)[2]
 
-    def on_armed(self: Autopilot, now_s: float) -> None:
+    def on_armed(self, now_s: float) -> None:
         self.guided_takeoff = False
         st = self.state
         self.hold = (st.x_m, st.y_m, st.z_m)
         if self.mode is Mode.TAKEOFF and math.isnan(self.takeoff_z):
             self.takeoff_z = self.home_z() + self.params["MIS_TAKEOFF_ALT"]
 
-    def on_touchdown(self: Autopilot, now_s: float) -> None:
+    def on_touchdown(self, now_s: float) -> None:
         st = self.state
         self.hold = (st.x_m, st.y_m, st.z_m)
         if self.mode is Mode.GUIDED:
@@ -146,12 +172,12 @@ class Guidance:
             if item.command == NAV_LAND:
                 self.events.append(("reached", self.mission_seq))
 
-    def busy_taking_off(self: Autopilot) -> bool:
+    def busy_taking_off(self) -> bool:
         return (self.mode is Mode.TAKEOFF) or (self.mode is Mode.GUIDED and self.guided_takeoff)
 
     # -- commands with guidance -----------------------------------------------------------
 
-    def takeoff_command(self: Autopilot, cmd: Command, now_s: float) -> int:
+    def takeoff_command(self, cmd: Command, now_s: float) -> int:
         st = self.state
         ground = self.ground.height_m(st.x_m, st.y_m)
         if self.px4:
@@ -185,7 +211,7 @@ class Guidance:
         self.guided = Setpoint(st.x_m, st.y_m, self.takeoff_z)
         return ACCEPTED
 
-    def reposition_command(self: Autopilot, cmd: Command, now_s: float) -> int:
+    def reposition_command(self, cmd: Command, now_s: float) -> int:
         refuse = TEMPORARILY_REJECTED if self.px4 else FAILED
         st = self.state
         if not self.armed or st.on_ground:
@@ -212,7 +238,7 @@ class Guidance:
             self.hold_yaw = math.radians(cmd.p4)
         return ACCEPTED
 
-    def condition_yaw_command(self: Autopilot, cmd: Command, now_s: float) -> int:
+    def condition_yaw_command(self, cmd: Command, now_s: float) -> int:
         if self.px4:
             return UNSUPPORTED
         if math.isnan(cmd.p1):
@@ -225,14 +251,14 @@ class Guidance:
         self.guided = Setpoint(g.x_m, g.y_m, g.z_m, g.vx_mps, g.vy_mps, g.vz_mps, self.hold_yaw)
         return ACCEPTED
 
-    def guided_target_from_setpoint(self: Autopilot, sp: Setpoint) -> None:
+    def guided_target_from_setpoint(self, sp: Setpoint) -> None:
         if self.guided_takeoff and self.state.on_ground:
             return  # ArduCopter finishes leaving the ground first
         self.guided_takeoff = False
         self.guided = sp
 
     def global_to_world(
-        self: Autopilot, lat_deg: float, lon_deg: float, alt_m: float, frame: int
+        self, lat_deg: float, lon_deg: float, alt_m: float, frame: int
     ) -> tuple[float, float, float] | None:
         """A global position (NaN = keep current) in a MAV_FRAME -> world; None if unknown."""
         st = self.state
@@ -252,7 +278,7 @@ class Guidance:
 
     # -- demands ------------------------------------------------------------------------
 
-    def guidance_demand(self: Autopilot, now_s: float) -> Demand:
+    def guidance_demand(self, now_s: float) -> Demand:
         mode = self.mode
         cruise, max_h, up, down, tko, land_slow, land_fast, slow_below = self.speeds()
         if mode in _HOLD_MODES:
@@ -300,9 +326,7 @@ class Guidance:
             return self._rtl_demand(now_s)
         return self.mission_demand(now_s)
 
-    def _guided_demand(
-        self: Autopilot, now_s: float, cruise: float, up: float, dn: float
-    ) -> Demand:
+    def _guided_demand(self, now_s: float, cruise: float, up: float, dn: float) -> Demand:
         st = self.state
         if self.guided_takeoff:
             if st.z_m >= self.takeoff_z - 0.3:
@@ -346,14 +370,14 @@ class Guidance:
         )
 
     def _land_demand(
-        self: Autopilot, x: float, y: float, slow: float, fast: float, slow_below_m: float
+        self, x: float, y: float, slow: float, fast: float, slow_below_m: float
     ) -> Demand:
         st = self.state
         agl = st.z_m - self.ground.height_m(st.x_m, st.y_m)
         speed = slow if agl <= slow_below_m else fast
         return Demand(True, x, y, vz_mps=-speed, max_descent_mps=speed)
 
-    def _rtl_demand(self: Autopilot, now_s: float) -> Demand:
+    def _rtl_demand(self, now_s: float) -> Demand:
         cruise, _, up, down, _, slow, fast, slow_below_m = self.speeds()
         st = self.state
         hx, hy, hz = self.home or self.origin
@@ -387,7 +411,7 @@ class Guidance:
 
     # -- missions -----------------------------------------------------------------------
 
-    def mission_ready(self: Autopilot, now_s: float) -> bool:
+    def mission_ready(self, now_s: float) -> bool:
         first = 0 if self.px4 else 1
         if len(self.mission) <= first:
             if self.px4:
@@ -404,17 +428,17 @@ class Guidance:
             return False
         return True
 
-    def jump_to(self: Autopilot, seq: int, now_s: float) -> None:
+    def jump_to(self, seq: int, now_s: float) -> None:
         self.mission_seq = seq
         self.item_started = False
         self.events.append(("mission_current", seq))
 
-    def _advance(self: Autopilot, now_s: float, *, reached: bool = True) -> None:
+    def _advance(self, now_s: float, *, reached: bool = True) -> None:
         if reached:
             self.events.append(("reached", self.mission_seq))
         self.jump_to(self.mission_seq + 1, now_s)
 
-    def mission_demand(self: Autopilot, now_s: float) -> Demand:
+    def mission_demand(self, now_s: float) -> Demand:
         cruise, _, up, down, _, slow, fast, slow_below_m = self.speeds()
         st = self.state
         if not self.px4 and self.mission_seq == 0:
@@ -485,7 +509,7 @@ class Guidance:
             max_descent_mps=down,
         )
 
-    def _item_target(self: Autopilot, item: MissionItem) -> tuple[float, float, float]:
+    def _item_target(self, item: MissionItem) -> tuple[float, float, float]:
         st = self.state
         if item.x == 0 and item.y == 0:
             lat = lon = _NAN  # ArduPilot/PX4: 0,0 means "here"

@@ -18,6 +18,7 @@ world's, and the tick task steps every vehicle once per tick of the shared clock
 from __future__ import annotations
 
 import asyncio
+import functools
 import ipaddress
 import json
 import logging
@@ -178,7 +179,7 @@ class Fleet:
             target = None if address is None else (address, port)
             try:
                 _, proto = await open_udp(
-                    lambda h=handle, t=target: VehicleLink(self, h, t), local_addr=local
+                    functools.partial(VehicleLink, self, handle, target), local_addr=local
                 )
             except OSError as exc:
                 await self.close()
@@ -195,7 +196,7 @@ class Fleet:
                 await self.close()
                 raise OSError(exc.errno, f"cannot bind control port 127.0.0.1:"
                               f"{cfg.control_port}: {exc.strerror}") from None  # fmt: skip
-            self._control = transport  # type: ignore[assignment]
+            self._control = transport
         self.t0_wall = time.monotonic()
         if self.clock_host is not None:
             self.clock_host.participant.ready()

@@ -254,8 +254,9 @@ class Telemetry:
 
     def system_time(self, now_s: float) -> bytes:
         # UNIX time comes from GPS: 0 until there is a fix, as ArduPilot and PX4 send
-        known = self.boot_unix_s is not None and self.ap.gps_ok
-        unix_us = round((self.boot_unix_s + now_s) * 1e6) if known else 0  # type: ignore[operator]
+        boot_unix_s = self.boot_unix_s
+        known = boot_unix_s is not None and self.ap.gps_ok
+        unix_us = round((boot_unix_s + now_s) * 1e6) if known and boot_unix_s is not None else 0
         return self.enc.pack(SYSTEM_TIME, unix_us, round(now_s * 1000) & 0xFFFFFFFF)
 
     def ekf_status_report(self, now_s: float) -> bytes:

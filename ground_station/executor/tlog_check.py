@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,7 @@ def check_tlog(path: str | Path) -> TlogCheck:
     boot: dict[int, list[tuple[float, float]]] = {}
     last_seq: dict[tuple[int, int], int] = {}
     gaps: dict[int, int] = {}
-    records: list[tuple[float, int, str, object]] = []
+    records: list[tuple[float, int, str, Any]] = []  # pymavlink messages are untyped
     for rec in reader:
         t = rec.timestamp_us * 1e-6
         sysid = rec.sysid
@@ -77,19 +78,19 @@ def check_tlog(path: str | Path) -> TlogCheck:
             records.append((t, sysid, rec.msg.get_type(), rec.msg))
     for _t, sysid, kind, msg in records:
         if kind == "GLOBAL_POSITION_INT" and sysid != GCS_SYSID:
-            boot.setdefault(sysid, []).append((_t, msg.time_boot_ms * 1e-3))  # type: ignore[attr-defined]
+            boot.setdefault(sysid, []).append((_t, msg.time_boot_ms * 1e-3))
     ratio = {s: _ratio(samples) for s, samples in boot.items()}
     for t, sysid, kind, msg in records:
         if kind == "HEARTBEAT" and sysid != GCS_SYSID:
             m = msg
-            if m.autopilot == 8:  # type: ignore[attr-defined]
+            if m.autopilot == 8:
                 continue
-            name = mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)  # type: ignore[attr-defined]
+            name = mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)
             mode_ok[sysid] = name in SETPOINT_MODES
         elif kind == "GLOBAL_POSITION_INT" and sysid != GCS_SYSID:
-            airborne[sysid] = msg.relative_alt * 1e-3 > AIRBORNE_ABOVE_M  # type: ignore[attr-defined]
+            airborne[sysid] = msg.relative_alt * 1e-3 > AIRBORNE_ABOVE_M
         elif kind == "SET_POSITION_TARGET_GLOBAL_INT" and sysid == GCS_SYSID:
-            target = msg.target_system  # type: ignore[attr-defined]
+            target = msg.target_system
             if controlled_since.get(target) is not None:
                 setpoints[target] = setpoints.get(target, 0) + 1
                 start = max(last_sp.get(target, -math.inf), controlled_since[target] or t)

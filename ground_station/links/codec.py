@@ -18,7 +18,7 @@ import struct
 from dataclasses import dataclass
 from typing import Any, TypeAlias
 
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # type: ignore[import-untyped]
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 __all__ = [
     "MAVLinkMessage",

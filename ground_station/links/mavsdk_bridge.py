@@ -25,11 +25,11 @@ import logging
 import threading
 from collections import Counter
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
-from mavsdk.component_type import ComponentType  # type: ignore[import-untyped]
-from mavsdk.logging import LogLevel, log_subscribe  # type: ignore[import-untyped]
-from mavsdk.mavsdk import Configuration, Mavsdk  # type: ignore[import-untyped]
+from mavsdk.component_type import ComponentType
+from mavsdk.logging import LogLevel, log_subscribe
+from mavsdk.mavsdk import Configuration, Mavsdk
 
 from ground_station.links.codec import mavlink
 from ground_station.links.errors import EndpointError, LinkTimeoutError
@@ -37,6 +37,7 @@ from ground_station.links.errors import EndpointError, LinkTimeoutError
 if TYPE_CHECKING:
     from ground_station.links.transport import MavlinkConnection
 
+_T = TypeVar("_T")
 System = Any  # mavsdk.system.System (the binding ships no type information)
 
 # Streamed telemetry MAVSDK has no use for here (its Telemetry plugin is not used: state
@@ -277,7 +278,7 @@ class MavsdkBridge:
         return await self._bounded(fut, timeout_s, what, sysid)
 
     @staticmethod
-    async def _bounded(fut: asyncio.Future[Any], timeout_s: float, what: str, sysid: int) -> Any:
+    async def _bounded(fut: asyncio.Future[_T], timeout_s: float, what: str, sysid: int) -> _T:
         try:
             return await asyncio.wait_for(fut, timeout_s)
         except TimeoutError:

@@ -24,11 +24,11 @@ import json
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-from mavsdk.plugins.mavlink_direct import (  # type: ignore[import-untyped]
+from mavsdk.plugins.mavlink_direct import (
     MavlinkDirectError,
     MavlinkMessage,
 )
-from mavsdk.plugins.offboard import (  # type: ignore[import-untyped]
+from mavsdk.plugins.offboard import (
     Offboard,
     OffboardError,
     PositionGlobalYaw,

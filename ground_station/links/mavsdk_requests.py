@@ -20,16 +20,16 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from mavsdk.plugins.action import Action  # type: ignore[import-untyped]
-from mavsdk.plugins.mavlink_direct import (  # type: ignore[import-untyped]
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.mavlink_direct import (
     MavlinkDirect,
     MavlinkDirectResult,
     MavlinkMessage,
 )
-from mavsdk.plugins.mission_raw import MissionItem as RawItem  # type: ignore[import-untyped]
-from mavsdk.plugins.mission_raw import MissionRaw  # type: ignore[import-untyped]
-from mavsdk.plugins.offboard import Offboard  # type: ignore[import-untyped]
-from mavsdk.plugins.param import Param, ParamError, ParamResult  # type: ignore[import-untyped]
+from mavsdk.plugins.mission_raw import MissionItem as RawItem
+from mavsdk.plugins.mission_raw import MissionRaw
+from mavsdk.plugins.offboard import Offboard
+from mavsdk.plugins.param import Param, ParamError, ParamResult
 
 from ground_station.links import messages, mission
 from ground_station.links.codec import enum_name

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from functools import cache
 
-from pymavlink import mavutil  # type: ignore[import-untyped]
-from pymavlink.dialects.v20 import ardupilotmega as apm  # type: ignore[import-untyped]
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as apm
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_INVALID = 8

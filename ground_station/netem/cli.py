@@ -131,7 +131,12 @@ async def run(config: NetemConfig, args: argparse.Namespace) -> None:
     try:
         async with Emulator(config) as emulator:
             if emulator.participant is not None:
-                emulator.participant.on_lost = lambda why: (lost.append(why), stop.set())
+
+                def on_lost(why: str) -> None:
+                    lost.append(why)
+                    stop.set()
+
+                emulator.participant.on_lost = on_lost
             if args.control_port is not None:
                 try:
                     control, _ = await loop.create_datagram_endpoint(

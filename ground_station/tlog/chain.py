@@ -187,6 +187,10 @@ def _grid(vehicles: dict[int, VehicleSeries], ratio: float, end_s: float) -> Flo
     return grid
 
 
+def _xyz(row: FloatArray) -> tuple[float, float, float]:
+    return float(row[0]), float(row[1]), float(row[2])
+
+
 def _runs(flags: npt.NDArray[np.bool_], grid: FloatArray) -> list[tuple[int, int]]:
     """(start, stop) of each run of True on ``grid``, split where the grid has a gap."""
     joined = np.r_[False, flags[1:] & flags[:-1] & (np.diff(grid) <= GRID_S * 1.5)]
@@ -230,7 +234,7 @@ def rebuild_chain(
 
     def chain_at(k: int) -> list[NetworkNode]:
         left = [
-            NetworkNode(f"uav{s}", *(float(c) for c in tracks[s][k, :3]), sysid=s)
+            NetworkNode(f"uav{s}", *_xyz(tracks[s][k]), sysid=s)
             for s in sorted(settled)
             if settled[s][k]
         ]

@@ -18,7 +18,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from tqdm import tqdm  # type: ignore[import-untyped]
+from tqdm import tqdm
 
 from ground_station.cli_args import BadInputError, RaisingParser, endpoint, number
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError, parse_mqtt_url

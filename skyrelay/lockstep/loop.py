@@ -39,45 +39,46 @@ VIRTUAL_RESOLUTION_S = 1e-6  # a timer within this of a tick falls due at that t
 class _OrderedTimer(asyncio.TimerHandle):
     """A timer ordered by (when, order scheduled): ties run first come, first served."""
 
-    __slots__ = ("_order",)
+    __slots__ = ("_order", "_owner")
 
     def __init__(  # noqa: PLR0917 (asyncio.TimerHandle's own positional signature, plus one)
         self, when: float, callback: Callable[..., object], args: tuple[Any, ...],
         loop: asyncio.AbstractEventLoop, context: Any, order: int,
     ) -> None:  # fmt: skip
-        super().__init__(when, callback, args, loop, context)  # type: ignore[arg-type]
+        super().__init__(when, callback, args, loop, context)
         self._order = order
+        self._owner = loop
 
     def _key(self) -> tuple[float, int]:
-        return (self._when, self._order)
+        return (self.when(), self._order)
 
     def _run(self) -> None:
-        loop = self._loop
-        if isinstance(loop, LockstepLoop) and loop._virtual and self._when > loop._vtime:
+        loop = self._owner
+        if isinstance(loop, LockstepLoop) and loop._virtual and self.when() > loop._vtime:
             # due within the resolution of this tick: its own time has come, so that code
             # waiting until it (``deadline - loop.time()``) finds nothing left to wait
-            loop._vtime = self._when
+            loop._vtime = self.when()
         super()._run()
 
     def __lt__(self, other: object) -> bool:
         if isinstance(other, _OrderedTimer):
             return self._key() < other._key()
-        return super().__lt__(other)  # type: ignore[operator]
+        return super().__lt__(other)  # type: ignore[operator]  # typeshed: TimerHandle only
 
     def __le__(self, other: object) -> bool:
         if isinstance(other, _OrderedTimer):
             return self._key() <= other._key()
-        return super().__le__(other)  # type: ignore[operator]
+        return super().__le__(other)  # type: ignore[operator]  # typeshed: TimerHandle only
 
     def __gt__(self, other: object) -> bool:
         if isinstance(other, _OrderedTimer):
             return self._key() > other._key()
-        return super().__gt__(other)  # type: ignore[operator]
+        return super().__gt__(other)  # type: ignore[operator]  # typeshed: TimerHandle only
 
     def __ge__(self, other: object) -> bool:
         if isinstance(other, _OrderedTimer):
             return self._key() >= other._key()
-        return super().__ge__(other)  # type: ignore[operator]
+        return super().__ge__(other)  # type: ignore[operator]  # typeshed: TimerHandle only
 
 
 class _HookedSelector(selectors.BaseSelector):
@@ -153,7 +154,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         """From now on ``time()`` is ``time_s`` until :meth:`advance` moves it; timers
         already scheduled keep their remaining durations."""
         shift = time_s - self.time()
-        for timer in self._scheduled:  # type: ignore[attr-defined]
+        for timer in self._scheduled:  # type: ignore[attr-defined]  # BaseEventLoop internal
             timer._when += shift
         self._vtime = time_s
         self._virtual = True
@@ -174,13 +175,13 @@ class LockstepLoop(asyncio.SelectorEventLoop):
             self._virtual = False
 
     # --- timers -------------------------------------------------------------------------------
-    def call_at(  # type: ignore[override]
+    def call_at(  # type: ignore[override]  # narrower than typeshed's
         self, when: float, callback: Callable[..., object], *args: Any, context: Any = None
     ) -> asyncio.TimerHandle:
-        self._check_closed()  # type: ignore[attr-defined]
+        self._check_closed()  # type: ignore[attr-defined]  # BaseEventLoop internal
         timer = _OrderedTimer(when, callback, args, self, context, next(self._order))
-        heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]
-        timer._scheduled = True  # type: ignore[attr-defined]
+        heapq.heappush(self._scheduled, timer)  # type: ignore[attr-defined]  # BaseEventLoop internal
+        timer._scheduled = True  # type: ignore[attr-defined]  # BaseEventLoop internal
         return timer
 
     def call_at_wall(self, when_monotonic_s: float, callback: Callable[..., object],
@@ -207,7 +208,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         while self._wall_timers and self._wall_timers[0][0] <= now:
             _, _, handle = heapq.heappop(self._wall_timers)
             if not handle.cancelled():
-                self._ready.append(handle)  # type: ignore[attr-defined]
+                self._ready.append(handle)  # type: ignore[attr-defined]  # BaseEventLoop internal
 
     def _on_idle(self) -> bool:
         hook = self.idle
@@ -217,7 +218,7 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         """Is a file descriptor ready right now? A datagram sent over loopback is readable
         once ``sendto`` returns, unless the kernel deferred its delivery to a softirq
         thread: one yield of the CPU lets that land before time jumps past it."""
-        inner = self._selector._inner  # type: ignore[attr-defined]
+        inner = self._selector._inner  # type: ignore[attr-defined]  # BaseEventLoop internal
         if inner.select(0):
             return True
         os.sched_yield()
@@ -227,14 +228,14 @@ class LockstepLoop(asyncio.SelectorEventLoop):
         """Advance the virtual clock to the earliest timer (an idle hook for a process on
         its own: time jumps over what nobody waits through, as trio's autojump_clock does).
         False when no timer is pending."""
-        scheduled = [t for t in self._scheduled if not t.cancelled()]  # type: ignore[attr-defined]
+        scheduled = [t for t in self._scheduled if not t.cancelled()]  # type: ignore[attr-defined]  # BaseEventLoop internal
         if not scheduled:
             return False
         self.advance(max(self._vtime, min(t.when() for t in scheduled)))
         return True
 
     # --- worker threads -----------------------------------------------------------------------
-    def run_in_executor(  # type: ignore[override]
+    def run_in_executor(  # type: ignore[override]  # narrower than typeshed's
         self, executor: Executor | None, func: Callable[..., T], *args: Any
     ) -> asyncio.Future[T]:
         if not self._virtual:

@@ -28,7 +28,7 @@ import socket
 import time
 from collections import deque
 from collections.abc import Callable
-from typing import Any, cast
+from typing import Any, TypeVar, cast
 
 from skyrelay.errors import RuntimeFaultError
 from skyrelay.lockstep.coordinator import PROTOCOL_VERSION, Message, Pair, ranks
@@ -39,6 +39,7 @@ log = logging.getLogger(__name__)
 GATHER_WARN_S = 2.0  # wall seconds a tick waits for datagrams the senders reported
 RECV_BUFFER_BYTES = 1 << 20
 Address = tuple[str, int]
+_P = TypeVar("_P", bound=asyncio.DatagramProtocol)
 
 
 class LockstepError(RuntimeFaultError):
@@ -463,12 +464,12 @@ class ManagedTransport(asyncio.DatagramTransport):
         self._real.abort()
 
     def get_write_buffer_size(self) -> int:
-        return self._real.get_write_buffer_size()
+        return self._real.get_write_buffer_size()  # type: ignore[attr-defined]  # typeshed lacks it
 
 
 async def open_udp(
-    protocol_factory: Callable[[], asyncio.DatagramProtocol], **kwargs: Any
-) -> tuple[asyncio.DatagramTransport, asyncio.DatagramProtocol]:
+    protocol_factory: Callable[[], _P], **kwargs: Any
+) -> tuple[asyncio.DatagramTransport, _P]:
     """``loop.create_datagram_endpoint(protocol_factory, **kwargs)``, through the process's
     lockstep participant when it has one (a MAVLink socket of the lockstep world)."""
     loop = asyncio.get_running_loop()

@@ -419,7 +419,7 @@ def test_a_moment_when_nobody_is_heard_is_an_outage(demo: Mission) -> None:
             await asyncio.sleep(0)
         while rig.clock.t < marks["clock_t"] + 10.0:  # 10 s of silence, then everyone back
             await rig.clock.sleep(0.5)
-        all_back(None)  # type: ignore[arg-type]
+        all_back(None)
         rig.recorder.actions.append((lambda v: True, lambda v: marks.update(after=v.time_s)))
         rig.recorder.actions.append((lambda v: True, lambda v: rig.executor.control("abort")))
         outcome_box.append(await task)

@@ -160,7 +160,7 @@ def telemetry(**changes: object) -> Telemetry:
         battery=None, gps=None, health=None, home=None, heartbeat_age_s=0.1,
         link=LinkStats(), status_text=None, time_boot_ms=1000,
     )  # fmt: skip
-    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+    return dataclasses.replace(base, **changes)
 
 
 def vehicle(**changes: object) -> tuple[FleetVehicle, _Snap]:

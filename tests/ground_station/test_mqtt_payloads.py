@@ -191,7 +191,7 @@ def _mav(sysid: int = 1, compid: int = 1) -> apm.MAVLink:
 
 
 def _decoded(mav: apm.MAVLink, msg: object) -> object:
-    return mav.decode(bytearray(msg.pack(mav)))  # type: ignore[attr-defined]
+    return mav.decode(bytearray(msg.pack(mav)))
 
 
 def test_state_from_a_few_messages_with_units() -> None:

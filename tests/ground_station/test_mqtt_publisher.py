@@ -55,7 +55,7 @@ class Subscriber:
             self._changed.set()
 
     def payloads(self, topic: str) -> list[bytes]:
-        return [m.payload for m in self.messages if m.topic.value == topic]  # type: ignore[misc]
+        return [m.payload for m in self.messages if m.topic.value == topic]
 
     def json(self, topic: str) -> list[dict[str, Any]]:
         return [json.loads(p) for p in self.payloads(topic)]

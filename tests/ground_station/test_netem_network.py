@@ -138,7 +138,7 @@ def mission(*, los: bool = False, model: str = "range") -> Mission:
 
 
 def network(m: Mission, count: int = 3, **kw: object) -> Network:
-    return Network(m, count, rng=np.random.default_rng(1), **kw)  # type: ignore[arg-type]
+    return Network(m, count, rng=np.random.default_rng(1), **kw)
 
 
 def test_packets_follow_the_chain_and_fewest_hops() -> None:

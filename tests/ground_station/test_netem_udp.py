@@ -294,7 +294,7 @@ def test_a_vehicle_out_of_range_of_every_relay_gets_nothing(
         assert v2["sysid"] == 2  # its own traffic placed it, though none of it got through
         np.testing.assert_allclose(v2["position_m"][:2], [1125.0, 875.0], atol=0.5)
         assert gcs.count(2) == 0  # not one datagram without a route
-        assert control(ectl, {"cmd": "status"})["delivered_without_route"] == 0  # type: ignore[index]
+        assert control(ectl, {"cmd": "status"})["delivered_without_route"] == 0
     finally:
         gcs.close()
     # the stats file is rewritten at exit with the same counters

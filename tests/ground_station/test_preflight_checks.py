@@ -64,13 +64,13 @@ def telemetry(**changes: object) -> Telemetry:
         heartbeat_age_s=0.4, link=LinkStats(received=100), status_text=None,
         time_boot_ms=10_000, capabilities=0x4000,
     )  # fmt: skip
-    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+    return dataclasses.replace(base, **changes)
 
 
 def live(**changes: object) -> Liveness:
     base = Liveness(heartbeat_age_s=0.5, boot_first_ms=1000, boot_last_ms=3000, watched_s=2.0,
                     packets=40, answer_error=None)  # fmt: skip
-    return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+    return dataclasses.replace(base, **changes)
 
 
 # --- link ----------------------------------------------------------------------------------------

@@ -274,7 +274,7 @@ def test_replay_to_mqtt_shows_the_vehicle_state(
     live, retained, out = asyncio.run(scenario())
     assert [m.topic.value for m in retained] == [f"{root}/vehicles/1/state"]
     assert retained[0].retain
-    state = json.loads(retained[0].payload)  # type: ignore[arg-type]
+    state = json.loads(retained[0].payload)
     # the last state of the real flight (shared/data/README.md: UBC, ArduCopter quad)
     assert state["sysid"] == 1
     assert (state["autopilot"], state["vehicle_type"]) == ("ardupilot", "quadrotor")
@@ -282,7 +282,7 @@ def test_replay_to_mqtt_shows_the_vehicle_state(
     assert state["lon_deg"] == pytest.approx(-123.243, abs=0.01)
     assert state["mode"] in {"STABILIZE", "AUTO", "LOITER"}
     assert 24 <= state["radio_rssi"] <= 148
-    events = [json.loads(m.payload) for m in live if m.topic.value == f"{root}/events"]  # type: ignore[arg-type]
+    events = [json.loads(m.payload) for m in live if m.topic.value == f"{root}/events"]
     assert [e["seq"] for e in events] == list(range(1, len(events) + 1))
     kinds = {e["kind"] for e in events}
     assert {"mode", "armed", "disarmed", "statustext"} <= kinds

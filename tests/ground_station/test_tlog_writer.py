@@ -46,7 +46,7 @@ packets = st.builds(
 
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 2**63 - 1), packets), max_size=40))
-def test_write_then_read_round_trip(tmp_path_factory: pytest.TempPathFactory, recs) -> None:  # type: ignore[no-untyped-def]
+def test_write_then_read_round_trip(tmp_path_factory: pytest.TempPathFactory, recs) -> None:
     path = tmp_path_factory.mktemp("rt") / "rt.tlog"
     with TlogWriter(path) as writer:
         for ts, pkt in recs[: len(recs) // 2]:

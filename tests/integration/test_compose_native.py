@@ -380,7 +380,7 @@ def test_compose_stack_runs_natively_the_mission_completes_and_the_acl_holds(
                    "the ground station to finish the mission", plan)  # fmt: skip
         assert gcs.process is not None
         assert gcs.process.returncode == 0, gcs.tail()
-        assert "mission complete" in gcs.log.read_text()  # type: ignore[union-attr]
+        assert "mission complete" in gcs.log.read_text()
         report = json.loads((out / "report.json").read_text())
         assert report["reached_target"] is True
         assert (out / "mission.tlog").stat().st_size > 100_000

@@ -39,7 +39,7 @@ class _Side(asyncio.DatagramProtocol):
         self.transport: asyncio.DatagramTransport | None = None
 
     def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self.transport = transport  # type: ignore[assignment]
+        self.transport = transport
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         self.relay.carry(self.index, data, addr, self.towards_gcs)
@@ -93,8 +93,8 @@ class LossyRelay:
                 lambda i=i: _Side(self, i, True), local_addr=("127.0.0.1", self.vehicle_base + i)
             )
             _, g = await open_udp(lambda i=i: _Side(self, i, False), local_addr=("127.0.0.1", 0))
-            self.vehicle_side.append(v)  # type: ignore[arg-type]
-            self.gcs_side.append(g)  # type: ignore[arg-type]
+            self.vehicle_side.append(v)
+            self.gcs_side.append(g)
         self.participant.ready()
 
     def carry(self, i: int, data: bytes, addr: tuple[str, int], towards_gcs: bool) -> None:

@@ -83,7 +83,7 @@ def test_mavsdk_flies_the_px4_flavour(fleet_factory) -> None:
     fleet = fleet_factory("--flavor", "px4", "--speedup", SPEEDUP)
     result = asyncio.run(fly(fleet.base_port))
     assert result["takeoff_alt"] > 19.5
-    assert result["offboard_mode"].name == "OFFBOARD"  # type: ignore[attr-defined]
+    assert result["offboard_mode"].name == "OFFBOARD"
     status = fleet.status(1)
     assert not status["armed"]
     assert status["on_ground"]

@@ -73,7 +73,7 @@ class Vehicle:
         gpi = self.msgs.get("GLOBAL_POSITION_INT")
         if gpi is None:
             return None
-        return gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.relative_alt * 1e-3  # type: ignore[attr-defined]
+        return gpi.lat * 1e-7, gpi.lon * 1e-7, gpi.relative_alt * 1e-3
 
 
 def step_px4(v: Vehicle) -> None:
@@ -136,8 +136,8 @@ def test_three_vehicles_reach_their_own_targets(fleet_factory, flavor: str) -> N
                 v.heartbeat()  # 20 Hz wall = 4 Hz simulated, above FS_GCS's need
                 home = v.msgs.get("HOME_POSITION")
                 if v.home is None and home is not None:
-                    v.home = (home.latitude * 1e-7, home.longitude * 1e-7,  # type: ignore[attr-defined]
-                              home.altitude * 1e-3)  # type: ignore[attr-defined]  # fmt: skip
+                    v.home = (home.latitude * 1e-7, home.longitude * 1e-7,
+                              home.altitude * 1e-3)  # fmt: skip
                     north, east, up = TARGETS[v.sysid]
                     lat, lon = offset_deg(v.home[0], v.home[1], north, east)
                     alt = up if v.sysid != 3 else v.home[2] + up

@@ -89,13 +89,13 @@ class StepTowardTarget:
     calls: list[tuple[np.ndarray, float]] = field(default_factory=list)
 
     def __call__(self, problem: object, rng: np.random.Generator) -> FakeResult:
-        cur, prev, tgt = problem.current_m, problem.previous_m, problem.target_m  # type: ignore[attr-defined]
+        cur, prev, tgt = problem.current_m, problem.previous_m, problem.target_m
         self.calls.append((cur.copy(), float(rng.random())))
         d = tgt - cur
-        p = cur + d / np.linalg.norm(d) * problem.uav.sense_range  # type: ignore[attr-defined]
+        p = cur + d / np.linalg.norm(d) * problem.uav.sense_range
         c = np.linalg.norm(p - prev)
-        if c > problem.uav.comm_range:  # type: ignore[attr-defined]
-            p = prev + (p - prev) * (problem.uav.comm_range - 1e-6) / c  # type: ignore[attr-defined]
+        if c > problem.uav.comm_range:
+            p = prev + (p - prev) * (problem.uav.comm_range - 1e-6) / c
         return FakeResult(p, 1.0, np.linspace(3.0, 1.0, 5))
 
 
@@ -244,7 +244,7 @@ def test_an_infeasible_later_search_settles_where_the_uav_is() -> None:
 
     def flaky(problem: object, rng: np.random.Generator) -> FakeResult:
         if len(inner.calls) == 3:  # the 4th search of the mission fails
-            inner.calls.append((problem.current_m, 0.0))  # type: ignore[attr-defined]
+            inner.calls.append((problem.current_m, 0.0))
             raise InfeasiblePlanError("nothing finite")
         return inner(problem, rng)
 
@@ -399,7 +399,7 @@ def test_the_step_function_never_commands_a_speed_above_the_limit(
 
 
 def complete_chain(**kw: object) -> DeploymentState:
-    cfg = config_from_mission(flat_mission(**kw), search=StepTowardTarget())  # type: ignore[arg-type]
+    cfg = config_from_mission(flat_mission(**kw), search=StepTowardTarget())
     state, _ = fly(initial_state(cfg))
     assert state.status is Status.COMPLETE
     return state

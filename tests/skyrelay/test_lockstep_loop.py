@@ -13,7 +13,7 @@ from skyrelay.clock import LoopClock
 from skyrelay.lockstep import LockstepLoop, new_loop, run_on_virtual_time, wall_sleep
 
 
-def run(coro_fn):  # type: ignore[no-untyped-def]
+def run(coro_fn):
     with asyncio.Runner(loop_factory=new_loop) as runner:
         return runner.run(coro_fn())
 
@@ -49,7 +49,7 @@ def test_entering_virtual_time_keeps_each_sleeps_remaining_duration() -> None:
         sleeper = asyncio.ensure_future(asyncio.sleep(0.5))
         await asyncio.sleep(0)
         loop.enter_virtual(100.0)  # a wall-clock sleep of 0.5 s now ends at 100.5
-        when = loop._scheduled[0].when()  # type: ignore[attr-defined]
+        when = loop._scheduled[0].when()
         loop.advance(100.5)
         await sleeper
         return when, loop.time()

@@ -53,6 +53,6 @@ def make_sim(flavour: Flavour, faults: Faults | None = None, **kw: object) -> Si
         ground=FlatGround(GROUND_M),
         frame=LocalFrame(ORIGIN),
         faults=faults or Faults(),
-        **kw,  # type: ignore[arg-type]
+        **kw,
     )
     return Sim(ap)

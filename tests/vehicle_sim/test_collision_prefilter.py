@@ -17,14 +17,14 @@ circles = st.lists(st.tuples(coord, coord, st.floats(0.5, 20)), min_size=1, max_
 SIZE_M = 1.0
 
 
-def ends(segs: list) -> tuple[list, list]:  # type: ignore[type-arg]
+def ends(segs: list) -> tuple[list, list]:
     start = [p for p, _ in segs]
     end = [(p[0] + d[0], p[1] + d[1], p[2] + d[2]) for p, d in segs]
     return start, end
 
 
 @given(segments, circles)
-def test_every_vehicle_an_obstacle_touches_is_a_candidate(segs, obs) -> None:  # type: ignore[no-untyped-def]
+def test_every_vehicle_an_obstacle_touches_is_a_candidate(segs, obs) -> None:
     start, end = ends(segs)
     obstacles = Obstacles(
         np.array([(x, y) for x, y, _ in obs]), np.array([r for _, _, r in obs]),
@@ -37,7 +37,7 @@ def test_every_vehicle_an_obstacle_touches_is_a_candidate(segs, obs) -> None:  #
 
 
 @given(segments)
-def test_vehicles_that_touch_are_never_waved_through(segs) -> None:  # type: ignore[no-untyped-def]
+def test_vehicles_that_touch_are_never_waved_through(segs) -> None:
     start, end = ends(segs)
     if vehicle_hits(np.array(start), np.array(end), size_m=SIZE_M):
         assert may_touch_each_other(start, end, size_m=SIZE_M)

@@ -219,7 +219,7 @@ class GroundStation:
 
     def send(self, msg: object) -> None:
         assert self.peer is not None
-        raw = msg.pack(self.tx)  # type: ignore[attr-defined]
+        raw = msg.pack(self.tx)
         self.tlog.write(raw, self.stamp())
         self.sock.sendto(raw, self.peer)
 
@@ -252,7 +252,7 @@ class GroundStation:
     def download(self, count: int) -> None:
         self.send(self.tx.mission_request_list_encode(1, 1, 0))
         self.run(10, lambda: "MISSION_COUNT" in self.last)
-        assert self.last["MISSION_COUNT"].count == count  # type: ignore[attr-defined]
+        assert self.last["MISSION_COUNT"].count == count
         for seq in range(count):
             self.send(self.tx.mission_request_int_encode(1, 1, seq, 0))
             self.run(10, lambda seq=seq: getattr(self.last.get("MISSION_ITEM_INT"), "seq", -1)
@@ -269,15 +269,15 @@ class GroundStation:
 
     def custom_mode(self) -> int | None:
         hb = self.last.get("HEARTBEAT")
-        return None if hb is None else hb.custom_mode  # type: ignore[attr-defined]
+        return None if hb is None else hb.custom_mode
 
     def armed(self) -> bool:
         hb = self.last.get("HEARTBEAT")
-        return hb is not None and bool(hb.base_mode & 128)  # type: ignore[attr-defined]
+        return hb is not None and bool(hb.base_mode & 128)
 
     def rel_alt_m(self) -> float:
         gpi = self.last.get("GLOBAL_POSITION_INT")
-        return 0.0 if gpi is None else gpi.relative_alt / 1000  # type: ignore[attr-defined]
+        return 0.0 if gpi is None else gpi.relative_alt / 1000
 
 
 _MODE = {ARDUPILOT.mode_names[m]: m for m in ARDUPILOT.modes}
@@ -302,7 +302,7 @@ def fly_our_vehicle(tmp: Path, mp_requests: dict[int, int]) -> tuple[Profile, di
         gcs.mode("LOITER")
         gcs.run(12)
         home = gcs.last["HOME_POSITION"]
-        lat, lon = home.latitude, home.longitude  # type: ignore[attr-defined]
+        lat, lon = home.latitude, home.longitude
         items = [(16, 0, lat, lon, 0.0), (22, 3, lat, lon, 10.0),
                  (16, 3, lat + 3000, lon, 10.0), (16, 3, lat + 3000, lon + 4500, 10.0)]  # fmt: skip
         gcs.mission = [gcs.tx.mission_item_int_encode(1, 1, seq, frame, c, 0, 1, 0, 0, 0, 0,

@@ -92,7 +92,7 @@ class _Side(asyncio.DatagramProtocol):
         self.on_datagram = on_datagram
 
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        self.on_datagram(data, addr)  # type: ignore[operator]
+        self.on_datagram(data, addr)
 
 
 @dataclass

@@ -250,7 +250,7 @@ def test_bad_setpoints_are_refused_before_sending(kwargs: dict[str, object], mat
     args: dict[str, object] = {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 10.0}
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
-        m.position_target_global(1, 1, frame=AltitudeFrame.AMSL, **args)  # type: ignore[arg-type]
+        m.position_target_global(1, 1, frame=AltitudeFrame.AMSL, **args)
 
 
 def test_command_long_carries_confirmation_and_pads_params() -> None:
@@ -311,7 +311,7 @@ def test_link_config_defaults_and_speedup() -> None:
 def test_link_config_validates(field: str, value: float, match: str) -> None:
 
     with pytest.raises(ValueError, match=match):
-        LinkConfig(**{field: value})  # type: ignore[arg-type]
+        LinkConfig(**{field: value})
 
 
 # --- hostile but well-formed frames ----------------------------------------------------------
@@ -372,7 +372,7 @@ def test_late_streamed_state_is_ignored_but_late_one_off_replies_are_kept() -> N
 
     def packet(msg: object, seq: int) -> bytes:
         peer.seq = seq
-        return bytes(msg.pack(peer))  # type: ignore[attr-defined]
+        return bytes(msg.pack(peer))
 
     def gpi(alt_mm: int) -> object:
         return peer.global_position_int_encode(0, 473977420, 85455940, alt_mm, 0, 0, 0, 0, 0)
