@@ -43,6 +43,12 @@ from ground_station.links import (
     HomePosition,
     Telemetry,
 )
+from ground_station.links.names import (
+    MULTIROTOR_TYPES,
+    VTOL_TYPES,
+    gps_fix_name,
+    vehicle_type_name,
+)
 from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
 
 CHECKS = (
@@ -177,22 +183,19 @@ def check_link(live: Liveness, params: PreflightParams) -> Check:
 
 
 # --- what the vehicle reports --------------------------------------------------------------------
-_MULTIROTORS = {2: "quadrotor", 3: "coaxial", 4: "helicopter", 13: "hexarotor", 14: "octorotor",
-                15: "tricopter", 29: "dodecarotor"}  # fmt: skip
-_VTOLS = frozenset(range(19, 26))
 
 
 def check_autopilot(t: Telemetry) -> Check:
     name = "autopilot"
     if t.flavour is Flavour.GENERIC:
         return fail(name, "not an ArduPilot or PX4 autopilot (HEARTBEAT.autopilot)")
-    kind = _MULTIROTORS.get(t.vehicle_type)
+    kind = vehicle_type_name(t.vehicle_type) if t.vehicle_type in MULTIROTOR_TYPES else None
     label = f"{'ArduPilot' if t.flavour is Flavour.ARDUPILOT else 'PX4'}, " + (
         kind or f"MAV_TYPE {t.vehicle_type}"
     )
     if t.armed:
         return fail(name, f"{label}: already armed (mode {t.mode or '?'}); land and disarm first")
-    if kind is None and t.vehicle_type not in _VTOLS:
+    if kind is None and t.vehicle_type not in VTOL_TYPES:
         return fail(name, f"{label}: not a vehicle that hovers; the relays hold station")
     detail = f"{label}, {t.mode or '?'}, disarmed"
     if kind is None:
@@ -200,15 +203,11 @@ def check_autopilot(t: Telemetry) -> Check:
     return ok(name, detail)
 
 
-_FIX_NAMES = {0: "no GPS", 1: "no fix", 2: "2D fix", 3: "3D fix", 4: "DGPS", 5: "RTK float",
-              6: "RTK fixed", 7: "static", 8: "PPP"}  # fmt: skip
-
-
 def check_gps(t: Telemetry) -> Check:
     name = "gps"
     if t.gps is None:
         return fail(name, "no GPS_RAW_INT heard")
-    fix = _FIX_NAMES.get(t.gps.fix_type, f"fix type {t.gps.fix_type}")
+    fix = f"fix {gps_fix_name(t.gps.fix_type)}"
     sats = "?" if t.gps.satellites is None else str(t.gps.satellites)
     detail = f"{fix}, {sats} satellites" + (
         "" if t.gps.eph_m is None else f", eph {t.gps.eph_m:.2f}"

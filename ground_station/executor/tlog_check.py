@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ground_station.mqtt.modes import mode_name
+from ground_station.links.flavours import mode_name
 from ground_station.tlog import TlogReader, TlogStats
 
 SETPOINT_MODES = frozenset({"OFFBOARD", "GUIDED"})

@@ -109,6 +109,13 @@ class FlavourStrategy:
     def mode_name(self, custom_mode: int, vehicle_type: int) -> str:
         return self.modes.name(custom_mode, vehicle_type)
 
+    def heartbeat_mode(self, base_mode: int, custom_mode: int, vehicle_type: int) -> str:
+        """The mode a HEARTBEAT announces; without MAV_MODE_FLAG_CUSTOM_MODE_ENABLED its
+        custom_mode means nothing, and the base mode is all there is to show."""
+        if not base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return f"BASE_MODE(0x{base_mode:02x})"
+        return self.modes.name(custom_mode, vehicle_type)
+
     def mode_names(self, vehicle_type: int) -> list[str]:
         return sorted(self.mode_table(vehicle_type).values())
 
@@ -277,3 +284,9 @@ STRATEGY_BY_FLAVOUR: Mapping[Flavour, FlavourStrategy] = {
 def strategy_for_autopilot(autopilot: int) -> FlavourStrategy:
     """HEARTBEAT.autopilot -> strategy (GENERIC for anything else)."""
     return STRATEGY_BY_AUTOPILOT.get(autopilot, GENERIC)
+
+
+def mode_name(autopilot: int, vehicle_type: int, base_mode: int, custom_mode: int) -> str:
+    """The flight mode of a HEARTBEAT, named by its firmware's table: the one name the
+    executor, MQTT, replay and tlog reports all show."""
+    return strategy_for_autopilot(autopilot).heartbeat_mode(base_mode, custom_mode, vehicle_type)

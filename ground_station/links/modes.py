@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
+from ground_station.links.names import MULTIROTOR_TYPES
+
 # --- PX4 (main mode, sub mode) ------------------------------------------------------------
 PX4_MAIN_AUTO = 4
 PX4_MAIN_OFFBOARD = 6
@@ -27,6 +29,7 @@ PX4_MODES: Mapping[tuple[int, int], str] = {
     (4, 4): "AUTO.MISSION",
     (4, 5): "AUTO.RTL",
     (4, 6): "AUTO.LAND",
+    (4, 7): "AUTO.RTGS",
     (4, 8): "AUTO.FOLLOW_TARGET",
     (4, 9): "AUTO.PRECLAND",
     (4, 10): "AUTO.VTOL_TAKEOFF",
@@ -138,13 +141,12 @@ ARDUSUB_MODES: Mapping[int, str] = {
 }
 
 # MAV_TYPE -> ArduPilot mode table. Multirotors and helicopters run ArduCopter.
-_COPTER_TYPES = (2, 3, 4, 13, 14, 15, 29, 35)  # quad, coax, heli, hexa, octo, tri, dodeca, deca
 _PLANE_TYPES = (1, 16, 19, 20, 21, 22, 23, 24, 25)  # fixed wing, flapping wing, VTOLs
 _ROVER_TYPES = (10, 11)  # ground rover, surface boat
 _SUB_TYPES = (12,)  # submarine
 
 ARDUPILOT_TABLE_BY_TYPE: Mapping[int, Mapping[int, str]] = {
-    **dict.fromkeys(_COPTER_TYPES, ARDUCOPTER_MODES),
+    **dict.fromkeys(MULTIROTOR_TYPES, ARDUCOPTER_MODES),
     **dict.fromkeys(_PLANE_TYPES, ARDUPLANE_MODES),
     **dict.fromkeys(_ROVER_TYPES, ARDUROVER_MODES),
     **dict.fromkeys(_SUB_TYPES, ARDUSUB_MODES),

@@ -236,7 +236,7 @@ class TelemetryTracker:
         self.base_mode = msg.base_mode
         self.custom_mode = msg.custom_mode
         self.system_status = msg.system_status
-        self.mode = self.strategy.mode_name(msg.custom_mode, msg.type)
+        self.mode = self.strategy.heartbeat_mode(msg.base_mode, msg.custom_mode, msg.type)
         self.heartbeat_time_s = self._clock()
         self.heartbeats += 1
 

@@ -4,8 +4,8 @@ Payload builders (``vehicle_state``, ``payloads``) are pure and import no MQTT c
 ``MqttPublisher`` is the one piece that talks to a broker (aiomqtt).
 """
 
+from ground_station.links.flavours import mode_name  # re-exported: one name per mode
 from ground_station.mqtt.errors import MqttUnavailableError, MqttUrlError, TelemetryError
-from ground_station.mqtt.modes import mode_name
 from ground_station.mqtt.payloads import (
     COMMANDS,
     NetworkNode,

@@ -19,7 +19,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
-from ground_station.mqtt import modes
+from ground_station.links import names
+from ground_station.links.flavours import mode_name
 from planner import GeoOrigin, geodetic_to_mission
 
 
@@ -81,17 +82,17 @@ Handler = Callable[[VehicleState, Any], Changes]
 
 
 def _heartbeat(state: VehicleState, m: Any) -> Changes:
-    if not modes.is_autopilot(m.autopilot):
+    if not names.is_autopilot(m.autopilot):
         return None  # a GCS, camera, gimbal... sharing the sysid
     if state.compid is not None and m.get_srcComponent() != state.compid:
         return None
     return {
         "compid": m.get_srcComponent(),
-        "autopilot": modes.autopilot_name(m.autopilot),
-        "vehicle_type": modes.vehicle_type_name(m.type),
-        "mode": modes.mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode),
-        "armed": modes.is_armed(m.base_mode),
-        "system_status": modes.system_status_name(m.system_status),
+        "autopilot": names.autopilot_name(m.autopilot),
+        "vehicle_type": names.vehicle_type_name(m.type),
+        "mode": mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode),
+        "armed": names.is_armed(m.base_mode),
+        "system_status": names.system_status_name(m.system_status),
     }
 
 
@@ -114,7 +115,7 @@ def _global_position_int(state: VehicleState, m: Any) -> Changes:
 
 def _gps_raw_int(state: VehicleState, m: Any) -> Changes:
     return {
-        "gps_fix": modes.GPS_FIX_NAMES.get(m.fix_type, str(m.fix_type)),
+        "gps_fix": names.gps_fix_name(m.fix_type),
         "gps_satellites": None if m.satellites_visible == 255 else m.satellites_visible,
         "gps_hdop": None if m.eph == 65535 else m.eph / 100.0,
     }
@@ -179,7 +180,7 @@ def _home_position(state: VehicleState, m: Any) -> Changes:
 
 
 def _extended_sys_state(state: VehicleState, m: Any) -> Changes:
-    return {"landed_state": modes.landed_state_name(m.landed_state)}
+    return {"landed_state": names.landed_state_name(m.landed_state)}
 
 
 _HANDLERS: dict[str, Handler] = {
@@ -269,6 +270,6 @@ def statustext_event(msg: Any, *, time_s: float) -> dict[str, Any]:
         "sysid": msg.get_srcSystem(),
         "compid": msg.get_srcComponent(),
         "time_s": time_s,
-        "severity": modes.severity_name(msg.severity),
+        "severity": names.severity_name(msg.severity),
         "text": str(text).rstrip("\x00"),
     }

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ground_station.mqtt import modes
+from ground_station.links import names
+from ground_station.links.flavours import mode_name
 from ground_station.tlog.framing import FLAG_TIME_REPAIRED
 from ground_station.tlog.reader import TlogReader, TlogStats
 
@@ -176,7 +177,7 @@ def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> No
                 "t_s": round(t, 3),
                 "sysid": sysid,
                 "compid": compid,
-                "severity": modes.severity_name(m.severity),
+                "severity": names.severity_name(m.severity),
                 "text": text.rstrip("\x00"),
             }
         )
@@ -186,14 +187,14 @@ def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> No
         radio.samples.append((t, m.rssi, m.remrssi, m.noise, m.remnoise, m.rxerrors, m.fixed))
         return
     vehicle = result.vehicles.get(sysid)
-    if kind == "HEARTBEAT" and modes.is_autopilot(m.autopilot):
+    if kind == "HEARTBEAT" and names.is_autopilot(m.autopilot):
         if vehicle is None:
             vehicle = result.vehicles[sysid] = VehicleSeries(
-                sysid, compid, modes.autopilot_name(m.autopilot), modes.vehicle_type_name(m.type)
+                sysid, compid, names.autopilot_name(m.autopilot), names.vehicle_type_name(m.type)
             )
         if compid == vehicle.compid:
-            name = modes.mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)
-            vehicle.heartbeat.append((t, name, modes.is_armed(m.base_mode)))
+            name = mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)
+            vehicle.heartbeat.append((t, name, names.is_armed(m.base_mode)))
         return
     if vehicle is None or compid != vehicle.compid:
         return

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ground_station.mqtt.modes import GPS_FIX_NAMES
+from ground_station.links.names import gps_fix_name
 from ground_station.tlog.analysis import VehicleSeries
 
 FloatArray = npt.NDArray[np.float64]
@@ -119,7 +119,7 @@ def _gps(v: VehicleSeries) -> dict[str, Any]:
     return {
         "samples": len(g),
         "fix_share_pct": {
-            GPS_FIX_NAMES.get(int(f), str(int(f))): num(100 * c / len(g), 1)
+            gps_fix_name(int(f)): num(100 * c / len(g), 1)
             for f, c in zip(fixes, counts, strict=True)
         },
         "first_3d_fix_t_s": num(first_3d[0]) if first_3d.size else None,

@@ -14,6 +14,7 @@ import logging
 from typing import Any
 
 from ground_station.links import Endpoint, EndpointMode
+from ground_station.links.names import is_autopilot
 from ground_station.mqtt import (
     HANDLED_TYPES,
     MqttPublisher,
@@ -23,7 +24,6 @@ from ground_station.mqtt import (
     statustext_event,
     update_state,
 )
-from ground_station.mqtt.modes import is_autopilot
 from ground_station.tlog.reader import TlogRecord
 from planner import GeoOrigin
 

@@ -313,9 +313,9 @@ def test_events_from_state_changes_and_statustext() -> None:
         (12, 2, 1, (4 << 16) | (2 << 24), "AUTO.TAKEOFF"),
         (12, 2, 1, (4 << 16) | (5 << 24), "AUTO.RTL"),
         (12, 2, 1, 3 << 16, "POSCTL"),
-        (12, 2, 1, 99 << 16, "PX4(99.0)"),
-        (3, 2, 0, 4, "Mode(0x00)"),  # custom mode flag not set
-        (3, 2, 1, 1234, "Mode(1234)"),
+        (12, 2, 1, 99 << 16, "UNKNOWN(99.0)"),
+        (3, 2, 0, 4, "BASE_MODE(0x00)"),  # custom mode flag not set
+        (3, 2, 1, 1234, "UNKNOWN(1234)"),
     ],
 )
 def test_mode_names(
