@@ -11,7 +11,7 @@
    ``sight, compiled`` (the PSO kernel's twin on every pair) and ``sight, scalar loop``
    (the same rule written point by point in Python).
 2. Emulator latency: a ground-station socket pings a vehicle socket (an echo that first
-   reports its position, 100 m from the base) through ``python -m ground_station.netem``
+   reports its position, 100 m from the base) through ``python -m netem``
    (demo.toml's radio, hop latency 0) and through a plain asyncio UDP forwarder with the
    same socket layout (this file with ``--plain``), blocks of pings interleaved. The
    datagram is a vehicle-like MAVLink bundle (HEARTBEAT, GLOBAL_POSITION_INT, ATTITUDE,
@@ -46,7 +46,7 @@ from pymavlink.dialects.v20 import common as mav2
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from ground_station.netem import Direction, Network, fixes  # noqa: E402
+from netem import Direction, Network, fixes  # noqa: E402
 from planner import load_mission, mission_to_geodetic, pso_kernel  # noqa: E402
 from planner.link_model import LinkModel  # noqa: E402
 from planner.routing import topology  # noqa: E402
@@ -285,7 +285,7 @@ def latency_bench(pings: int) -> None:
         payload = bundle(mission)
         ev, eg, pv, pg = free_ports(4)
         py = sys.executable
-        emu = subprocess.Popen([py, "-m", "ground_station.netem", str(mission_path), "--count",
+        emu = subprocess.Popen([py, "-m", "netem", str(mission_path), "--count",
                                 "1", "--vehicles", f"udpin://127.0.0.1:{ev}", "--gcs",
                                 f"udpin://127.0.0.1:{eg}"], stderr=subprocess.DEVNULL)  # fmt: skip
         plain = subprocess.Popen([py, __file__, "--plain", str(pv), str(pg)])

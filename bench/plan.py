@@ -37,7 +37,7 @@ def cli_wall_s(mission: Path, seed: int, out: Path) -> float:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     start = time.perf_counter()
     proc = subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "plan", str(mission), "--out", str(out),
+        [sys.executable, "-m", "skyrelay.cli", "plan", str(mission), "--out", str(out),
          "--seed", str(seed)],
         capture_output=True, text=True, env=env, check=False, stdin=subprocess.DEVNULL,
     )  # fmt: skip

@@ -35,8 +35,10 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
+sys.path.insert(0, str(REPO_ROOT / "tests"))  # support.tlog_check: the SIL run's tlog check
 
-from ground_station.executor.tlog_check import check_tlog  # noqa: E402
+from support.tlog_check import check_tlog  # noqa: E402
+
 from skyrelay.lockstep import (  # noqa: E402
     ClockHost,
     HostSettings,
@@ -129,7 +131,7 @@ class SilResult:
 
 
 def sil(mission: str, flavor: str, out: Path, *extra: str) -> SilResult:
-    cmd = [sys.executable, "-m", "ground_station.cli", "sil",
+    cmd = [sys.executable, "-m", "skyrelay.cli", "sil",
            str(REPO_ROOT / "missions" / f"{mission}.toml"), "--out", str(out),
            "--flavor", flavor, *extra]  # fmt: skip
     t0 = time.perf_counter()

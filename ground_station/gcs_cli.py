@@ -54,13 +54,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ground_station.cli_args import (
-    BadInputError,
-    RaisingParser,
-    endpoint,
-    lockstep_address,
-    speedup,
-)
 from ground_station.executor.app import GcsApp, GcsConfig, GcsRuntimeError, RunSummary
 from ground_station.executor.network_view import network_lines
 from ground_station.executor.plan_export import (
@@ -70,17 +63,24 @@ from ground_station.executor.plan_export import (
     dry_run_plan,
     write_plan,
 )
-from ground_station.executor.preflight import (
+from ground_station.executor.types import Control, ExecutorParams
+from ground_station.links import BACKENDS, EndpointMode, LinkConfig
+from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
+from ground_station.preflight.checks import PreflightParams
+from ground_station.preflight.gate import (
     PreflightGate,
     PreflightRefusedError,
     PreflightStoppedError,
     ask_stdin,
 )
-from ground_station.executor.preflight_checks import PreflightParams
-from ground_station.executor.types import Control, ExecutorParams
-from ground_station.links import BACKENDS, EndpointMode, LinkConfig
-from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from planner import Mission, load_mission, simulate, write_report
+from skyrelay.cli_args import (
+    BadInputError,
+    RaisingParser,
+    endpoint,
+    lockstep_address,
+    speedup,
+)
 from skyrelay.errors import run_verb
 from skyrelay.lockstep import new_loop
 from skyrelay.run_folder import adopt, claim_out

@@ -96,7 +96,7 @@ def test_one_line_and_the_right_code(index: int, tmp_path: Path) -> None:
     assert len(cases) == len(CASE_IDS)
     verb, args, code, says = cases[index]
     done = subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", verb, *args],
+        [sys.executable, "-m", "skyrelay.cli", verb, *args],
         capture_output=True,
         text=True,
         cwd=tmp_path,

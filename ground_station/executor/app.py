@@ -24,7 +24,6 @@ from typing import Any
 from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import FleetError, FleetVehicle, discover
 from ground_station.executor.network_view import EmulatorStatus, emulator_summary
-from ground_station.executor.preflight import PreflightGate
 from ground_station.executor.progress import Progress
 from ground_station.executor.publish import MqttGlue
 from ground_station.executor.types import (
@@ -44,6 +43,7 @@ from ground_station.links import (
     make_connection,
 )
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
+from ground_station.preflight.gate import PreflightGate
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.writer import TlogWriter
 from planner import LinkModel, Mission

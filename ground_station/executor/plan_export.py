@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ground_station.executor.preflight_checks import MissionFence, mission_fence
+from ground_station.preflight.checks import MissionFence, mission_fence
 from planner import EventKind, GeoOrigin, Mission, SimulationResult, mission_to_geodetic
 from skyrelay.outputs import write_atomic
 

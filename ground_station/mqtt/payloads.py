@@ -145,7 +145,7 @@ def network_payload(
     Optional parts, present only when given: ``routes`` (how the base reaches each node,
     :func:`network_routes`) with ``hop_counts`` and the ``unreachable`` nodes;
     ``link_quality`` puts each chain link's delivery probability in it; ``emulator`` is
-    the network emulator's snapshot (``ground_station.netem``: packet counters per
+    the network emulator's snapshot (``netem``: packet counters per
     vehicle and why packets were dropped).
     """
     if not comm_range_m > 0:

@@ -20,12 +20,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ground_station.cli_args import BadInputError, RaisingParser, endpoint, number
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError, parse_mqtt_url
 from ground_station.tlog.reader import TlogRecord
 from ground_station.tlog.replay import ReplaySummary, ReplayWindow, log_span, replay
 from ground_station.tlog.sinks import MQTT_TYPES, MqttSink, UdpSink
 from planner import GeoOrigin, load_mission
+from skyrelay.cli_args import BadInputError, RaisingParser, endpoint, number
 from skyrelay.errors import run_verb
 
 PROG = "skyrelay replay"

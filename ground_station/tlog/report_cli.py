@@ -18,7 +18,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ground_station.cli_args import RaisingParser
 from ground_station.tlog.analysis import TlogAnalysis, analyse
 from ground_station.tlog.errors import TlogError
 from ground_station.tlog.flight import num, vehicle_summary
@@ -30,6 +29,7 @@ from ground_station.tlog.report_plots import (
     track_map,
 )
 from planner import Mission, MissionError, load_mission
+from skyrelay.cli_args import RaisingParser
 from skyrelay.errors import run_verb
 from skyrelay.outputs import write_atomic
 from skyrelay.run_folder import claim_out, interrupt_on_sigterm

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support.tlog_check import check_tlog
 
 from ground_station.executor import (
     FleetVehicle,
@@ -25,7 +26,6 @@ from ground_station.executor import (
 )
 from ground_station.executor.events import live_event, planner_event
 from ground_station.executor.setpoints import STATION_MARGIN_M, stations
-from ground_station.executor.tlog_check import check_tlog
 from ground_station.links import (
     Flavour,
     GlobalPosition,

@@ -76,7 +76,7 @@ def test_a_bad_mission_key_names_file_and_key(
 
 def gcs(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "gcs", *args],
+        [sys.executable, "-m", "skyrelay.cli", "gcs", *args],
         capture_output=True, text=True, timeout=timeout_s, cwd=REPO_ROOT, check=False,
     )  # fmt: skip
 
@@ -148,7 +148,7 @@ def test_without_an_origin_the_first_home_anchors_the_frame(tmp_path: Path) -> N
     assert mission.origin is None
     out = tmp_path / "out"
     r = subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "sil", str(mission_path), "--out", str(out),
+        [sys.executable, "-m", "skyrelay.cli", "sil", str(mission_path), "--out", str(out),
          "--speedup", "20"],
         capture_output=True, text=True, timeout=180, cwd=REPO_ROOT, check=False,
     )  # fmt: skip

@@ -15,8 +15,8 @@ from pymavlink.dialects.v20 import common as mav2
 
 from ground_station.mqtt import NetworkNode, network_payload, to_json
 from ground_station.mqtt.payloads import NetworkRoute, network_routes
-from ground_station.netem import Direction, Network, Outcome, fixes
-from ground_station.netem.frames import Beat, frames, read
+from netem import Direction, Network, Outcome, fixes
+from netem.frames import Beat, frames, read
 from planner import GeoOrigin, Mission, Terrain, mission_to_geodetic, parse_mission_text
 from planner.link_model import LinkModel
 from planner.mission import build_mission

@@ -32,7 +32,7 @@ from pymavlink.dialects.v20 import common as mav2
 from rasterio.transform import from_origin
 
 from ground_station.links import parse_endpoint
-from ground_station.netem import Emulator, NetemConfig
+from netem import Emulator, NetemConfig
 from planner import load_mission
 
 pytestmark = pytest.mark.integration
@@ -248,7 +248,7 @@ def test_a_vehicle_out_of_range_of_every_relay_gets_nothing(
 ) -> None:
     vport, gport, ectl = _free_port(2), _free_port(2), _free_port()
     stats = tmp_path / "netem.json"
-    emulator = spawn("emulator", ["-m", "ground_station.netem", str(world / "emu_245.toml"),
+    emulator = spawn("emulator", ["-m", "netem", str(world / "emu_245.toml"),
                                   "--count", "2", "--vehicles", f"udpin://127.0.0.1:{vport}",
                                   "--gcs", f"udpin://127.0.0.1:{gport}", "--speedup",
                                   f"{SPEEDUP:g}", "--control-port", str(ectl), "--stats",
@@ -386,7 +386,7 @@ def test_bad_input_exits_2_with_one_line(world: Path, tmp_path: Path) -> None:
         ([str(world / "emu_245.toml"), "--count", "2", "--vehicles", "udpin://h:65535"], "fit"),
     ]
     for args, words in cases:
-        proc = subprocess.run([sys.executable, "-m", "ground_station.netem", *args],
+        proc = subprocess.run([sys.executable, "-m", "netem", *args],
                               capture_output=True, text=True, timeout=60, check=False)  # fmt: skip
         assert proc.returncode == 2, (args, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
@@ -398,7 +398,7 @@ def test_a_port_in_use_is_a_runtime_fault(world: Path) -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind(("127.0.0.1", 0))
         port = taken.getsockname()[1]
-        proc = subprocess.run([sys.executable, "-m", "ground_station.netem",
+        proc = subprocess.run([sys.executable, "-m", "netem",
                                str(world / "emu_245.toml"), "--count", "1", "--vehicles",
                                f"udpin://127.0.0.1:{port}", "--duration", "5"],
                               capture_output=True, text=True, timeout=60, check=False)  # fmt: skip

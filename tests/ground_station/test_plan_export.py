@@ -48,7 +48,7 @@ def dry_run(
 ) -> tuple[subprocess.CompletedProcess[str], Path]:
     out = tmp_path_factory.mktemp("dry")
     done = subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "gcs", str(DEMO), "--dry-run", "--out",
+        [sys.executable, "-m", "skyrelay.cli", "gcs", str(DEMO), "--dry-run", "--out",
          str(out), "--firmware", "px4"],
         capture_output=True, text=True, cwd=REPO_ROOT, timeout=120, stdin=subprocess.DEVNULL,
         check=False,
@@ -174,7 +174,7 @@ def test_a_mission_without_a_geodetic_origin_cannot_be_exported(offline: Simulat
 )
 def test_dry_run_options_are_checked(tmp_path: Path, extra: tuple[str, ...], says: str) -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "gcs", str(DEMO), "--dry-run", "--out",
+        [sys.executable, "-m", "skyrelay.cli", "gcs", str(DEMO), "--dry-run", "--out",
          str(tmp_path), *extra],
         capture_output=True, text=True, cwd=REPO_ROOT, timeout=60, stdin=subprocess.DEVNULL,
         check=False,

@@ -10,7 +10,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ground_station.executor.preflight_checks import (
+from ground_station.links import (
+    SENSOR_AHRS,
+    SENSOR_BATTERY,
+    SENSOR_GPS,
+    SENSOR_PREARM_CHECK,
+    Battery,
+    Flavour,
+    GpsInfo,
+    HomePosition,
+    LandedState,
+    LinkStats,
+    SensorHealth,
+    Telemetry,
+)
+from ground_station.preflight.checks import (
     CHECKS,
     Check,
     Liveness,
@@ -31,20 +45,6 @@ from ground_station.executor.preflight_checks import (
     render_table,
     terrain_offset,
     vehicle_fence,
-)
-from ground_station.links import (
-    SENSOR_AHRS,
-    SENSOR_BATTERY,
-    SENSOR_GPS,
-    SENSOR_PREARM_CHECK,
-    Battery,
-    Flavour,
-    GpsInfo,
-    HomePosition,
-    LandedState,
-    LinkStats,
-    SensorHealth,
-    Telemetry,
 )
 from planner import Mission, geodetic_to_mission, load_mission, mission_to_geodetic
 

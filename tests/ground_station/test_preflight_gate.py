@@ -15,12 +15,6 @@ from typing import Any
 import pytest
 
 from ground_station.executor.fleet import FleetVehicle
-from ground_station.executor.preflight import (
-    PreflightGate,
-    PreflightRefusedError,
-    PreflightStoppedError,
-)
-from ground_station.executor.preflight_checks import PreflightParams
 from ground_station.links import (
     SENSOR_PREARM_CHECK,
     Battery,
@@ -34,6 +28,12 @@ from ground_station.links import (
     MissionType,
     SensorHealth,
     Telemetry,
+)
+from ground_station.preflight.checks import PreflightParams
+from ground_station.preflight.gate import (
+    PreflightGate,
+    PreflightRefusedError,
+    PreflightStoppedError,
 )
 from planner import Mission, load_mission, mission_to_geodetic
 from skyrelay.lockstep import run_on_virtual_time

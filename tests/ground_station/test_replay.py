@@ -68,7 +68,7 @@ def test_replay_at_10x_delivers_byte_identical_packets_in_order(
             [
                 sys.executable,
                 "-m",
-                "ground_station.cli",
+                "skyrelay.cli",
                 "replay",
                 str(phoenix),
                 "--to",
@@ -179,7 +179,7 @@ def test_udpin_waits_for_a_peer_then_sends_to_it(
         [
             sys.executable,
             "-m",
-            "ground_station.cli",
+            "skyrelay.cli",
             "replay",
             str(phoenix),
             "--to",
@@ -235,7 +235,7 @@ def test_replay_to_mqtt_shows_the_vehicle_state(
             proc = await asyncio.create_subprocess_exec(
                 sys.executable,
                 "-m",
-                "ground_station.cli",
+                "skyrelay.cli",
                 "replay",
                 str(phoenix),
                 "--mqtt",
@@ -375,7 +375,7 @@ def test_mavproxy_watches_a_replay(
             [
                 sys.executable,
                 "-m",
-                "ground_station.cli",
+                "skyrelay.cli",
                 "replay",
                 str(phoenix),
                 "--to",

@@ -51,7 +51,7 @@ def test_console_script_path(phoenix: Path, tmp_path: Path, skyrelay_env: dict[s
         [
             sys.executable,
             "-m",
-            "ground_station.cli",
+            "skyrelay.cli",
             "report",
             str(phoenix),
             "--out",

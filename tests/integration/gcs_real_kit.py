@@ -108,7 +108,7 @@ def gcs_command(mission: Path, out: Path, *urls: str, extra: tuple[str, ...] = (
     """The ground station's command: at ``speedup`` on the wall clock, or joining the
     lockstep clock on port ``clock``."""
     pace = ["--speedup", f"{speedup:g}"] if clock is None else ["--lockstep", f"127.0.0.1:{clock}"]
-    cmd = [sys.executable, "-m", "ground_station.cli", "gcs", str(mission), "--out", str(out),
+    cmd = [sys.executable, "-m", "skyrelay.cli", "gcs", str(mission), "--out", str(out),
            *pace, "--no-progress", "--discovery-timeout", "30"]  # fmt: skip
     for url in urls:
         cmd += ["--vehicle", url]

@@ -56,7 +56,7 @@ class SilRun:
 
     @classmethod
     def start(cls, *args: str, cwd: Path = REPO_ROOT) -> SilRun:
-        cmd = [sys.executable, "-m", "ground_station.cli", "sil", *args]
+        cmd = [sys.executable, "-m", "skyrelay.cli", "sil", *args]
         proc = subprocess.Popen(
             cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             stdin=subprocess.DEVNULL, start_new_session=True,

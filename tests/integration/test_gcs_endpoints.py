@@ -34,7 +34,7 @@ def test_one_endpoint_many_vehicles_and_sigint_brings_them_home(tmp_path: Path) 
         start_new_session=True,
     )  # fmt: skip
     gcs = subprocess.Popen(
-        [sys.executable, "-m", "ground_station.cli", "gcs", str(SHORT_DEMO),
+        [sys.executable, "-m", "skyrelay.cli", "gcs", str(SHORT_DEMO),
          "--vehicle", f"udpin://127.0.0.1:{port}", "--out", str(out),
          "--lockstep", f"127.0.0.1:{clock}"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO_ROOT,

@@ -22,8 +22,8 @@ from typing import Any
 
 import pytest
 from siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
+from support.tlog_check import check_tlog
 
-from ground_station.executor.tlog_check import check_tlog
 from skyrelay.lockstep import Participant, new_loop, open_udp
 
 pytestmark = [pytest.mark.integration]
@@ -139,7 +139,7 @@ def test_the_demo_completes_over_a_lossy_radio(tmp_path: Path) -> None:
             vehicles = [a for i in range(COUNT)
                         for a in ("--vehicle", f"udpin://127.0.0.1:{gcs_base + i}")]  # fmt: skip
             gcs = subprocess.run(
-                [sys.executable, "-m", "ground_station.cli", "gcs", str(SHORT_DEMO),
+                [sys.executable, "-m", "skyrelay.cli", "gcs", str(SHORT_DEMO),
                  *vehicles, "--out", str(out), "--lockstep", f"127.0.0.1:{clock}"],
                 capture_output=True, text=True, timeout=240, cwd=REPO_ROOT, check=False,
             )  # fmt: skip

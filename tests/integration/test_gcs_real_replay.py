@@ -57,7 +57,7 @@ def test_a_replayed_tlog_is_refused_before_arming(
     try:
         wait_bound(port)
         player = subprocess.Popen(
-            [sys.executable, "-m", "ground_station.cli", "replay", str(PHOENIX), "--to",
+            [sys.executable, "-m", "skyrelay.cli", "replay", str(PHOENIX), "--to",
              f"udpout://127.0.0.1:{port}", "--from", "60", "--sysid", "1", *replay],
             cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             start_new_session=True,

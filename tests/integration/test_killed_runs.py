@@ -143,7 +143,7 @@ def _timed(start: Callable[[], SilRun]) -> float:
 
 def _report(tlog: Path, out: Path) -> SilRun:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "ground_station.cli", "report", str(tlog), "--out", str(out)],
+        [sys.executable, "-m", "skyrelay.cli", "report", str(tlog), "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL,
         start_new_session=True,
     )  # fmt: skip

@@ -29,8 +29,7 @@ from siltools import (
     processes_with,
     wait_gone,
 )
-
-from ground_station.executor.tlog_check import check_tlog
+from support.tlog_check import check_tlog
 
 pytestmark = [pytest.mark.integration]
 

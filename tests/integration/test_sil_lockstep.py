@@ -118,8 +118,8 @@ def test_each_system_sends_the_same_messages_in_the_same_order(twins: tuple[Run,
 
 MEMBERS = {  # how to find each member's process among a run's
     "fleet": ("vehicle_sim", "the fleet exited with code -9 during the mission"),
-    "network emulator": ("ground_station.netem", "the network emulator exited with code -9"),
-    "ground station": ("ground_station.cli gcs", "the ground station was killed by signal 9"),
+    "network emulator": ("netem", "the network emulator exited with code -9"),
+    "ground station": ("skyrelay.cli gcs", "the ground station was killed by signal 9"),
 }
 
 
@@ -135,7 +135,7 @@ def test_a_member_that_dies_ends_the_run_with_3_and_a_line_naming_it(
         module, says = MEMBERS[member]
         run_processes = {p for marker in (str(out), f"--base-port {base} ", f"127.0.0.1:{base} ")
                          for p in processes_with(marker)}  # fmt: skip
-        mine = [p for p in run_processes if module in p and "ground_station.cli sil" not in p]
+        mine = [p for p in run_processes if module in p and "skyrelay.cli sil" not in p]
         pids = {int(p.split(":")[0]) for p in mine}
         assert len(pids) == 1, mine
         killed_at = time.monotonic()

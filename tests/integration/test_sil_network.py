@@ -113,7 +113,7 @@ def first(lines: list[Line], kind: str, *, sysid: int | None = None, text: str =
 def report_of(tlog: Path, out: Path, mission: Path) -> dict[str, Any]:
     """``skyrelay report TLOG --mission MISSION`` as a user runs it."""
     done = subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "report", str(tlog), "--mission",
+        [sys.executable, "-m", "skyrelay.cli", "report", str(tlog), "--mission",
          str(mission), "--out", str(out)],
         capture_output=True, text=True, timeout=120, check=False,
     )  # fmt: skip

@@ -180,7 +180,7 @@ def test_cli_exits_2_with_one_line(
         [
             sys.executable,
             "-m",
-            "ground_station.cli",
+            "skyrelay.cli",
             "plan",
             str(path),
             "--out",

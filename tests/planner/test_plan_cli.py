@@ -18,10 +18,10 @@ SCENARIO = MISSIONS / "paper_scenario1.toml"
 def plan(
     *args: str, cwd: Path | None = None, timeout: float = 240
 ) -> subprocess.CompletedProcess[str]:
-    """``skyrelay plan ARGS`` (the console script's own entry point, ground_station.cli)."""
+    """``skyrelay plan ARGS`` (the console script's own entry point, skyrelay.cli)."""
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     return subprocess.run(
-        [sys.executable, "-m", "ground_station.cli", "plan", *args],
+        [sys.executable, "-m", "skyrelay.cli", "plan", *args],
         capture_output=True, text=True, timeout=timeout, cwd=cwd or REPO_ROOT, env=env,
         check=False, stdin=subprocess.DEVNULL,
     )  # fmt: skip

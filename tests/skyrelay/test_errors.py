@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from ground_station.cli_args import BadInputError
 from ground_station.executor.app import GcsRuntimeError
 from ground_station.mqtt.errors import MqttUnavailableError, MqttUrlError
-from ground_station.sil import SilError
 from ground_station.tlog.errors import TlogError
 from planner import MissionError
+from skyrelay.cli_args import BadInputError
 from skyrelay.errors import InputError, RuntimeFaultError, run_verb
 from skyrelay.lockstep import LockstepError
 from skyrelay.run_folder import FolderBusyError
+from skyrelay.sil import SilError
 from vehicle_sim.errors import SimConfigError
 
 

@@ -75,7 +75,7 @@ def test_report_killed_while_it_writes_never_leaves_a_truncated_report(tmp_path:
     tlog = tmp_path / "slice.tlog"
     tlog.write_bytes(TLOG.read_bytes()[:300_000])
     out = tmp_path / "out"
-    cmd = [sys.executable, "-m", "ground_station.cli", "report", str(tlog), "--out", str(out)]
+    cmd = [sys.executable, "-m", "skyrelay.cli", "report", str(tlog), "--out", str(out)]
     t0 = time.monotonic()
     subprocess.run(cmd, check=True, capture_output=True, timeout=120)
     whole_s = time.monotonic() - t0

@@ -42,7 +42,7 @@ class SimFleet:
     def start(self) -> None:
         home = [] if self.home is None else ["--home", ",".join(str(v) for v in self.home)]
         cmd = [
-            sys.executable, "-m", "ground_station.cli", "sim",
+            sys.executable, "-m", "skyrelay.cli", "sim",
             "--count", str(self.count), "--flavor", self.flavor,
             "--base-port", str(self.base_port), "--speedup", f"{self.speedup:g}",
             *home, *self.extra,

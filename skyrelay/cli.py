@@ -16,8 +16,8 @@ VERBS: dict[str, tuple[str, str, str]] = {
     "plan": ("planner.cli", "main", "offline: PSO planner + kinematic simulation"),
     "sim": ("vehicle_sim.cli", "main", "a fleet of simulated multirotors over MAVLink/UDP"),
     "gcs": ("ground_station.gcs_cli", "main", "fly a mission live over MAVLink"),
-    "sil": ("ground_station.sil", "main", "fleet + ground station in one go"),
-    "netem": ("ground_station.netem.cli", "main", "multihop radio emulator between gcs and fleet"),
+    "sil": ("skyrelay.sil", "main", "fleet + ground station in one go"),
+    "netem": ("netem.cli", "main", "multihop radio emulator between gcs and fleet"),
     "replay": ("ground_station.tlog.replay_cli", "main", "re-send a tlog to UDP and/or MQTT"),
     "report": ("ground_station.tlog.report_cli", "main", "analyse a tlog"),
 }

@@ -13,7 +13,7 @@ peer per port, as PX4 SITL instances are.
   (``skyrelay gcs --vehicle udpin://HOST:G+k-1``). ``udpin://HOST:G``: the emulator
   listens on ``HOST:G+k-1`` for a ground station that connects out (udpout).
 
-Every datagram is a packet of the radio: the network (``ground_station.netem.network``)
+Every datagram is a packet of the radio: the network (``netem.network``)
 says whether and when it arrives; the vehicle's own datagrams also tell the network
 where the vehicle is. A datagram is handed over only if the vehicle still has a route
 when its latency is over (one whose route broke meanwhile is dropped, and recounted for
@@ -39,7 +39,7 @@ from typing import Any, Self, cast
 import numpy as np
 
 from ground_station.links import Endpoint, EndpointMode
-from ground_station.netem.network import Direction, Network, Outcome
+from netem.network import Direction, Network, Outcome
 from planner import GeoOrigin, Mission
 from skyrelay.clock import check_speedup
 from skyrelay.lockstep import LockstepLoop, Participant, open_udp

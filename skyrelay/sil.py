@@ -7,7 +7,7 @@
 
 Starts ``skyrelay sim`` (the mission's ``uav.count`` vehicles, homes at its base
 station, vehicle i sending to 127.0.0.1:P+i-1 like PX4 SITL), the network emulator
-(``python -m ground_station.netem``: the mission's multihop radio, so that the ground
+(``python -m netem``: the mission's multihop radio, so that the ground
 station reaches a UAV only through a route of usable links from the base station) and
 ``skyrelay gcs`` (one ``udpin`` endpoint per vehicle, on the emulator's far side) as
 separate processes that talk real UDP, shows the ground station's progress (per-UAV
@@ -52,8 +52,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from ground_station.cli_args import BadInputError, RaisingParser, number
 from planner import Mission, load_mission
+from skyrelay.cli_args import BadInputError, RaisingParser, number
 from skyrelay.clock import parse_speedup
 from skyrelay.errors import RuntimeFaultError, run_verb
 from skyrelay.lockstep import DEFAULT_TICK_S
@@ -313,7 +313,7 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
         "--flavor", args.flavor, "--base-port", str(base), *pace,
         "--control-port", str(control), "--no-status", "--log-level", args.log_level,
     ]  # fmt: skip
-    gcs_cmd = [py, "-m", "ground_station.cli", "gcs", str(args.mission), "--out", str(out),
+    gcs_cmd = [py, "-m", "skyrelay.cli", "gcs", str(args.mission), "--out", str(out),
                "--log-level", args.log_level, "--sil", "--out-claimed"]  # fmt: skip
     if lockstep:  # the fleet hosts the clock on a port of its choosing (told in its status)
         fleet_cmd += ["--lockstep-port", "0", "--lockstep-peers", "1" if net is None else "2"]
@@ -328,7 +328,7 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
         gcs_cmd += ["--vehicle", f"udpin://127.0.0.1:{listen + i}"]
     if net is not None:
         net.cmd = [
-            py, "-m", "ground_station.netem", str(args.mission), "--count", str(count),
+            py, "-m", "netem", str(args.mission), "--count", str(count),
             "--vehicles", f"udpin://127.0.0.1:{base}", "--gcs", f"udpout://127.0.0.1:{listen}",
             *([] if lockstep else pace), "--control-port", str(net.control),
             "--stats", str(out / "netem.json"), "--log-level", args.log_level,

@@ -4,7 +4,7 @@ A UDP forwarder that delivers a packet to or from UAV k only while the mission's
 model (``planner.link_model``: range, line of sight, loss, latency) has a route from the
 base station to k, judged on the positions the vehicles themselves report.
 
-Run it as a process (``python -m ground_station.netem MISSION --count N ...``) or in
+Run it as a process (``python -m netem MISSION --count N ...``) or in
 process::
 
     config = NetemConfig(mission, count, vehicles=parse_endpoint("udpin://127.0.0.1:P"),
@@ -14,9 +14,9 @@ process::
         counters = emulator.snapshot()
 """
 
-from ground_station.netem.forwarder import Emulator, NetemConfig
-from ground_station.netem.frames import Fix, fixes
-from ground_station.netem.network import Direction, Network, Outcome, Verdict, origin_at_base
+from netem.forwarder import Emulator, NetemConfig
+from netem.frames import Fix, fixes
+from netem.network import Direction, Network, Outcome, Verdict, origin_at_base
 
 __all__ = [
     "Direction",

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ground_station.netem.frames import Beat, Fix, read
+from netem.frames import Beat, Fix, read
 from planner import (
     GeoOrigin,
     LinkModel,

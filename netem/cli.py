@@ -1,6 +1,6 @@
 """``skyrelay netem MISSION``: the multihop radio between ground station and fleet.
 
-    skyrelay netem MISSION [--count N]      (or python -m ground_station.netem, as sil runs it)
+    skyrelay netem MISSION [--count N]      (or python -m netem, as sil runs it)
         [--vehicles udpin://127.0.0.1:14540] [--gcs udpout://127.0.0.1:14640]
         [--speedup S] [--seed N] [--origin LAT,LON[,ALT]] [--stale-after S]
         [--stats FILE] [--stats-interval S] [--control-port P] [--duration S]
@@ -28,7 +28,10 @@ import sys
 from pathlib import Path
 from typing import Any, cast
 
-from ground_station.cli_args import (
+from ground_station.links import parse_endpoint
+from netem.forwarder import Emulator, NetemConfig
+from planner import load_mission
+from skyrelay.cli_args import (
     BadInputError,
     RaisingParser,
     endpoint,
@@ -37,14 +40,11 @@ from ground_station.cli_args import (
     number,
     speedup,
 )
-from ground_station.links import parse_endpoint
-from ground_station.netem.forwarder import Emulator, NetemConfig
-from planner import load_mission
 from skyrelay.errors import run_verb
 from skyrelay.lockstep import LockstepError, call_later_wall, new_loop, wall_sleep
 from skyrelay.outputs import write_atomic
 
-PROG = "skyrelay netem"  # also run as python -m ground_station.netem (by skyrelay sil)
+PROG = "skyrelay netem"  # also run as python -m netem (by skyrelay sil)
 log = logging.getLogger(__name__)
 
 

@@ -23,7 +23,16 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from ground_station.executor.fleet import FleetVehicle
-from ground_station.executor.preflight_checks import (
+from ground_station.executor.prepare import origin_for
+from ground_station.links import (
+    CAP_MISSION_FENCE,
+    Flavour,
+    LinkError,
+    MissionItem,
+    MissionType,
+    Telemetry,
+)
+from ground_station.preflight.checks import (
     FAILSAFE_PARAMS,
     FENCE_ACTION_PARAM,
     Check,
@@ -47,15 +56,6 @@ from ground_station.executor.preflight_checks import (
     render_table,
     skip,
     vehicle_fence,
-)
-from ground_station.executor.prepare import origin_for
-from ground_station.links import (
-    CAP_MISSION_FENCE,
-    Flavour,
-    LinkError,
-    MissionItem,
-    MissionType,
-    Telemetry,
 )
 from planner import GeoOrigin, Mission
 from skyrelay.clock import Clock
