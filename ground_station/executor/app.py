@@ -275,7 +275,7 @@ class GcsApp:
                 helpers = []
                 if glue is not None and mqtt is not None:
                     for v in vehicles:
-                        conn = conns[v.extra["endpoint_index"]]
+                        conn = conns[v.endpoint_index]
                         helpers.append(tg.create_task(glue.pump(v, conn), name=f"pump {v.sysid}"))
                     helpers.append(tg.create_task(_commands(mqtt, executor), name="mqtt commands"))
                 if self.emulator is not None:
@@ -336,7 +336,7 @@ class GcsApp:
             link = await stack.enter_async_context(conn.link(d.sysid))
             # both backends have an endpoint; the LinkConnection protocol does not say so
             v = FleetVehicle(d.sysid, link, str(getattr(conn, "endpoint", "?")))
-            v.extra["endpoint_index"] = d.endpoint_index
+            v.endpoint_index = d.endpoint_index
             vehicles.append(v)
         log.info("fleet: system ids %s", [v.sysid for v in vehicles])
         return vehicles

@@ -57,19 +57,19 @@ def judge_silent(
     """Lost or cut off, each silent vehicle, by whether the vehicles still heard reach it."""
     quiet = {loss.vehicle.sysid for loss in silent}
     heard = [
-        v.extra["position_m"]
+        v.position_m
         for v in vehicles
         if v.sysid not in quiet
         and not v.lost
         and v.airborne
-        and v.extra.get("position_m") is not None
+        and v.position_m is not None
         and not cut_off(v)
-        and not v.extra.get("regaining")
+        and not v.regain.active
     ]
     lost: list[Loss] = []
     cut: list[FleetVehicle] = []
     for loss in silent:
-        last = loss.vehicle.extra.get("position_m")
+        last = loss.vehicle.position_m
         if last is None or _reachable(model, base_m, heard, last):
             lost.append(loss)
         else:
@@ -85,7 +85,7 @@ def _reachable(
 
 
 def cut_off(v: FleetVehicle) -> bool:
-    return v.extra.get("cut_off_s") is not None
+    return v.regain.cut_off_s is not None
 
 
 def heard_again(v: FleetVehicle, *, fresh_s: float) -> bool:
@@ -130,8 +130,8 @@ class ChainWatch:
                 observations.append(_unavailable(loss.vehicle))
         now = self.clock.now()
         for v in verdict.cut_off:
-            v.extra["cut_off_s"] = now
-            last = v.extra.get("position_m")
+            v.regain.cut_off_s = now
+            last = v.position_m
             self._emit("vehicle_cut_off", sysid=v.sysid, uav_id=v.uav_id,
                        reason="silent, and no route of usable links reaches where it was "
                        "from the base through the vehicles still heard",
@@ -151,11 +151,11 @@ class ChainWatch:
         for v in self.vehicles:
             if v.lost:
                 continue
-            since = v.extra.get("cut_off_s")
+            since = v.regain.cut_off_s
             if since is not None:
                 if heard_again(v, fresh_s=fresh):
-                    v.extra.pop("cut_off_s")
-                    v.extra["regain_s"] = now
+                    v.regain.cut_off_s = None
+                    v.regain.since_s = now
                     snap = v.latest()
                     self._emit("vehicle_regained", sysid=v.sysid, uav_id=v.uav_id,
                                mode=snap.mode, armed=snap.armed, cut_off_s=now - since)  # fmt: skip
@@ -165,13 +165,13 @@ class ChainWatch:
                     why = f"cut off for {now - since:.0f} s and not heard again"
                     self._give_up(v, why, observations)
                 continue
-            failed = v.extra.pop("regain_failed", None)
+            failed, v.regain.failed = v.regain.failed, None
             if failed is not None:
                 self._give_up(v, failed, observations)
 
     def _give_up(self, v: FleetVehicle, reason: str, observations: list[Observation]) -> None:
-        v.extra.pop("cut_off_s", None)
-        v.extra["regaining"] = False
+        v.regain.cut_off_s = None
+        v.regain.active = False
         self.fleet.lose(v, reason)
         observations[:] = [o for o in observations if o.uav_id != v.uav_id]
         observations.append(_unavailable(v))
@@ -187,7 +187,7 @@ def _out_of_contact(v: FleetVehicle) -> Observation:
 
 
 def _last(v: FleetVehicle) -> np.ndarray:
-    last = v.extra.get("position_m")
+    last = v.position_m
     if last is not None:
         return np.asarray(last, dtype=np.float64)
     return v.station_m if v.station_m is not None else np.zeros(3)

@@ -103,17 +103,18 @@ class FleetCommands:
     def recover_modes(self) -> None:
         """Ask each slipped vehicle back into its setpoint mode (one request at a time)."""
         for v in self.vehicles:
-            if v.lost or not v.extra.get("slipped") or v.extra.get("recovering"):
+            if v.lost or not v.mode_watch.slipped or v.mode_watch.recovering:
                 continue
-            attempts = v.extra.get("recoveries", 0)
+            attempts = v.mode_watch.recoveries
             if attempts >= MAX_MODE_RECOVERIES:
                 continue
-            v.extra["recoveries"] = attempts + 1
-            v.extra["recovering"] = True
+            v.mode_watch.recoveries = attempts + 1
+            v.mode_watch.recovering = True
             self.spawn(self._recover(v))
 
     async def _recover(self, v: FleetVehicle) -> None:
-        mode = v.extra["control_mode"]
+        mode = v.mode_watch.control_mode
+        assert mode is not None  # only a vehicle with a control mode can slip out of it
         slipped_to = v.latest().mode
         try:
             await v.link.set_mode(mode)
@@ -123,33 +124,33 @@ class FleetCommands:
             self._emit("mode_recovered", sysid=v.sysid, uav_id=v.uav_id, mode=mode,
                        slipped_to=slipped_to)  # fmt: skip
         finally:
-            v.extra["recovering"] = False
+            v.mode_watch.recovering = False
 
     def regain(self, v: FleetVehicle, *, base_z_m: float, timeout_s: float) -> None:
         """Take ``v``, heard again after it was cut off, back under control in the
         background: from a hold, RTL or LAND back into its setpoint mode (the executor
         streams a hold-here setpoint meanwhile, which PX4's OFFBOARD needs); landed
         (its failsafe's RTL ended), armed and taken off again up to its hover station over
-        its home. ``v.extra["regaining"]`` stays set until it is done; on failure
-        ``v.extra["regain_failed"]`` says why. ``timeout_s`` in mission seconds."""
-        v.extra["regaining"] = True
-        v.extra.pop("regain_failed", None)
+        its home. ``v.regain.active`` stays set until it is done; on failure
+        ``v.regain.failed`` says why. ``timeout_s`` in mission seconds."""
+        v.regain.active = True
+        v.regain.failed = None
         self.spawn(self._regain(v, base_z_m, timeout_s))
 
     async def _regain(self, v: FleetVehicle, base_z_m: float, timeout_s: float) -> None:
         snap = v.latest()
-        mode = v.extra.get("control_mode")
+        mode = v.mode_watch.control_mode
         wall_s = self.clock.loop_s(timeout_s)
         try:
             if not snap.armed or snap.landed_state is LandedState.ON_GROUND:
                 alt_m = takeoff_plan(v, base_z_m)
-                v.extra["taking_off"] = True  # no setpoint from the executor meanwhile
+                v.regain.taking_off = True  # no setpoint from the executor meanwhile
                 try:
                     snap = await v.link.start_offboard_control(alt_m, timeout_s=wall_s)
                 finally:
-                    v.extra.pop("taking_off", None)
-                v.extra["control_mode"] = snap.mode
-                v.extra["relaunch"] = True  # the executor lifts it to its station now
+                    v.regain.taking_off = False
+                v.mode_watch.control_mode = snap.mode
+                v.regain.relaunch = True  # the executor lifts it to its station now
                 deadline = self.clock.now() + timeout_s
                 while not at_station(v):
                     if self.clock.now() > deadline:
@@ -159,14 +160,14 @@ class FleetCommands:
                 await v.link.set_mode(mode)
         except (LinkError, ValueError, TimeoutError) as exc:
             self.log.warning("%s: not back under control: %s", v.label, exc)
-            v.extra["regain_failed"] = f"not back under control after it was regained: {exc}"
+            v.regain.failed = f"not back under control after it was regained: {exc}"
         else:
             after = v.latest()
             self._emit("control_regained", sysid=v.sysid, uav_id=v.uav_id, mode=after.mode,
-                       relaunched=bool(v.extra.get("relaunch")))  # fmt: skip
-            v.extra["regaining"] = False
+                       relaunched=bool(v.regain.relaunch))  # fmt: skip
+            v.regain.active = False
         finally:
-            v.extra.pop("relaunch", None)
+            v.regain.relaunch = False
 
     def lose(self, v: FleetVehicle, reason: str, *, send_home: bool = True) -> None:
         """Mark ``v`` lost (if not yet), say so, and send it home if it may still hear us."""

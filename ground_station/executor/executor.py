@@ -269,7 +269,7 @@ class MissionExecutor:
             self._emit("takeoff", sysid=v.sysid, uav_id=v.uav_id, alt_rel_m=alt_m,
                        station_m=v.station_m)  # fmt: skip
             snap = await v.link.start_offboard_control(alt_m, timeout_s=timeout)
-            v.extra["control_mode"] = snap.mode
+            v.mode_watch.control_mode = snap.mode
             v.last_fix_s = self.clock.now()
             v.airborne = True
             self._emit("airborne", sysid=v.sysid, uav_id=v.uav_id, mode=snap.mode)
@@ -434,7 +434,7 @@ class MissionExecutor:
                 self._emit("setpoint_replaced", sysid=v.sysid, uav_id=v.uav_id,
                            reason=str(exc), by="hold")  # fmt: skip
                 self.log.warning("%s: %s; it holds where it was last seen", v.label, exc)
-            here = v.extra.get("position_m")
+            here = v.position_m
             try:
                 return None if here is None else to_global([Target(v.sysid, here)], self.frame)[0]
             except ValueError:
@@ -453,9 +453,9 @@ class MissionExecutor:
     async def _hold_here(self) -> None:
         """Every airborne vehicle: a position setpoint where it was last seen (no feed-forward)."""
         targets = [
-            Target(v.sysid, v.extra["position_m"])
+            Target(v.sysid, v.position_m)
             for v in self.vehicles
-            if v.airborne and not v.lost and v.extra.get("position_m") is not None
+            if v.airborne and not v.lost and v.position_m is not None
         ]
         await self._send(targets)
 
@@ -517,9 +517,7 @@ class MissionExecutor:
 
     def _result(self, run: _Run) -> SimulationResult:
         actual = {
-            v.uav_id: v.extra["position_m"]
-            for v in self.vehicles
-            if not v.lost and v.extra.get("position_m") is not None
+            v.uav_id: v.position_m for v in self.vehicles if not v.lost and v.position_m is not None
         }
         return run.recorder.result(run.state, actual)
 

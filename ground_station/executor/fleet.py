@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ground_station.links import LinkTimeoutError, Telemetry
+from ground_station.links import LinkTimeoutError, Telemetry, VehicleLink
 
 FloatArray = npt.NDArray[np.float64]
 DISCOVERY_POLL_S = 0.05  # wall seconds between looks at the endpoints while discovering
@@ -29,13 +29,38 @@ class FleetError(Exception):
     """The fleet is not what the mission needs (too few vehicles, duplicate system ids)."""
 
 
+@dataclass(slots=True)
+class ModeWatch:
+    """Whether the vehicle stays in the mode the executor commands it in (observe.py,
+    commands.py)."""
+
+    control_mode: str | None = None  # the mode it flies the mission in, once it does
+    slipped: bool = False  # out of that mode for longer than the grace period
+    out_of_mode_s: float | None = None  # mission time it left that mode
+    recovering: bool = False  # a switch back is under way
+    recoveries: int = 0  # switches back tried so far
+
+
+@dataclass(slots=True)
+class Regain:
+    """A vehicle cut off from the chain (chain_watch.py) and taken back (commands.py)."""
+
+    cut_off_s: float | None = None  # mission time the chain lost it
+    active: bool = False  # heard again: being taken back under control
+    since_s: float | None = None  # mission time it was heard again
+    taking_off: bool = False  # it landed meanwhile and is climbing again: no setpoints
+    relaunch: bool = False  # back in control on the ground: the executor lifts it
+    failed: str | None = None  # why taking it back failed, once it has
+
+
 @dataclass(slots=True, eq=False)
 class FleetVehicle:
     """One vehicle of the mission and the executor's bookkeeping about it."""
 
     sysid: int
-    link: Any  # a VehicleLink (PymavlinkLink in the field, a fake in unit tests)
+    link: VehicleLink  # PymavlinkLink or MavsdkLink in the field, a fake in unit tests
     endpoint: str
+    endpoint_index: int = 0  # which --vehicle endpoint it answered on
     uav_id: int = 0  # the planner's number, given by assign_uav_ids
     home_m: FloatArray | None = None  # mission frame
     station_m: FloatArray | None = None  # where it hovers until dispatched
@@ -45,15 +70,16 @@ class FleetVehicle:
     last_boot_ms: int | None = None  # GLOBAL_POSITION_INT time of the last fix used
     last_fix_s: float = -math.inf  # mission clock time that fix arrived
     setpoints: int = 0
-    extra: dict[str, Any] = field(default_factory=dict)
+    position_m: FloatArray | None = None  # mission frame, from its last fix used
+    mode_watch: ModeWatch = field(default_factory=ModeWatch)
+    regain: Regain = field(default_factory=Regain)
 
     @property
     def label(self) -> str:
         return f"UAV {self.uav_id} (sysid {self.sysid})" if self.uav_id else f"sysid {self.sysid}"
 
     def latest(self) -> Telemetry:
-        snap: Telemetry = self.link.latest()
-        return snap
+        return self.link.latest()
 
 
 @dataclass(frozen=True, slots=True)

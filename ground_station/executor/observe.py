@@ -26,7 +26,7 @@ has no such evidence and is judged alone.
 A silence is only a candidate loss (``Loss.silent``): whether the vehicle is lost or only
 cut off beyond a broken chain is the executor's call (chain_watch.py). A vehicle cut
 off is not judged here at all (``Observation(contact=False)`` at its last position);
-one being taken back under control after it (``extra["regaining"]``) is judged only
+one being taken back under control after it (``regain.active``) is judged only
 for silence, since its failsafe has put it in a hold, a return or on the ground.
 A lost vehicle that still reports keeps its position up to date (the planner keeps
 clear of it).
@@ -77,7 +77,7 @@ class ObserveParams:
 def loss_reason(
     v: FleetVehicle, snap: Telemetry, now_s: float, params: ObserveParams
 ) -> str | None:
-    """Why ``v`` must be given up now, or None while it is fine (``v.extra["slipped"]``
+    """Why ``v`` must be given up now, or None while it is fine (``v.mode_watch.slipped``
     says whether it is out of its setpoint mode, to be asked back)."""
     age = snap.heartbeat_age_s
     limit = params.heartbeat_timeout_s
@@ -95,22 +95,24 @@ def loss_reason(
         return f"no HEARTBEAT for {age:.1f} s, no position for {silent:.1f} s (timeout {limit:g} s)"
     if v.airborne and silent > limit and silent >= params.min_silence_wall_s * params.speedup:
         return f"no position for {silent:.1f} s (timeout {limit:g} s)"
-    if v.extra.get("regaining"):  # its failsafe's mode, or landed: commands.py takes it back
+    if v.regain.active:  # its failsafe's mode, or landed: commands.py takes it back
         return None
     if v.airborne and not snap.armed:
         return "disarmed in flight"
-    control_mode = v.extra.get("control_mode")
-    v.extra["slipped"] = False
+    control_mode = v.mode_watch.control_mode
+    v.mode_watch.slipped = False
     if v.airborne and control_mode and snap.mode != control_mode:
         mode = snap.mode or "?"
         if any(word in mode for word in _HOMING):
             return f"switched from {control_mode} to {mode} (a failsafe)"
-        since = v.extra.setdefault("out_of_mode_s", now_s)
+        if v.mode_watch.out_of_mode_s is None:
+            v.mode_watch.out_of_mode_s = now_s
+        since = v.mode_watch.out_of_mode_s
         if now_s - since > params.mode_grace_s:
             return f"left {control_mode} for {mode} and did not come back"
-        v.extra["slipped"] = True
+        v.mode_watch.slipped = True
     else:
-        v.extra.pop("out_of_mode_s", None)
+        v.mode_watch.out_of_mode_s = None
     return None
 
 
@@ -145,7 +147,7 @@ def observe(
         judge = False
     for v in live:
         snap = snaps[v.sysid]
-        if v.extra.get("cut_off_s") is not None:
+        if v.regain.cut_off_s is not None:
             continue  # beyond a broken chain: chain_watch.py waits for it
         reason = loss_reason(v, snap, now_s, params)
         if reason is not None and judge:
@@ -161,32 +163,28 @@ def observe(
         if v.lost:
             pos = v.latest().position
             if pos is not None:  # still heard: the planner keeps clear of where it is
-                v.extra["position_m"] = np.array(
-                    frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m)
-                )
+                v.position_m = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
             down = v.latest().armed is False  # disarmed: it cannot hover in anyone's way
             observations.append(
                 Observation(v.uav_id, _last_position(v), zero, available=False, flying=not down)
             )
-        elif v.extra.get("cut_off_s") is not None or v.extra.get("regaining"):
+        elif v.regain.cut_off_s is not None or v.regain.active:
             observations.append(Observation(v.uav_id, _last_position(v), zero, contact=False))
     for v, snap in fixes:
         pos = snap.position
-        if pos is not None and v.extra.get("regaining"):
-            v.extra["position_m"] = np.array(
-                frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m)
-            )
+        if pos is not None and v.regain.active:
+            v.position_m = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
         elif pos is not None:
             position = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
             vn, ve, vd = snap.velocity_ned_mps or (0.0, 0.0, 0.0)
             velocity = np.array([ve, vn, -vd])
-            v.extra["position_m"] = position
+            v.position_m = position
             observations.append(Observation(v.uav_id, position, velocity))
     return observations, losses, outage
 
 
 def _last_position(v: FleetVehicle) -> np.ndarray:
-    last = v.extra.get("position_m")
+    last = v.position_m
     if last is not None:
         return np.asarray(last, dtype=np.float64)
     if v.station_m is not None:

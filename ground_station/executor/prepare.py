@@ -80,7 +80,7 @@ def takeoff_plan(v: FleetVehicle, base_z_m: float) -> float:
 
 
 def at_station(v: FleetVehicle) -> bool:
-    here, station = v.extra.get("position_m"), v.station_m
+    here, station = v.position_m, v.station_m
     if here is None or station is None:
         return False
     return bool(np.all(np.abs(here - station) <= CLIMB_TOLERANCE_M))

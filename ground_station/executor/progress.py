@@ -106,7 +106,7 @@ def render(name: str, view: StepView) -> list[str]:
     rows = [head]
     for u in state.uavs:
         v = by_uav.get(u.uav_id)
-        p = v.extra.get("position_m") if v is not None else None
+        p = v.position_m if v is not None else None
         p = u.position_m if p is None else p
         snap = v.latest() if v is not None else None
         vel = snap.velocity_ned_mps if snap is not None else None

@@ -212,6 +212,6 @@ class MqttGlue:
 
 
 def _seen(v: FleetVehicle | None, fallback: Any) -> tuple[float, float, float]:
-    p = v.extra.get("position_m") if v is not None else None
+    p = v.position_m if v is not None else None
     q = np.asarray(fallback if p is None else p, dtype=np.float64)
     return float(q[0]), float(q[1]), float(q[2])

@@ -67,7 +67,7 @@ def targets_for(
         if v is None or v.lost or not v.airborne:
             continue
         u = state.uav(cmd.uav_id)
-        here = v.extra.get("position_m")
+        here = v.position_m
         if u.phase is Phase.UNASSIGNED:
             assert v.station_m is not None
             targets.append(Target(v.sysid, v.station_m))
@@ -105,8 +105,8 @@ def predecessors(
     owner = state.node_owner[index - 1]
     out = [stations.get(owner, state.nodes_m[index - 1]) if owner else state.nodes_m[index - 1]]
     v = by_uav.get(owner) if owner is not None else None
-    if v is not None and not v.lost and v.extra.get("position_m") is not None:
-        out.append(v.extra["position_m"])
+    if v is not None and not v.lost and v.position_m is not None:
+        out.append(v.position_m)
     return out
 
 
@@ -175,7 +175,7 @@ def settled(
         v = by_uav.get(owner)
         if v is None or v.lost:
             continue
-        here, station = v.extra.get("position_m"), stations.get(owner)
+        here, station = v.position_m, stations.get(owner)
         vel = v.latest().velocity_ned_mps
         if here is None or station is None or vel is None:
             return False
@@ -189,15 +189,15 @@ def regain_targets(targets: list[Target], vehicles: Sequence[FleetVehicle]) -> l
     """A vehicle being taken back under control after a broken chain holds where it is
     (a setpoint stream, which PX4's OFFBOARD needs before it is entered), or, taking off
     again after its failsafe landed it, climbs to its hover station over its home."""
-    regaining = {v.sysid: v for v in vehicles if v.extra.get("regaining") and not v.lost}
+    regaining = {v.sysid: v for v in vehicles if v.regain.active and not v.lost}
     if not regaining:
         return targets
     out = [t for t in targets if t.sysid not in regaining]
     for v in regaining.values():
-        here = v.extra.get("position_m")
-        if v.extra.get("taking_off"):
+        here = v.position_m
+        if v.regain.taking_off:
             continue  # its take-off sequence streams its own setpoint
-        if v.extra.get("relaunch") and v.station_m is not None:
+        if v.regain.relaunch and v.station_m is not None:
             out.append(Target(v.sysid, v.station_m))
         elif here is not None:
             out.append(Target(v.sysid, here))

@@ -169,7 +169,7 @@ def vehicle(**changes: object) -> tuple[FleetVehicle, _Snap]:
     link = _Snap()
     link.snap = telemetry(**changes)
     v = FleetVehicle(1, link, "x", uav_id=1, airborne=True)
-    v.extra["control_mode"] = "OFFBOARD"
+    v.mode_watch.control_mode = "OFFBOARD"
     age = link.snap.heartbeat_age_s
     if age is not None and age > 1.0:
         v.last_boot_ms = link.snap.time_boot_ms
@@ -239,7 +239,7 @@ def test_a_hold_mode_is_a_slip_until_the_grace_runs_out() -> None:
     params = ObserveParams(mode_grace_s=5.0)
     _, losses, _ = observe([v], FRAME, 10.0, params)
     assert not losses
-    assert v.extra["slipped"]
+    assert v.mode_watch.slipped
     link.snap = dataclasses.replace(link.snap, time_boot_ms=4000)
     _, losses, _ = observe([v], FRAME, 14.0, params)
     assert not losses
