@@ -79,6 +79,7 @@ from skyrelay.cli_args import (
     RaisingParser,
     endpoint,
     lockstep_address,
+    seed,
     speedup,
 )
 from skyrelay.errors import run_verb
@@ -101,16 +102,6 @@ def _positive(name: str, *, upper: float = math.inf) -> Any:
 
     parse.__name__ = name
     return parse
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 0 <= value <= 2**63 - 1:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 2**63 - 1, got {value}")
-    return value
 
 
 def _mqtt(text: str) -> MqttSettings:
@@ -138,7 +129,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--lockstep", type=lockstep_address, metavar="HOST:PORT",
                    help="join the lockstep clock there (skyrelay sim --lockstep-port): mission "
                    "time advances in step with the fleet, as fast as it can")  # fmt: skip
-    p.add_argument("--seed", type=_seed, help="overrides the mission's [mission] seed")
+    p.add_argument("--seed", type=seed, help="overrides the mission's [mission] seed")
     p.add_argument("--heartbeat-timeout", type=_positive("heartbeat timeout"), default=5.0,
                    metavar="S", help="seconds of mission time without a HEARTBEAT before a "
                    "vehicle is lost (default 5)")  # fmt: skip

@@ -46,7 +46,7 @@ from planner import (
     best_routes,
     delivered,
     geodetic_to_mission,
-    mission_to_geodetic,
+    origin_placing,
     topology,
 )
 
@@ -114,15 +114,7 @@ def origin_at_base(mission: Mission, home: Fix) -> GeoOrigin:
     """The origin that puts ``home`` at the base station (the ground station's rule)."""
     bx, by = float(mission.base_m[0]), float(mission.base_m[1])
     alt_m = home.alt_amsl_m - mission.terrain.height_at_point(bx, by)
-    origin = GeoOrigin(home.lat_deg, home.lon_deg, alt_m)
-    for _ in range(6):  # tangent planes kilometres apart disagree: refine until it lands
-        x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
-        ex, ey = bx - float(x), by - float(y)
-        if math.hypot(ex, ey) < 1e-4:
-            break
-        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
-        origin = GeoOrigin(float(lat), float(lon), alt_m)
-    return origin
+    return origin_placing(home.lat_deg, home.lon_deg, (bx, by), alt_m=alt_m)
 
 
 class Network:

@@ -35,7 +35,13 @@ if TYPE_CHECKING:
     )
     from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
     from planner.fitness import SearchProblem, fitness_terms
-    from planner.geo import GeoOrigin, LocalFrame, geodetic_to_mission, mission_to_geodetic
+    from planner.geo import (
+        GeoOrigin,
+        LocalFrame,
+        geodetic_to_mission,
+        mission_to_geodetic,
+        origin_placing,
+    )
     from planner.link_model import LinkModel, Links, delivered, loss_probability
     from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
     from planner.obstacles import Obstacles
@@ -50,7 +56,7 @@ if TYPE_CHECKING:
     )
     from planner.pso import PsoResult
     from planner.pso import search as pso_search
-    from planner.report import build_report, write_report
+    from planner.report import build_report, json_ready, write_report
     from planner.routing import Route, Topology, Unreachable, best_routes, topology
     from planner.safety import ClearanceFilter
     from planner.sight import line_of_sight
@@ -87,6 +93,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "LocalFrame": ("planner.geo", "LocalFrame"),
     "geodetic_to_mission": ("planner.geo", "geodetic_to_mission"),
     "mission_to_geodetic": ("planner.geo", "mission_to_geodetic"),
+    "origin_placing": ("planner.geo", "origin_placing"),
     "LinkModel": ("planner.link_model", "LinkModel"),
     "Links": ("planner.link_model", "Links"),
     "delivered": ("planner.link_model", "delivered"),
@@ -108,6 +115,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "pso_search": ("planner.pso", "search"),
     "build_report": ("planner.report", "build_report"),
     "write_report": ("planner.report", "write_report"),
+    "json_ready": ("planner.report", "json_ready"),
     "Route": ("planner.routing", "Route"),
     "Topology": ("planner.routing", "Topology"),
     "Unreachable": ("planner.routing", "Unreachable"),
@@ -163,11 +171,13 @@ __all__ = [
     "fitness_terms",
     "geodetic_to_mission",
     "initial_state",
+    "json_ready",
     "line_of_sight",
     "load_mission",
     "load_terrain",
     "loss_probability",
     "mission_to_geodetic",
+    "origin_placing",
     "paper_velocity",
     "parse_mission_text",
     "plan_clear_path",

@@ -27,20 +27,11 @@ from planner.mission import Mission, load_mission
 from planner.offline import simulate
 from planner.plots import write_plots
 from planner.report import write_report
+from skyrelay.cli_args import seed
 from skyrelay.errors import run_verb
 from skyrelay.run_folder import claim_out, interrupt_on_sigterm
 
 PROG = "skyrelay plan"
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
-    if not 0 <= value <= 2**63 - 1:
-        raise argparse.ArgumentTypeError(f"must be between 0 and 2**63 - 1, got {value}")
-    return value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -54,7 +45,7 @@ def _parser() -> argparse.ArgumentParser:
         "--out", type=Path, default=None, help="output folder (default: out/<mission name>)"
     )
     parser.add_argument(
-        "--seed", type=_seed, default=None, help="overrides the mission's [mission] seed"
+        "--seed", type=seed, default=None, help="overrides the mission's [mission] seed"
     )
     return parser
 

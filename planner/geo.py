@@ -69,6 +69,29 @@ def geodetic_to_mission(
     return np.asarray(e, np.float64), np.asarray(n, np.float64), alt - origin.alt_m
 
 
+def origin_placing(
+    lat_deg: float, lon_deg: float, xy_m: tuple[float, float], *, alt_m: float = 0.0
+) -> GeoOrigin:
+    """The origin (at altitude ``alt_m``) from which (lat, lon) lies at mission-frame
+    ``xy_m``: where a vehicle's home puts a mission without an origin of its own.
+
+    Kilometres from the origin the tangent plane is not symmetric (walking -x, -y from
+    the point does not land on the origin to metres), so the guess is refined until the
+    point maps onto ``xy_m`` within 0.1 mm.
+    """
+    bx, by = float(xy_m[0]), float(xy_m[1])
+    lat, lon, _ = mission_to_geodetic(-bx, -by, 0.0, GeoOrigin(lat_deg, lon_deg))
+    origin = GeoOrigin(float(lat), float(lon), alt_m)
+    for _ in range(10):
+        x, y, _ = geodetic_to_mission(lat_deg, lon_deg, 0.0, origin)
+        ex, ey = bx - float(x), by - float(y)
+        if math.hypot(ex, ey) < 1e-4:
+            break
+        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
+        origin = GeoOrigin(float(lat), float(lon), alt_m)
+    return origin
+
+
 def enu_to_ned(east: float, north: float, up: float) -> tuple[float, float, float]:
     """ENU offsets -> NED offsets (MAVLink LOCAL_NED)."""
     return north, east, -up

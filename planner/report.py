@@ -40,6 +40,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -162,7 +163,7 @@ def build_report(
             for e in result.events
         ],
     }
-    cleaned: dict[str, Any] = _clean(report)
+    cleaned: dict[str, Any] = json_ready(report)
     return cleaned
 
 
@@ -248,14 +249,17 @@ def _mean(values: list[float] | list[float | None]) -> float | None:
     return sum(vals) / len(vals) if vals else None
 
 
-def _clean(value: Any) -> Any:
-    """Plain JSON types: arrays to lists, floats rounded, non-finite to null."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
+def json_ready(value: Any) -> Any:
+    """Plain JSON types: arrays to lists, enums to their values, non-finite floats to
+    null, floats to 0.1 mm / 0.1 ms (six significant digits below 1e-3), except degrees
+    (keys ending ``_deg``), which keep every digit: 1e-4 degrees of latitude is 11 m."""
+    if isinstance(value, Mapping):
+        return {str(k): _degrees(v) if str(k).endswith("_deg") else json_ready(v)
+                for k, v in value.items()}  # fmt: skip
     if isinstance(value, list | tuple):
-        return [_clean(v) for v in value]
+        return [json_ready(v) for v in value]
     if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
+        return json_ready(value.tolist())
     if isinstance(value, bool | np.bool_):
         return bool(value)
     if isinstance(value, int | np.integer):
@@ -268,6 +272,13 @@ def _clean(value: Any) -> Any:
     if hasattr(value, "value"):  # enums
         return value.value
     return value
+
+
+def _degrees(value: Any) -> Any:
+    if isinstance(value, float | np.floating) and not isinstance(value, bool):
+        x = float(value)
+        return x if math.isfinite(x) else None
+    return json_ready(value)
 
 
 _NUMBER_LIST = re.compile(r"\[\s+([-+0-9.eE,\s]+?)\s+\]")

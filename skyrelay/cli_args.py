@@ -1,5 +1,4 @@
-"""Command-line values shared by the ground station's commands (gcs, sil, netem, replay,
-report).
+"""Command-line values shared by the verbs (plan, gcs, sil, netem, replay, report).
 
 Each command reports a bad value as one line and exit 2: argparse's own ``error`` prints
 the usage and exits, so these parsers raise ``BadInputError`` instead and each ``main``
@@ -11,12 +10,14 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
-from ground_station.links import Endpoint, parse_endpoint
-from planner import GeoOrigin
 from skyrelay.clock import parse_speedup
 from skyrelay.errors import InputError
+
+if TYPE_CHECKING:
+    from ground_station.links import Endpoint
+    from planner import GeoOrigin
 
 
 class BadInputError(InputError):
@@ -45,6 +46,17 @@ def number(name: str, *, low: float, high: float, integer: bool = False) -> Call
     return parse
 
 
+def seed(text: str) -> int:
+    """An argparse ``type`` for ``--seed``: numpy's generators take 0..2**63 - 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, got {text!r}") from None
+    if not 0 <= value <= 2**63 - 1:
+        raise argparse.ArgumentTypeError(f"must be between 0 and 2**63 - 1, got {value}")
+    return value
+
+
 def speedup(text: str) -> float:
     """An argparse ``type`` for a wall-clock ``--speedup`` (skyrelay.clock's one check)."""
     try:
@@ -57,6 +69,9 @@ def speedup(text: str) -> float:
 
 def endpoint(text: str) -> Endpoint:
     """An argparse ``type`` for a MAVLink endpoint URL (udpin://, udpout://)."""
+    # imported here: ``skyrelay plan`` uses this module and need not load MAVLink
+    from ground_station.links import parse_endpoint  # noqa: PLC0415
+
     try:
         return parse_endpoint(text)
     except ValueError as exc:
@@ -65,6 +80,8 @@ def endpoint(text: str) -> Endpoint:
 
 def geo_origin(text: str) -> GeoOrigin:
     """An argparse ``type`` for ``LAT,LON`` or ``LAT,LON,ALT``."""
+    from planner import GeoOrigin  # noqa: PLC0415 - as above
+
     try:
         values = [float(v) for v in text.split(",")]
         if len(values) not in (2, 3):

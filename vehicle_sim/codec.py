@@ -103,6 +103,10 @@ class ParseStats:
     unsupported_flags: int = 0
 
 
+# magic -> (header length, offset of the message id, offset of the system id, version)
+_LAYOUTS = {MAGIC_V2: (10, 7, 5, 2), MAGIC_V1: (6, 5, 3, 1)}
+
+
 def parse_datagram(data: bytes, stats: ParseStats) -> Iterator[Frame]:
     """Every valid frame in one UDP datagram (MAVLink 1 or 2); bad bytes are skipped.
 
@@ -112,67 +116,46 @@ def parse_datagram(data: bytes, stats: ParseStats) -> Iterator[Frame]:
     i = 0
     n = len(data)
     while i < n:
-        magic = data[i]
-        if magic == MAGIC_V2:
-            if i + 12 > n:
-                stats.truncated += 1
-                return
-            length = data[i + 1]
-            incompat = data[i + 2]
-            end = i + 12 + length + (SIGNATURE_LEN if incompat & 1 else 0)
-            if incompat & ~1:
-                stats.unsupported_flags += 1
-                i += 1
-                continue
-            if end > n:
-                stats.truncated += 1
-                i += 1
-                continue
-            msgid = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
-            extra = _CRC_EXTRA.get(msgid)
-            if extra is None:
-                stats.unknown_id += 1
-                i += 1
-                continue
-            crc_at = i + 10 + length
-            if crc16(data[i + 1 : crc_at] + bytes((extra,))) != (
-                data[crc_at] | (data[crc_at + 1] << 8)
-            ):
-                stats.bad_crc += 1
-                i += 1
-                continue
-            stats.frames += 1
-            yield Frame(msgid, data[i + 5], data[i + 6], data[i + 10 : crc_at], 2)
-            i = end
-        elif magic == MAGIC_V1:
-            if i + 8 > n:
-                stats.truncated += 1
-                return
-            length = data[i + 1]
-            end = i + 8 + length
-            if end > n:
-                stats.truncated += 1
-                i += 1
-                continue
-            msgid = data[i + 5]
-            extra = _CRC_EXTRA.get(msgid)
-            if extra is None:
-                stats.unknown_id += 1
-                i += 1
-                continue
-            crc_at = i + 6 + length
-            if crc16(data[i + 1 : crc_at] + bytes((extra,))) != (
-                data[crc_at] | (data[crc_at + 1] << 8)
-            ):
-                stats.bad_crc += 1
-                i += 1
-                continue
-            stats.frames += 1
-            yield Frame(msgid, data[i + 3], data[i + 4], data[i + 6 : crc_at], 1)
-            i = end
-        else:
+        layout = _LAYOUTS.get(data[i])
+        if layout is None:
             stats.junk_bytes += 1
             i += 1
+            continue
+        header, id_at, sys_at, version = layout
+        if i + header + 2 > n:
+            stats.truncated += 1
+            return
+        length = data[i + 1]
+        incompat = data[i + 2] if version == 2 else 0
+        end = i + header + length + 2 + (SIGNATURE_LEN if incompat & 1 else 0)
+        if incompat & ~1:
+            stats.unsupported_flags += 1
+            i += 1
+            continue
+        if end > n:
+            stats.truncated += 1
+            i += 1
+            continue
+        msgid = data[i + id_at]
+        if version == 2:
+            msgid |= (data[i + id_at + 1] << 8) | (data[i + id_at + 2] << 16)
+        extra = _CRC_EXTRA.get(msgid)
+        if extra is None:
+            stats.unknown_id += 1
+            i += 1
+            continue
+        crc_at = i + header + length
+        if crc16(data[i + 1 : crc_at] + bytes((extra,))) != (
+            data[crc_at] | (data[crc_at + 1] << 8)
+        ):
+            stats.bad_crc += 1
+            i += 1
+            continue
+        stats.frames += 1
+        yield Frame(
+            msgid, data[i + sys_at], data[i + sys_at + 1], data[i + header : crc_at], version
+        )
+        i = end
 
 
 class Decoder:

@@ -10,14 +10,11 @@ since the deployment started (the planner's clock). The executor's own events
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
-import numpy as np
-
 from ground_station.mqtt import event_payload
-from planner import Event, EventKind
+from planner import Event, EventKind, json_ready
 
 _DROPPED = frozenset({"convergence"})  # per-iteration costs: report.json has them
 
@@ -26,7 +23,7 @@ def planner_event(event: Event, sysid_of: Mapping[int, int]) -> dict[str, Any]:
     """A planner Event -> an events payload."""
     uav = event.uav_id
     sysid = sysid_of.get(uav) if uav is not None else None
-    data = {k: _plain(v) for k, v in event.data.items() if k not in _DROPPED}
+    data = json_ready({k: v for k, v in event.data.items() if k not in _DROPPED})
     if event.kind is EventKind.PHASE:
         transition = {"from": data.pop("from", None), "to": data.pop("to", None)}
         return event_payload(
@@ -40,30 +37,4 @@ def planner_event(event: Event, sysid_of: Mapping[int, int]) -> dict[str, Any]:
 def live_event(kind: str, time_s: float, **details: Any) -> dict[str, Any]:
     """An event of the executor itself (not the planner's)."""
     sysid = details.pop("sysid", None)
-    return event_payload(
-        kind, time_s=round(time_s, 3), sysid=sysid, **{k: _plain(v) for k, v in details.items()}
-    )
-
-
-def _plain(value: Any) -> Any:
-    """JSON types only: numpy to Python, non-finite floats to None, tuples to lists;
-    floats to 0.1 mm, except degrees (keys ending ``_deg``), which keep every digit."""
-    if isinstance(value, Mapping):
-        return {
-            str(k): (v if str(k).endswith("_deg") and isinstance(v, float) else _plain(v))
-            for k, v in value.items()
-        }
-    if isinstance(value, list | tuple):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    if isinstance(value, int | np.integer):
-        return int(value)
-    if isinstance(value, float | np.floating):
-        x = float(value)
-        return round(x, 4) if math.isfinite(x) else None  # metres, seconds: 0.1 mm, 0.1 ms
-    if hasattr(value, "value"):  # enums
-        return value.value
-    return value
+    return event_payload(kind, time_s=round(time_s, 3), sysid=sysid, **json_ready(details))

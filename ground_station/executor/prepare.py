@@ -10,14 +10,13 @@ setpoints (ArduPilot's NAV_TAKEOFF takes none until it is done).
 from __future__ import annotations
 
 import logging
-import math
 
 import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.types import ExecutorError
 from ground_station.links import HomePosition, LinkError
-from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
+from planner import GeoOrigin, Mission, geodetic_to_mission, origin_placing
 
 TAKEOFF_M = 3.0
 MIN_TAKEOFF_M = 2.0  # a vehicle whose home is at the base altitude still leaves the ground
@@ -47,18 +46,8 @@ def origin_for(mission: Mission, home: HomePosition | None) -> GeoOrigin:
     if home is None:
         raise ExecutorError("the mission has no geodetic origin and no vehicle reported a home")
     bx, by = float(mission.base_m[0]), float(mission.base_m[1])
-    alt_m = home.alt_amsl_m - mission.terrain.height_at_point(bx, by)
-    origin = GeoOrigin(home.lat_deg, home.lon_deg, alt_m)
-    # the origin is where (-bx, -by) from home lands, but tangent planes at two points
-    # kilometres apart disagree by metres: move the guess until home maps onto the base
-    for _ in range(6):
-        x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
-        ex, ey = bx - float(x), by - float(y)
-        if math.hypot(ex, ey) < 1e-4:
-            break
-        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
-        origin = GeoOrigin(float(lat), float(lon), alt_m)
-    return origin
+    alt_m = home.alt_amsl_m - mission.terrain.height_at_point(bx, by)  # home on the ground
+    return origin_placing(home.lat_deg, home.lon_deg, (bx, by), alt_m=alt_m)
 
 
 def place_homes(vehicles: list[FleetVehicle], origin: GeoOrigin) -> None:

@@ -42,7 +42,7 @@ from planner import (
     LinkModel,
     Mission,
     geodetic_to_mission,
-    mission_to_geodetic,
+    origin_placing,
     segment_distances,
 )
 
@@ -74,30 +74,11 @@ def mission_origin(
         if anchor is None:
             continue
         source = "home" if v.home is not None else "first fix"
-        return _origin_placing(anchor[0], anchor[1], mission.base_m[:2]), (
+        bx, by = float(mission.base_m[0]), float(mission.base_m[1])
+        return origin_placing(anchor[0], anchor[1], (bx, by)), (
             f"{source} of sysid {sysid} at the base"
         )
     return None
-
-
-def _origin_placing(lat_deg: float, lon_deg: float, xy_m: FloatArray) -> GeoOrigin:
-    """The origin from which (lat, lon) lies at mission-frame ``xy_m``.
-
-    Kilometres from the origin the tangent plane is not symmetric (walking -x, -y from
-    the point does not land on the origin to metres), so the guess is refined until the
-    point maps to ``xy_m`` within a millimetre.
-    """
-    bx, by = float(xy_m[0]), float(xy_m[1])
-    lat, lon, _ = mission_to_geodetic(-bx, -by, 0.0, GeoOrigin(lat_deg, lon_deg, 0.0))
-    origin = GeoOrigin(float(lat), float(lon), 0.0)
-    for _ in range(10):
-        x, y, _ = geodetic_to_mission(lat_deg, lon_deg, 0.0, origin)
-        ex, ey = bx - float(x), by - float(y)
-        if math.hypot(ex, ey) < 1e-3:
-            break
-        lat, lon, _ = mission_to_geodetic(-ex, -ey, 0.0, origin)
-        origin = GeoOrigin(float(lat), float(lon), 0.0)
-    return origin
 
 
 def clock_ratio(vehicles: dict[int, VehicleSeries]) -> float:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import math
 import sys
 from datetime import UTC, datetime
 from pathlib import Path
@@ -28,7 +27,7 @@ from ground_station.tlog.report_plots import (
     link_quality,
     track_map,
 )
-from planner import Mission, MissionError, load_mission
+from planner import Mission, MissionError, json_ready, load_mission
 from skyrelay.cli_args import RaisingParser
 from skyrelay.errors import run_verb
 from skyrelay.outputs import write_atomic
@@ -135,17 +134,10 @@ def _write(out: Path, analysis: TlogAnalysis, mission: Mission | None) -> dict[s
         pictures.append("chain.png")
         chain_over_time(chain, out / "chain.png")
     report = build_report(analysis, chain, pictures)
-    text = json.dumps(report, indent=1, allow_nan=False, default=_jsonable)
+    text = json.dumps(json_ready(report), indent=1, allow_nan=False)
     write_atomic(out / "report.md", render(report))
     write_atomic(out / "report.json", text + "\n")  # last: its presence says the rest is there
     return report
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.generic):
-        value = x.item()
-        return None if isinstance(value, float) and not math.isfinite(value) else value
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from planner import GeoOrigin, geodetic_to_mission, mission_to_geodetic
+from planner import GeoOrigin, geodetic_to_mission, mission_to_geodetic, origin_placing
 from planner.geo import enu_to_ned, ned_to_enu
 
 
@@ -44,3 +46,18 @@ def test_ned_enu() -> None:
 def test_origin_validation(lat: float, lon: float) -> None:
     with pytest.raises(ValueError, match="_deg"):
         GeoOrigin(lat, lon)
+
+
+@given(
+    lat=st.floats(-80.0, 80.0),
+    lon=st.floats(-179.0, 179.0),
+    x=st.floats(-5_000.0, 5_000.0),
+    y=st.floats(-5_000.0, 5_000.0),
+)
+def test_origin_placing_puts_the_point_where_asked(
+    lat: float, lon: float, x: float, y: float
+) -> None:
+    origin = origin_placing(lat, lon, (x, y), alt_m=12.5)
+    px, py, pz = geodetic_to_mission(lat, lon, 100.0, origin)
+    assert math.hypot(float(px) - x, float(py) - y) < 1e-4
+    assert float(pz) == pytest.approx(87.5)
