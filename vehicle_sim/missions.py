@@ -130,38 +130,19 @@ class MissionProtocol:
             self._ack(partner, INVALID_SEQUENCE, mission_type)
             return
         it = items[seq]
-        if as_int:
-            self.out.append(
-                self.enc.pack(
-                    MISSION_ITEM_INT,
-                    it.param1,
-                    it.param2,
-                    it.param3,
-                    it.param4,
-                    it.x,
-                    it.y,
-                    it.z,
-                    seq,
-                    it.command,
-                    partner[0],
-                    partner[1],
-                    it.frame,
-                    it.current,
-                    it.autocontinue,
-                    mission_type,
-                )
-            )
-            return
-        scale = 1e-7 if it.frame in _GLOBAL_FRAMES else 1e-4  # MISSION_ITEM: degrees / metres
+        # MISSION_ITEM_INT carries x, y as integers (1e-7 degrees, or 1e-4 m in a local
+        # frame); the old MISSION_ITEM as floats in degrees / metres
+        scale = 1e-7 if it.frame in _GLOBAL_FRAMES else 1e-4
+        x, y = (it.x, it.y) if as_int else (it.x * scale, it.y * scale)
         self.out.append(
             self.enc.pack(
-                MISSION_ITEM,
+                MISSION_ITEM_INT if as_int else MISSION_ITEM,
                 it.param1,
                 it.param2,
                 it.param3,
                 it.param4,
-                it.x * scale,
-                it.y * scale,
+                x,
+                y,
                 it.z,
                 seq,
                 it.command,
