@@ -65,7 +65,6 @@ from ground_station.executor.plan_export import (
 )
 from ground_station.executor.types import Control, ExecutorParams
 from ground_station.links import BACKENDS, EndpointMode, LinkConfig
-from ground_station.mqtt import MqttSettings, MqttUrlError, parse_mqtt_url
 from ground_station.preflight.checks import PreflightParams
 from ground_station.preflight.gate import (
     PreflightGate,
@@ -79,6 +78,7 @@ from skyrelay.cli_args import (
     RaisingParser,
     endpoint,
     lockstep_address,
+    mqtt_url,
     seed,
     speedup,
 )
@@ -104,13 +104,6 @@ def _positive(name: str, *, upper: float = math.inf) -> Any:
     return parse
 
 
-def _mqtt(text: str) -> MqttSettings:
-    try:
-        return parse_mqtt_url(text, check_files=True)
-    except MqttUrlError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p = RaisingParser(
         prog=prog,
@@ -122,7 +115,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="MAVLink endpoint, e.g. udpin://0.0.0.0:14540 (repeat; one URL may "
                    "carry several system ids)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
-    p.add_argument("--mqtt", type=_mqtt, metavar="URL", help="mqtt://[user:pass@]host:port")
+    p.add_argument("--mqtt", type=mqtt_url, metavar="URL", help="mqtt://[user:pass@]host:port")
     p.add_argument("--speedup", type=speedup,
                    help="simulated seconds per wall second of the fleet (default 1: real "
                    "vehicles; not with --lockstep, whose clock sets the pace)")  # fmt: skip

@@ -17,6 +17,7 @@ from skyrelay.errors import InputError
 
 if TYPE_CHECKING:
     from ground_station.links import Endpoint
+    from ground_station.mqtt import MqttSettings
     from planner import GeoOrigin
 
 
@@ -75,6 +76,16 @@ def endpoint(text: str) -> Endpoint:
     try:
         return parse_endpoint(text)
     except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def mqtt_url(text: str) -> MqttSettings:
+    """An argparse ``type`` for ``--mqtt``: the URL, and the TLS files it names."""
+    from ground_station.mqtt import MqttUrlError, parse_mqtt_url  # noqa: PLC0415 - as above
+
+    try:
+        return parse_mqtt_url(text, check_files=True)
+    except MqttUrlError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 

@@ -53,7 +53,7 @@ from types import FrameType
 from typing import Any
 
 from planner import Mission, load_mission
-from skyrelay.cli_args import BadInputError, RaisingParser, number
+from skyrelay.cli_args import BadInputError, RaisingParser, mqtt_url, number
 from skyrelay.clock import parse_speedup
 from skyrelay.errors import RuntimeFaultError, run_verb
 from skyrelay.lockstep import DEFAULT_TICK_S
@@ -263,11 +263,9 @@ def run(args: argparse.Namespace) -> int:
     speedup = _pace(args)
     mission = load_mission(args.mission, seed=args.seed)  # bad input: before anything starts
     if args.mqtt is not None:
-        from ground_station.mqtt import MqttUrlError, parse_mqtt_url  # noqa: PLC0415
-
         try:
-            parse_mqtt_url(args.mqtt, check_files=True)
-        except MqttUrlError as exc:
+            mqtt_url(args.mqtt)  # checked here, passed on to the ground station as given
+        except argparse.ArgumentTypeError as exc:
             raise BadInputError(f"--mqtt: {exc}") from None
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():

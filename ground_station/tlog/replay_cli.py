@@ -20,12 +20,12 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError, parse_mqtt_url
+from ground_station.mqtt import MqttPublisher, TelemetryError
 from ground_station.tlog.reader import TlogRecord
 from ground_station.tlog.replay import ReplaySummary, ReplayWindow, log_span, replay
 from ground_station.tlog.sinks import MQTT_TYPES, MqttSink, UdpSink
 from planner import GeoOrigin, load_mission
-from skyrelay.cli_args import BadInputError, RaisingParser, endpoint, number
+from skyrelay.cli_args import BadInputError, RaisingParser, endpoint, mqtt_url, number
 from skyrelay.errors import run_verb
 
 PROG = "skyrelay replay"
@@ -64,13 +64,6 @@ def parse_speed(text: str) -> float:
     return speed
 
 
-def _mqtt(text: str) -> MqttSettings:
-    try:
-        return parse_mqtt_url(text, check_files=True)
-    except TelemetryError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
 def _sysid(text: str) -> int:
     try:
         value = int(text)
@@ -94,7 +87,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="UDP endpoint: udpout://HOST:PORT (or udpout:HOST:PORT), or udpin://HOST:PORT "
         "to wait for a ground station to talk first; may be repeated",
     )
-    p.add_argument("--mqtt", type=_mqtt, metavar="URL", help="mqtt://[user:pass@]host:port")
+    p.add_argument("--mqtt", type=mqtt_url, metavar="URL", help="mqtt://[user:pass@]host:port")
     p.add_argument("--name", help="MQTT topic root name (default: the mission's, else the tlog's)")
     p.add_argument("--mission", type=Path, help="mission file: its origin gives x_m/y_m/z_m")
     p.add_argument("--speed", type=parse_speed, default=1.0, help="pace factor or 'max'")
