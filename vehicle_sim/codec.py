@@ -43,6 +43,12 @@ class MessageDef:
     name: str
 
 
+def msg_id(name: str) -> int:
+    """A message's id from its name (``msg_id("HEARTBEAT") == 0``)."""
+    value: int = getattr(dialect, f"MAVLINK_MSG_ID_{name}")
+    return value
+
+
 def message_def(name: str, fmt: str | None = None) -> MessageDef:
     """The definition of ``NAME`` (e.g. "HEARTBEAT"); ``fmt`` may override the struct."""
     cls = getattr(dialect, f"MAVLink_{name.lower()}_message")

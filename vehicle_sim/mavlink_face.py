@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from vehicle_sim.autopilot import Autopilot
-from vehicle_sim.codec import Decoder, Encoder, Frame, ParseStats, c_string, message_def
+from vehicle_sim.codec import Decoder, Encoder, Frame, ParseStats, c_string, message_def, msg_id
 from vehicle_sim.codec import parse_datagram as _parse
 from vehicle_sim.intents import (
     ACCEPTED,
@@ -64,7 +64,15 @@ _DECODER = Decoder(
 # Accepted and deliberately not acted on: other systems' telemetry and acks, RC input
 # (the simulated vehicles have no RC), time and ping traffic.
 __all__ = ["STREAMS", "STREAM_NAMES", "FaceStats", "MavlinkFace"]
-IGNORED_IDS = frozenset({0x4, 0x2, 22, 33, 24, 30, 1, 47, 65, 69, 70, 77, 111, 253, 148, 245})
+IGNORED_IDS = frozenset(
+    msg_id(name)
+    for name in (
+        "PING", "SYSTEM_TIME", "PARAM_VALUE", "GLOBAL_POSITION_INT", "GPS_RAW_INT",
+        "ATTITUDE", "SYS_STATUS", "MISSION_ACK", "RC_CHANNELS", "MANUAL_CONTROL",
+        "RC_CHANNELS_OVERRIDE", "COMMAND_ACK", "STATUSTEXT", "AUTOPILOT_VERSION",
+        "EXTENDED_SYS_STATE",
+    )
+)  # fmt: skip
 
 # MAV_PROTOCOL_CAPABILITY: MISSION_FLOAT, PARAM_FLOAT, MISSION_INT, COMMAND_INT,
 # SET_POSITION_TARGET_LOCAL_NED / _GLOBAL_INT, FLIGHT_TERMINATION, MAVLINK2, MISSION_RALLY
@@ -130,18 +138,24 @@ class MavlinkFace:
         self.capabilities = _CAPABILITIES | (_CAP_BYTEWISE if fl.param_bytewise else _CAP_C_CAST)
         if not ap.faults.no_fence:
             self.capabilities |= _CAP_FENCE
-        self._handlers: dict[int, Callable[[Frame, object, float, float], list[bytes]]] = {
-            0: self._heartbeat, 76: self._command_long, 75: self._command_int,
-            11: self._set_mode, 84: self._setpoint_local, 86: self._setpoint_global,
-            21: self._param_list, 20: self._param_read, 23: self._param_set,
-            66: self._data_stream, 44: self._mission_count, 73: self._mission_item_int,
-            39: self._mission_item, 43: self._mission_request_list,
-            51: self._mission_request_int, 40: self._mission_request,
-            45: self._mission_clear, 41: self._mission_set_current, 110: self._ftp,
-            111: self._timesync,
+        handlers: dict[str, Callable[[Frame, object, float, float], list[bytes]]] = {
+            "HEARTBEAT": self._heartbeat, "COMMAND_LONG": self._command_long,
+            "COMMAND_INT": self._command_int, "SET_MODE": self._set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
+            "PARAM_REQUEST_LIST": self._param_list, "PARAM_REQUEST_READ": self._param_read,
+            "PARAM_SET": self._param_set, "REQUEST_DATA_STREAM": self._data_stream,
+            "MISSION_COUNT": self._mission_count, "MISSION_ITEM_INT": self._mission_item_int,
+            "MISSION_ITEM": self._mission_item,
+            "MISSION_REQUEST_LIST": self._mission_request_list,
+            "MISSION_REQUEST_INT": self._mission_request_int,
+            "MISSION_REQUEST": self._mission_request, "MISSION_CLEAR_ALL": self._mission_clear,
+            "MISSION_SET_CURRENT": self._mission_set_current,
+            "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
         }  # fmt: skip
         if not fl.is_px4:  # ArduPilot still answers the deprecated request Mission Planner sends
-            self._handlers[183] = self._autopilot_version_request
+            handlers["AUTOPILOT_VERSION_REQUEST"] = self._autopilot_version_request
+        self._handlers = {msg_id(name): handler for name, handler in handlers.items()}
 
     # -- streams ------------------------------------------------------------------------
 

@@ -16,7 +16,7 @@ from simkit import GROUND_M, ORIGIN, make_sim
 from vehicle_sim.codec import ParseStats, crc16, parse_datagram
 from vehicle_sim.flavours import ARDUPILOT, PX4, Mode
 from vehicle_sim.intents import Command, Faults
-from vehicle_sim.mavlink_face import STREAMS, MavlinkFace
+from vehicle_sim.mavlink_face import IGNORED_IDS, STREAMS, MavlinkFace
 
 
 class Gcs:
@@ -321,3 +321,10 @@ def test_frames_leave_in_the_order_they_were_numbered_through_a_mission() -> Non
     assert len(msgs) == len(frames)
     assert [m.seq for m in msgs if m.get_type() == "MISSION_ITEM_REACHED"] == [0, 1]
     assert _seqs_in_order(msgs)
+
+
+@pytest.mark.parametrize("flavour", [PX4, ARDUPILOT], ids=["px4", "ardupilot"])
+def test_a_message_is_either_handled_or_ignored_never_both(flavour) -> None:
+    handled = set(face_of(flavour)._handlers)
+    assert handled and not handled & IGNORED_IDS
+    assert mavlink.MAVLINK_MSG_ID_TIMESYNC in handled
