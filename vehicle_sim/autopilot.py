@@ -19,7 +19,7 @@ from planner import LocalFrame
 from vehicle_sim import failsafe
 from vehicle_sim.dynamics import IDLE, Demand, DynamicsParams, VehicleState, step
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory
-from vehicle_sim.flavours import MANUAL_MODES, POSITION_MODES, Flavour, Mode
+from vehicle_sim.flavour import POSITION_MODES, Flavour, Mode
 from vehicle_sim.gps import NO_ERROR, GpsNoiseParams, initial_error, step_error
 from vehicle_sim.guidance import Guidance
 from vehicle_sim.intents import (
@@ -30,7 +30,6 @@ from vehicle_sim.intents import (
     SEV_CRITICAL,
     SEV_INFO,
     SEV_WARNING,
-    TEMPORARILY_REJECTED,
     UNSUPPORTED,
     Command,
     Faults,
@@ -42,7 +41,6 @@ from vehicle_sim.world import Ground
 
 NO_FAULTS = Faults()
 FAILSAFE_PERIOD_S = 0.1  # failsafe checks run at 10 Hz of simulated time
-_NOT_ARMABLE_ARDUPILOT = frozenset({Mode.LAND, Mode.RTL, Mode.BRAKE, Mode.MISSION})
 
 
 class Autopilot(Guidance):
@@ -66,7 +64,6 @@ class Autopilot(Guidance):
     ) -> None:
         self.sysid = sysid
         self.flavour = flavour
-        self.px4 = flavour.is_px4
         self.ground = ground
         self.frame = frame
         self.dyn = dynamics or DynamicsParams()
@@ -77,9 +74,8 @@ class Autopilot(Guidance):
             defs = tuple(d for d in defs if d not in flavour.fence_params)
         overrides: dict[str, float] = {flavour.sysid_param: float(sysid)}
         if faults.fs_gcs_off:
-            overrides["NAV_DLL_ACT" if self.px4 else "FS_GCS_ENABLE"] = 0.0
-        capacity_name = "BAT1_CAPACITY" if self.px4 else "BATT_CAPACITY"
-        overrides[capacity_name] = self.dyn.battery_capacity_mah
+            overrides[flavour.gcs_failsafe_param] = 0.0
+        overrides[flavour.battery_capacity_param] = self.dyn.battery_capacity_mah
         self.params = ParamStore(defs, overrides)
         z_m = ground.height_m(x_m, y_m)
         used_mah = 0.9 * self.dyn.battery_capacity_mah if faults.low_battery else 0.0
@@ -119,20 +115,16 @@ class Autopilot(Guidance):
 
     def gcs_heartbeat(self, sysid: int, mav_type: int, now_s: float) -> None:
         """A HEARTBEAT from another system: resets the GCS-loss timer if it qualifies."""
-        if self.px4:
-            if mav_type == 6:  # MAV_TYPE_GCS (COM_DL_LOSS_T counts only those)
-                self.last_gcs_s = now_s
-        elif sysid == int(self.params["SYSID_MYGCS"]):
+        if self.flavour.counts_as_gcs(self, sysid, mav_type):
             self.last_gcs_s = now_s
 
     def position_target(self, sp: Setpoint, now_s: float) -> bool:
-        """SET_POSITION_TARGET_*: True if the vehicle took it (PX4 always stores it)."""
-        if not self.px4 and not (self.mode is Mode.GUIDED and self.armed):
-            return False  # ArduCopter: GUIDED and armed only
+        """SET_POSITION_TARGET_*: True if the vehicle took it."""
+        if not self.flavour.takes_setpoint(self):
+            return False
         self.setpoint = sp
         self.setpoint_s = now_s
-        if not self.px4:
-            self.guided_target_from_setpoint(sp)
+        self.flavour.setpoint_taken(self)
         return True
 
     def command(self, cmd: Command, now_s: float) -> int:
@@ -144,13 +136,14 @@ class Autopilot(Guidance):
 
     def set_mode(self, mode: Mode | None, now_s: float, *, user: bool = True) -> int:
         """Switch flight mode if the firmware would; returns MAV_RESULT."""
-        refuse = TEMPORARILY_REJECTED if self.px4 else FAILED
+        refuse = self.flavour.refusal
         if mode is None or mode not in self.flavour.modes:
             self.say(SEV_CRITICAL, "Unsupported flight mode")
             return refuse
         name = self.flavour.mode_name(mode)
-        if self.px4 and mode in MANUAL_MODES:
-            self.say(SEV_CRITICAL, f"Switching to {name} is not possible: no RC")
+        refusal = self.flavour.refuses_mode(self, mode)
+        if refusal is not None:
+            self.say(SEV_CRITICAL, refusal)
             return refuse
         if mode in POSITION_MODES and not self.gps_ok:
             self.say(SEV_CRITICAL, f"Mode change to {name} failed: requires position")
@@ -176,10 +169,7 @@ class Autopilot(Guidance):
         return now_s - self.setpoint_s <= self.params["COM_OF_LOSS_T"]
 
     def fence_enabled(self) -> bool:
-        p = self.params
-        if self.px4:
-            return p.get("GF_MAX_HOR_DIST", 0.0) > 0 or p.get("GF_MAX_VER_DIST", 0.0) > 0
-        return p.get("FENCE_ENABLE", 0.0) != 0
+        return self.flavour.fence_enabled(self.params)
 
     # -- faults from the fleet ---------------------------------------------------------
 
@@ -205,22 +195,7 @@ class Autopilot(Guidance):
 
     def prearm_failure(self) -> str | None:
         """The firmware's refusal text if a pre-arm check fails, else None."""
-        if self.state.crashed:
-            return "Arming denied: vehicle crashed" if self.px4 else "PreArm: Crash detected"
-        if not self.gps_ok:
-            return "Preflight Fail: GPS fix too low" if self.px4 else "PreArm: GPS 1: Bad fix"
-        if self.px4:
-            if self.battery_fraction() < self.params["BAT_LOW_THR"]:
-                return "Preflight Fail: low battery"
-        else:
-            low_mah, low_v = self.params["BATT_LOW_MAH"], self.params["BATT_LOW_VOLT"]
-            if (low_mah > 0 and self.battery_remaining_mah() < low_mah) or (
-                low_v > 0 and self.battery_voltage() < low_v
-            ):
-                return "PreArm: Battery 1 low capacity failsafe"
-            if self.mode in _NOT_ARMABLE_ARDUPILOT:
-                return "Arm: Mode not armable"
-        return None
+        return self.flavour.prearm_failure(self)
 
     def arm(self, now_s: float, *, force: bool = False) -> int:
         if self.armed:
@@ -228,7 +203,7 @@ class Autopilot(Guidance):
         failure = None if force and not self.state.crashed else self.prearm_failure()
         if failure is not None:
             self.say(SEV_CRITICAL, failure)
-            return TEMPORARILY_REJECTED if self.px4 else FAILED
+            return self.flavour.refusal
         self.armed = True
         self.changed = True
         self.armed_s = self.landed_since_s = now_s
@@ -236,8 +211,8 @@ class Autopilot(Guidance):
         if self.state.on_ground:
             self.home = (self.state.x_m, self.state.y_m, self.state.z_m)  # home at arming
             self.events.append(("home", 0))
-        if self.px4:
-            self.say(SEV_INFO, "Armed by external command")
+        if self.flavour.armed_text:
+            self.say(SEV_INFO, self.flavour.armed_text)
         self.on_armed(now_s)
         return ACCEPTED
 
@@ -246,7 +221,7 @@ class Autopilot(Guidance):
             return ACCEPTED
         if not self.state.on_ground and not force:
             self.say(SEV_CRITICAL, "Disarming denied: not landed")
-            return TEMPORARILY_REJECTED if self.px4 else FAILED
+            return self.flavour.refusal
         self.armed = False
         self.changed = True
         self.state = replace(self.state, motors_on=False)
@@ -299,20 +274,7 @@ class Autopilot(Guidance):
     def check_auto_disarm(self, now_s: float) -> None:
         if self.busy_taking_off():
             return
-        if self.px4:
-            if not self.took_off:
-                limit, text = (
-                    self.params["COM_DISARM_PRFLT"],
-                    "Disarmed by auto preflight disarming",
-                )
-                since = self.armed_s
-            else:
-                limit, text = self.params["COM_DISARM_LAND"], "Disarmed by landing"
-                since = self.landed_since_s
-        elif self.mode is Mode.LAND or (self.mode is Mode.RTL and self.took_off):
-            limit, since, text = 0.0, self.landed_since_s, "Disarming motors"
-        else:
-            limit, since, text = self.params["DISARM_DELAY"], self.landed_since_s, ""
+        limit, since, text = self.flavour.auto_disarm(self)
         if (limit > 0 and now_s - since >= limit) or (limit == 0 and self.took_off):
             self.disarm(now_s, reason=text)
 
@@ -332,7 +294,7 @@ class Autopilot(Guidance):
             distance_from_home_m=math.hypot(st.x_m - home[0], st.y_m - home[1]),
             height_above_home_m=st.z_m - home[2],
         )
-        decision = failsafe.evaluate(inputs, self.params, self.fs_memory, px4=self.px4)
+        decision = failsafe.evaluate(inputs, self.params, self.fs_memory, flavour=self.flavour)
         self.fs_memory = decision.memory
         for severity, text in decision.messages:
             self.say(severity, text)
@@ -348,7 +310,7 @@ class Autopilot(Guidance):
         else:
             mode = {
                 Action.HOLD: Mode.HOLD,
-                Action.BRAKE: Mode.BRAKE if not self.px4 else Mode.HOLD,
+                Action.BRAKE: self.flavour.brake_to,
                 Action.RTL: Mode.RTL,
                 Action.LAND: Mode.LAND,
             }[action]
@@ -363,7 +325,8 @@ class Autopilot(Guidance):
     # mission storage is shared with the face's mission protocol
     def set_mission(self, items: tuple[MissionItem, ...]) -> None:
         self.mission = items
-        self.mission_seq = 1 if (not self.px4 and len(items) > 1) else 0
+        first = self.flavour.first_mission_item
+        self.mission_seq = first if len(items) > first else 0
         self.events.append(("mission_current", self.mission_seq))
 
 
@@ -380,12 +343,9 @@ def _set_mode_cmd(ap: Autopilot, cmd: Command, now_s: float) -> int:
     base = 0 if math.isnan(cmd.p1) else int(cmd.p1)
     if not base & 1:
         return DENIED
-    if ap.px4:
-        main = 0 if math.isnan(cmd.p2) else int(cmd.p2)
-        sub = 0 if math.isnan(cmd.p3) else int(cmd.p3)
-        return ap.set_mode(ap.flavour.mode_from_px4(main, sub), now_s)
-    number = -1 if math.isnan(cmd.p2) else int(cmd.p2)
-    return ap.set_mode(ap.flavour.mode_from_custom(number), now_s)
+    param2 = -1 if math.isnan(cmd.p2) else int(cmd.p2)
+    param3 = 0 if math.isnan(cmd.p3) else int(cmd.p3)
+    return ap.set_mode(ap.flavour.mode_from_command(param2, param3), now_s)
 
 
 def _termination(ap: Autopilot, cmd: Command, now_s: float) -> int:

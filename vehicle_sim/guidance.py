@@ -10,16 +10,15 @@ already, flies home, then lands (PX4 via RTL_DESCEND_ALT, ArduCopter after RTL_L
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from vehicle_sim.dynamics import Demand
-from vehicle_sim.flavours import Mode
+from vehicle_sim.flavour import DEFAULT_SPEEDS, Mode, Speeds
 from vehicle_sim.intents import (
     ACCEPTED,
     FAILED,
     SEV_CRITICAL,
     SEV_INFO,
-    TEMPORARILY_REJECTED,
     UNSUPPORTED,
     Command,
     MissionItem,
@@ -28,8 +27,10 @@ from vehicle_sim.intents import (
 
 if TYPE_CHECKING:
     from planner import LocalFrame
+    from vehicle_sim.autopilot import Autopilot
     from vehicle_sim.dynamics import DynamicsParams, VehicleState
     from vehicle_sim.failsafe import FailsafeMemory
+    from vehicle_sim.flavour import Flavour
     from vehicle_sim.params import ParamStore
     from vehicle_sim.world import Ground
 
@@ -49,7 +50,7 @@ class Guidance:
 
     # What guidance reads and writes of the Autopilot it is mixed into (set there).
     state: VehicleState
-    px4: bool
+    flavour: Flavour
     params: ParamStore
     mode: Mode
     frame: LocalFrame
@@ -69,6 +70,11 @@ class Guidance:
 
         def say(self, severity: int, text: str) -> None: ...
 
+    @property
+    def _autopilot(self) -> Autopilot:
+        """The Autopilot this is mixed into, as the flavour's methods take it."""
+        return cast("Autopilot", self)
+
     def __init__(self) -> None:
         st = self.state
         self.hold = (st.x_m, st.y_m, st.z_m)
@@ -86,43 +92,21 @@ class Guidance:
         self.item_started = False
         self.item_arrived_s = _NAN
         self._speeds_version = -1
-        self._speeds = (5.0, 12.0, 3.0, 1.5, 1.5, 0.7, 1.5, 5.0)
+        self._speeds = DEFAULT_SPEEDS
 
     # -- speeds from parameters ---------------------------------------------------------
 
-    def speeds(self) -> tuple[float, float, float, float, float, float, float, float]:
-        """(cruise, max_h, up, down, takeoff_up, land_slow, land_fast, slow_below_m)."""
+    def speeds(self) -> Speeds:
+        """The firmware's speeds from its parameters (read again when they change),
+        cruise replaced while a DO_CHANGE_SPEED holds."""
         p = self.params
         if p.version != self._speeds_version:
             self._speeds_version = p.version
-            if self.px4:
-                self._speeds = (
-                    p["MPC_XY_CRUISE"],
-                    p["MPC_XY_VEL_MAX"],
-                    p["MPC_Z_VEL_MAX_UP"],
-                    p["MPC_Z_VEL_MAX_DN"],
-                    p["MPC_TKO_SPEED"],
-                    p["MPC_LAND_SPEED"],
-                    p["MPC_Z_VEL_MAX_DN"],
-                    p["MPC_LAND_ALT2"],
-                )
-            else:
-                down = p["WPNAV_SPEED_DN"] / 100
-                fast = p["LAND_SPEED_HIGH"] / 100 or down
-                self._speeds = (
-                    p["WPNAV_SPEED"] / 100,
-                    p["WPNAV_SPEED"] / 100,
-                    p["WPNAV_SPEED_UP"] / 100,
-                    down,
-                    p["WPNAV_SPEED_UP"] / 100,
-                    p["LAND_SPEED"] / 100,
-                    fast,
-                    p["LAND_ALT_LOW"] / 100,
-                )
+            self._speeds = self.flavour.speeds(p)
         cruise = self.cruise_override_mps
         if math.isnan(cruise):
             return self._speeds
-        return (cruise, *self._speeds[1:])
+        return self._speeds._replace(cruise=cruise)
 
     # -- mode entry ---------------------------------------------------------------------
 
@@ -142,8 +126,7 @@ class Guidance:
         elif mode is Mode.LAND:
             self.land_xy = (st.x_m, st.y_m)
         elif mode is Mode.RTL:
-            rtl_alt = self.params["RTL_RETURN_ALT"] if self.px4 else self.params["RTL_ALT"] / 100
-            self.rtl_z = max(st.z_m, self.home_z() + rtl_alt)
+            self.rtl_z = max(st.z_m, self.home_z() + self.flavour.rtl_alt_m(self.params))
             self.rtl_phase = "climb"
             self.hold = here
         elif mode is Mode.GUIDED:
@@ -178,60 +161,20 @@ class Guidance:
     # -- commands with guidance -----------------------------------------------------------
 
     def takeoff_command(self, cmd: Command, now_s: float) -> int:
-        st = self.state
-        ground = self.ground.height_m(st.x_m, st.y_m)
-        if self.px4:
-            if not self.gps_ok:
-                self.say(SEV_CRITICAL, "Takeoff denied: no global position")
-                return FAILED
-            if math.isnan(cmd.p7):
-                z = self.home_z() + self.params["MIS_TAKEOFF_ALT"]
-            else:
-                z = cmd.p7 - self.frame.origin.alt_m  # AMSL
-            self.takeoff_z = max(z, ground + 1.0)
-            self.enter_mode(Mode.TAKEOFF, now_s)
-            if not (math.isnan(cmd.p5) or math.isnan(cmd.p6)):
-                x, y, _ = self.frame.to_mission(cmd.p5, cmd.p6, 0.0)
-                self.hold = (x, y, st.z_m)
-            return ACCEPTED
-        refusal = None
-        if self.mode is not Mode.GUIDED:
-            refusal = "Takeoff: switch to GUIDED first"
-        elif not self.armed:
-            refusal = "Takeoff: arm motors first"
-        elif not st.on_ground:
-            refusal = "Takeoff: already flying"
-        elif math.isnan(cmd.p7) or cmd.p7 <= 0:
-            refusal = "Takeoff: altitude must be above home"
-        if refusal:
-            self.say(SEV_CRITICAL, refusal)
-            return FAILED
-        self.takeoff_z = self.home_z() + cmd.p7  # ArduCopter: metres above home
-        self.guided_takeoff = True
-        self.guided = Setpoint(st.x_m, st.y_m, self.takeoff_z)
-        return ACCEPTED
+        return self.flavour.takeoff(self._autopilot, cmd, now_s)
 
     def reposition_command(self, cmd: Command, now_s: float) -> int:
-        refuse = TEMPORARILY_REJECTED if self.px4 else FAILED
         st = self.state
         if not self.armed or st.on_ground:
             self.say(SEV_CRITICAL, "Reposition denied: not flying")
-            return refuse
-        frame = cmd.frame if cmd.frame >= 0 else (0 if self.px4 else 3)
+            return self.flavour.refusal
+        frame = cmd.frame if cmd.frame >= 0 else self.flavour.reposition_frame
         target = self.global_to_world(cmd.p5, cmd.p6, cmd.p7, frame)
         if target is None:
             return UNSUPPORTED
-        if self.px4:
-            self.enter_mode(Mode.HOLD, now_s)
-            self.hold = target
-            self.fs_memory = self.fs_memory.without_pending()
-        else:
-            if self.mode is not Mode.GUIDED:
-                if not (not math.isnan(cmd.p2) and int(cmd.p2) & 1):
-                    self.say(SEV_CRITICAL, "Reposition: switch to GUIDED first")
-                    return refuse
-                self.enter_mode(Mode.GUIDED, now_s)
-            self.guided = Setpoint(*target)
+        refused = self.flavour.reposition(self._autopilot, cmd, target, now_s)
+        if refused is not None:
+            return refused
         if cmd.p1 > 0:
             self.cruise_override_mps = cmd.p1
         if not math.isnan(cmd.p4):
@@ -239,7 +182,7 @@ class Guidance:
         return ACCEPTED
 
     def condition_yaw_command(self, cmd: Command, now_s: float) -> int:
-        if self.px4:
+        if not self.flavour.condition_yaw:
             return UNSUPPORTED
         if math.isnan(cmd.p1):
             return FAILED
@@ -391,42 +334,21 @@ class Guidance:
                 self.rtl_phase, self.phase_since_s = "loiter", now_s
             return Demand(True, hx, hy, self.rtl_z, max_speed_h_mps=cruise, max_climb_mps=up)
         if phase == "loiter":
-            if self.px4:
-                target_z = min(self.rtl_z, hz + self.params["RTL_DESCEND_ALT"])
-                wait_s = self.params["RTL_LAND_DELAY"]
-                arrived = st.z_m <= target_z + 0.5
-            else:
-                target_z = self.rtl_z
-                wait_s = self.params["RTL_LOIT_TIME"] / 1000
-                arrived = True
+            target_z, wait_s, arrived = self.flavour.rtl_loiter(self._autopilot, hz)
             if not arrived:
                 self.phase_since_s = now_s
             elif now_s - self.phase_since_s >= wait_s >= 0:
-                final_m = 0.0 if self.px4 else self.params["RTL_ALT_FINAL"] / 100
+                final_m = self.flavour.rtl_final_m(self.params)
                 self.rtl_phase = "land" if final_m <= 0 else "final"
             return Demand(True, hx, hy, target_z, max_descent_mps=down)
         if phase == "final":
-            return Demand(True, hx, hy, hz + self.params["RTL_ALT_FINAL"] / 100)
+            return Demand(True, hx, hy, hz + self.flavour.rtl_final_m(self.params))
         return self._land_demand(hx, hy, slow, fast, slow_below_m)
 
     # -- missions -----------------------------------------------------------------------
 
     def mission_ready(self, now_s: float) -> bool:
-        first = 0 if self.px4 else 1
-        if len(self.mission) <= first:
-            if self.px4:
-                self.say(SEV_CRITICAL, "Mission rejected: no valid mission")
-                return False
-            return True
-        if (
-            not self.px4
-            and self.armed
-            and self.state.on_ground
-            and self.mission[max(first, self.mission_seq)].command != NAV_TAKEOFF
-        ):
-            self.say(SEV_CRITICAL, "Auto: Missing Takeoff Cmd")
-            return False
-        return True
+        return self.flavour.mission_ready(self._autopilot)
 
     def jump_to(self, seq: int, now_s: float) -> None:
         self.mission_seq = seq
@@ -441,12 +363,13 @@ class Guidance:
     def mission_demand(self, now_s: float) -> Demand:
         cruise, _, up, down, _, slow, fast, slow_below_m = self.speeds()
         st = self.state
-        if not self.px4 and self.mission_seq == 0:
-            self.jump_to(1, now_s)  # ArduPilot: item 0 is home
+        first = self.flavour.first_mission_item
+        if self.mission_seq < first:
+            self.jump_to(first, now_s)  # ArduPilot: item 0 is home
         for _ in range(8):  # a few non-navigation items may complete in one step
             if self.mission_seq >= len(self.mission):
-                if self.px4:
-                    self.enter_mode(Mode.HOLD, now_s)  # PX4 holds when the mission ends
+                if self.flavour.holds_after_mission:
+                    self.enter_mode(Mode.HOLD, now_s)
                 x, y, z = self.hold
                 return Demand(True, x, y, z, max_speed_h_mps=cruise)
             item = self.mission[self.mission_seq]
@@ -488,7 +411,7 @@ class Guidance:
         radius = (
             item.param2
             if item.command == NAV_WAYPOINT and item.param2 > 0
-            else (self.params["NAV_ACC_RAD"] if self.px4 else self.params["WPNAV_RADIUS"] / 100)
+            else self.flavour.acceptance_radius_m(self.params)
         )
         dist_h = math.hypot(st.x_m - target[0], st.y_m - target[1])
         if math.isnan(self.item_arrived_s) and dist_h <= radius and abs(st.z_m - target[2]) < 1.0:

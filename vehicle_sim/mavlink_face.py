@@ -132,7 +132,7 @@ class MavlinkFace:
         self.missions = MissionProtocol(
             self.enc,
             types=types,
-            home_item=None if fl.is_px4 else self._home_item,
+            home_item=self._home_item if fl.mission_home_item else None,
             on_mission=ap.set_mission,
         )
         self.capabilities = _CAPABILITIES | (_CAP_BYTEWISE if fl.param_bytewise else _CAP_C_CAST)
@@ -153,7 +153,7 @@ class MavlinkFace:
             "MISSION_SET_CURRENT": self._mission_set_current,
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
         }  # fmt: skip
-        if not fl.is_px4:  # ArduPilot still answers the deprecated request Mission Planner sends
+        if fl.answers_version_request:
             handlers["AUTOPILOT_VERSION_REQUEST"] = self._autopilot_version_request
         self._handlers = {msg_id(name): handler for name, handler in handlers.items()}
 
@@ -356,9 +356,7 @@ class MavlinkFace:
 
     def _set_mode(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         result = self.ap.set_custom_mode(msg.base_mode, msg.custom_mode, now_s)
-        # ArduPilot acks SET_MODE as command 11; PX4 turns it into DO_SET_MODE (176)
-        command = 176 if self.ap.px4 else 11
-        frames = [self._ack(frame, command, result)]
+        frames = [self._ack(frame, self.ap.flavour.set_mode_ack_command, result)]
         frames.extend(self.tel.statustext(s, t) for s, t in self.ap.outbox)
         self.ap.outbox.clear()
         return frames
@@ -390,8 +388,11 @@ class MavlinkFace:
         return self.enc.frame(PARAM_VALUE, raw + tail)
 
     def _param_list(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
-        # ArduPilot answers a parameter download with its banner first (send_banner)
-        banner = [] if self.ap.px4 else [self.tel.statustext(6, t) for t in self.tel.banner()]
+        banner = (
+            [self.tel.statustext(6, t) for t in self.tel.banner()]
+            if self.ap.flavour.banner_on_param_list
+            else []
+        )
         return banner + [self._param_value(i) for i in range(len(self.ap.params))]
 
     def _param_read(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:

@@ -16,7 +16,7 @@ import math
 from typing import TYPE_CHECKING, Any
 
 from vehicle_sim.codec import message_def
-from vehicle_sim.flavours import Mode
+from vehicle_sim.flavour import Mode
 from vehicle_sim.intents import Setpoint
 
 if TYPE_CHECKING:

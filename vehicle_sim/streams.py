@@ -11,7 +11,10 @@ outputs, terrain database, AHRS internals or board health.
 
 from __future__ import annotations
 
-from vehicle_sim.flavours import Flavour
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from vehicle_sim.flavour import Flavour
 
 # message id -> (Telemetry method, default rate in simulated Hz), both flavours
 COMMON_STREAMS: dict[int, tuple[str, float]] = {
@@ -52,7 +55,7 @@ DATA_STREAMS: dict[int, tuple[int, ...]] = {
 
 def streams_for(flavour: Flavour) -> dict[int, tuple[str, float]]:
     """The streams a vehicle of ``flavour`` has (message id -> builder, default Hz)."""
-    return dict(COMMON_STREAMS) if flavour.is_px4 else dict(STREAMS)
+    return dict(flavour.streams)
 
 
 def data_stream_ids(stream_id: int, available: dict[int, tuple[str, float]]) -> tuple[int, ...]:

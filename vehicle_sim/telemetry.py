@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 from vehicle_sim.codec import Encoder, message_def
 from vehicle_sim.dynamics import attitude_rad, battery_current_a
-from vehicle_sim.flavours import Mode
+from vehicle_sim.flavour import Mode
 
 if TYPE_CHECKING:
     from vehicle_sim.autopilot import Autopilot
@@ -38,7 +38,7 @@ EKF_STATUS_REPORT = message_def("EKF_STATUS_REPORT")
 NAV_CONTROLLER_OUTPUT = message_def("NAV_CONTROLLER_OUTPUT")
 GPS_GLOBAL_ORIGIN = message_def("GPS_GLOBAL_ORIGIN")
 
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL, MAV_STATE_EMERGENCY = 3, 4, 5, 6
+MAV_STATE_EMERGENCY = 6
 LANDED_ON_GROUND, LANDED_IN_AIR, LANDED_TAKEOFF, LANDED_LANDING = 1, 2, 3, 4
 
 # SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate/attitude/yaw/z/xy control,
@@ -80,19 +80,7 @@ class Telemetry:
 
     def heartbeat(self, now_s: float) -> bytes:
         ap = self.ap
-        if ap.state.crashed:
-            status = MAV_STATE_EMERGENCY
-        elif ap.px4:
-            # PX4: critical on a failsafe (a low-battery warning is not one), active armed
-            if ap.fs_memory.active - {"battery_low"}:
-                status = MAV_STATE_CRITICAL
-            else:
-                status = MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
-        elif ap.fs_memory.active:
-            status = MAV_STATE_CRITICAL  # ArduCopter: any failsafe, the battery's included
-        else:
-            # ArduCopter: standby while landed (armed or not), active in the air
-            status = MAV_STATE_STANDBY if ap.state.on_ground else MAV_STATE_ACTIVE
+        status = MAV_STATE_EMERGENCY if ap.state.crashed else ap.flavour.system_status(ap)
         fl = ap.flavour
         return self.enc.pack(
             HEARTBEAT, fl.custom_mode(ap.mode), 2, fl.autopilot, fl.base_mode(ap.mode, ap.armed),

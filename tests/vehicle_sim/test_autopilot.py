@@ -46,7 +46,7 @@ def test_px4_encodings_match_px4_custom_mode_h() -> None:
     assert PX4.custom_mode(Mode.OFFBOARD) == 6 << 16
     assert PX4.custom_mode(Mode.HOLD) == (4 << 16) | (3 << 24)
     assert PX4.custom_mode(Mode.LAND) == (4 << 16) | (6 << 24)
-    assert PX4.mode_from_px4(4, 2) is Mode.TAKEOFF
+    assert PX4.mode_from_command(4, 2) is Mode.TAKEOFF
     assert ARDUPILOT.custom_mode(Mode.GUIDED) == 4
     assert ARDUPILOT.custom_mode(Mode.BRAKE) == 17
 
@@ -139,7 +139,7 @@ def test_px4_offboard_needs_setpoints_first_and_follows_them(px4: Sim) -> None:
 def test_land_touches_down_and_disarms(px4: Sim, ardu: Sim) -> None:
     for sim in (px4, ardu):
         ap = sim.ap
-        if ap.px4:
+        if ap.flavour is PX4:
             ap.command(ARM, 0.0)
             ap.command(Command(22), 0.0)
             sim.run_until(lambda ap=ap: ap.mode is Mode.HOLD, 20.0)

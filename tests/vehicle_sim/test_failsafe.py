@@ -19,7 +19,7 @@ def timeline(inputs_at, params: ParamStore, *, px4: bool, until_s: float, dt_s: 
     out = []
     for k in range(round(until_s / dt_s) + 1):
         t = k * dt_s
-        decision = evaluate(inputs_at(t), params, memory, px4=px4)
+        decision = evaluate(inputs_at(t), params, memory, flavour=PX4 if px4 else ARDUPILOT)
         memory = decision.memory
         if decision.action is not Action.NONE:
             out.append((round(t, 3), decision.action))

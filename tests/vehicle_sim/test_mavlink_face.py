@@ -326,5 +326,6 @@ def test_frames_leave_in_the_order_they_were_numbered_through_a_mission() -> Non
 @pytest.mark.parametrize("flavour", [PX4, ARDUPILOT], ids=["px4", "ardupilot"])
 def test_a_message_is_either_handled_or_ignored_never_both(flavour) -> None:
     handled = set(face_of(flavour)._handlers)
-    assert handled and not handled & IGNORED_IDS
+    assert handled
+    assert not handled & IGNORED_IDS
     assert mavlink.MAVLINK_MSG_ID_TIMESYNC in handled

@@ -1,0 +1,266 @@
+"""PX4 v1.14 as the simulator flies it.
+
+Modes: ``custom_mode = main_mode << 16 | sub_mode << 24`` (px4_custom_mode.h), main modes
+MANUAL 1, ALTCTL 2, POSCTL 3, AUTO 4, OFFBOARD 6, STABILIZED 7; AUTO sub modes TAKEOFF 2,
+LOITER 3 ("Hold"), MISSION 4, RTL 5, LAND 6. ``base_mode`` always carries
+CUSTOM_MODE_ENABLED, plus MANUAL_INPUT/STABILIZE/GUIDED/AUTO flags by mode.
+Failsafes (the v1.14 framework): offboard loss after ``COM_OF_LOSS_T`` leaves OFFBOARD at
+once (Hold), then after the ``COM_FAIL_ACT_T`` hold delay does ``COM_OBL_RC_ACT``;
+data-link loss after ``COM_DL_LOSS_T`` without a MAV_TYPE_GCS heartbeat (once one was
+seen) does ``NAV_DLL_ACT`` after the same delay; battery below ``BAT_LOW_THR`` warns,
+below ``BAT_CRIT_THR`` / ``BAT_EMERGEN_THR`` does ``COM_LOW_BAT_ACT``; the geofence
+(``GF_MAX_HOR_DIST`` / ``GF_MAX_VER_DIST`` from home, 0 = off) does ``GF_ACTION``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from math import isnan
+from typing import TYPE_CHECKING
+
+from vehicle_sim.failsafe import Action, FailsafeInputs, ParamsView
+from vehicle_sim.flavour import (
+    AUTO_ENABLED,
+    CUSTOM_MODE_ENABLED,
+    GUIDED_ENABLED,
+    MANUAL_INPUT_ENABLED,
+    MANUAL_MODES,
+    MAV_TYPE_GCS,
+    SAFETY_ARMED,
+    STABILIZE_ENABLED,
+    Flavour,
+    Mode,
+    Speeds,
+)
+from vehicle_sim.intents import ACCEPTED, FAILED, SEV_CRITICAL, TEMPORARILY_REJECTED
+from vehicle_sim.params import PX4_FENCE, PX4_PARAMS
+from vehicle_sim.streams import COMMON_STREAMS
+
+if TYPE_CHECKING:
+    from vehicle_sim.autopilot import Autopilot
+    from vehicle_sim.intents import Command
+
+MAV_AUTOPILOT_PX4 = 12
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE, MAV_STATE_CRITICAL = 3, 4, 5
+
+_OBL = {
+    0: Action.HOLD,
+    1: Action.HOLD,
+    2: Action.HOLD,
+    3: Action.RTL,
+    4: Action.LAND,
+    5: Action.HOLD,
+    6: Action.TERMINATE,
+    7: Action.DISARM,
+}  # 0-2 need RC: Hold
+_DLL = {1: Action.HOLD, 2: Action.RTL, 3: Action.LAND, 5: Action.TERMINATE, 6: Action.DISARM}
+_GF = {1: Action.WARN, 2: Action.HOLD, 3: Action.RTL, 4: Action.TERMINATE, 5: Action.LAND}
+
+
+def _px4(main: int, sub: int = 0) -> int:
+    return (main << 16) | (sub << 24)
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Flavour(Flavour):
+    def base_mode(self, mode: Mode, armed: bool) -> int:
+        flags = CUSTOM_MODE_ENABLED
+        if mode in (Mode.MANUAL, Mode.STABILIZE, Mode.ALTCTL):
+            flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED
+        elif mode is Mode.POSCTL:
+            flags |= MANUAL_INPUT_ENABLED | STABILIZE_ENABLED | GUIDED_ENABLED
+        else:
+            flags |= AUTO_ENABLED | GUIDED_ENABLED | STABILIZE_ENABLED
+        return flags | (SAFETY_ARMED if armed else 0)
+
+    def mode_from_custom(self, custom_mode: int) -> Mode | None:
+        return self.mode_from_command((custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)
+
+    def mode_from_command(self, param2: int, param3: int) -> Mode | None:
+        main, sub = param2, param3
+        if main == 4 and sub == 1:  # AUTO.READY: PX4 treats it as Hold
+            return Mode.HOLD
+        if main == 4 and sub == 0:
+            return None
+        for mode, packed in self.modes.items():
+            if (packed >> 16) & 0xFF == main and (main != 4 or (packed >> 24) & 0xFF == sub):
+                return mode
+        return None
+
+    def refuses_mode(self, ap: Autopilot, mode: Mode) -> str | None:
+        if mode in MANUAL_MODES:
+            return f"Switching to {self.mode_name(mode)} is not possible: no RC"
+        return None
+
+    def system_status(self, ap: Autopilot) -> int:
+        # critical on a failsafe (a low-battery warning is not one), active armed
+        if ap.fs_memory.active - {"battery_low"}:
+            return MAV_STATE_CRITICAL
+        return MAV_STATE_ACTIVE if ap.armed else MAV_STATE_STANDBY
+
+    def counts_as_gcs(self, ap: Autopilot, sysid: int, mav_type: int) -> bool:
+        return mav_type == MAV_TYPE_GCS  # COM_DL_LOSS_T counts only those
+
+    def takes_setpoint(self, ap: Autopilot) -> bool:
+        return True  # stored in any mode: OFFBOARD needs the stream before it is entered
+
+    def prearm_failure(self, ap: Autopilot) -> str | None:
+        if ap.state.crashed:
+            return "Arming denied: vehicle crashed"
+        if not ap.gps_ok:
+            return "Preflight Fail: GPS fix too low"
+        if ap.battery_fraction() < ap.params["BAT_LOW_THR"]:
+            return "Preflight Fail: low battery"
+        return None
+
+    def auto_disarm(self, ap: Autopilot) -> tuple[float, float, str]:
+        if not ap.took_off:
+            return ap.params["COM_DISARM_PRFLT"], ap.armed_s, "Disarmed by auto preflight disarming"
+        return ap.params["COM_DISARM_LAND"], ap.landed_since_s, "Disarmed by landing"
+
+    def fence_enabled(self, params: ParamsView) -> bool:
+        return params.get("GF_MAX_HOR_DIST", 0.0) > 0 or params.get("GF_MAX_VER_DIST", 0.0) > 0
+
+    def failsafe_conditions(
+        self, inputs: FailsafeInputs, params: ParamsView
+    ) -> dict[str, tuple[Action, str]]:
+        i, p = inputs, params
+        out: dict[str, tuple[Action, str]] = {}
+        if i.mode is Mode.OFFBOARD and not (i.now_s - i.last_setpoint_s <= p["COM_OF_LOSS_T"]):
+            action = _OBL.get(int(p["COM_OBL_RC_ACT"]), Action.HOLD)
+            out["offboard"] = (action, "Failsafe activated: no offboard signal")
+        if (
+            i.armed
+            and p["NAV_DLL_ACT"] != 0
+            and not isnan(i.last_gcs_s)
+            and i.now_s - i.last_gcs_s > p["COM_DL_LOSS_T"]
+        ):
+            out["datalink"] = (
+                _DLL.get(int(p["NAV_DLL_ACT"]), Action.HOLD),
+                "Failsafe activated: no connection to ground station",
+            )
+        bat_act = int(p["COM_LOW_BAT_ACT"])
+        if i.battery_fraction < p["BAT_EMERGEN_THR"]:
+            action = Action.LAND if bat_act in (2, 3) else Action.WARN
+            out["battery_emergency"] = (action, "Emergency battery level! Landing")
+        elif i.battery_fraction < p["BAT_CRIT_THR"]:
+            action = {2: Action.LAND, 3: Action.RTL}.get(bat_act, Action.WARN)
+            out["battery_critical"] = (action, "Critical battery level! Return")
+        elif i.battery_fraction < p["BAT_LOW_THR"]:
+            out["battery_low"] = (Action.WARN, "Low battery level! Return advised")
+        horizontal = p.get("GF_MAX_HOR_DIST", 0.0)
+        vertical = p.get("GF_MAX_VER_DIST", 0.0)
+        if (horizontal > 0 and i.distance_from_home_m > horizontal) or (
+            vertical > 0 and i.height_above_home_m > vertical
+        ):
+            action = _GF.get(int(p.get("GF_ACTION", 0)), Action.NONE)
+            if action is not Action.NONE:
+                out["geofence"] = (action, "Geofence breached")
+        return out
+
+    def speeds(self, params: ParamsView) -> Speeds:
+        p = params
+        return Speeds(
+            p["MPC_XY_CRUISE"],
+            p["MPC_XY_VEL_MAX"],
+            p["MPC_Z_VEL_MAX_UP"],
+            p["MPC_Z_VEL_MAX_DN"],
+            p["MPC_TKO_SPEED"],
+            p["MPC_LAND_SPEED"],
+            p["MPC_Z_VEL_MAX_DN"],
+            p["MPC_LAND_ALT2"],
+        )
+
+    def rtl_alt_m(self, params: ParamsView) -> float:
+        return params["RTL_RETURN_ALT"]
+
+    def rtl_loiter(self, ap: Autopilot, home_z_m: float) -> tuple[float, float, bool]:
+        # down to RTL_DESCEND_ALT over home, then RTL_LAND_DELAY before landing
+        target_z = min(ap.rtl_z, home_z_m + ap.params["RTL_DESCEND_ALT"])
+        return target_z, ap.params["RTL_LAND_DELAY"], ap.state.z_m <= target_z + 0.5
+
+    def takeoff(self, ap: Autopilot, cmd: Command, now_s: float) -> int:
+        st = ap.state
+        if not ap.gps_ok:
+            ap.say(SEV_CRITICAL, "Takeoff denied: no global position")
+            return FAILED
+        if math.isnan(cmd.p7):
+            z = ap.home_z() + ap.params["MIS_TAKEOFF_ALT"]
+        else:
+            z = cmd.p7 - ap.frame.origin.alt_m  # AMSL
+        ap.takeoff_z = max(z, ap.ground.height_m(st.x_m, st.y_m) + 1.0)
+        ap.enter_mode(Mode.TAKEOFF, now_s)
+        if not (math.isnan(cmd.p5) or math.isnan(cmd.p6)):
+            x, y, _ = ap.frame.to_mission(cmd.p5, cmd.p6, 0.0)
+            ap.hold = (x, y, st.z_m)
+        return ACCEPTED
+
+    def reposition(
+        self, ap: Autopilot, cmd: Command, target: tuple[float, float, float], now_s: float
+    ) -> int | None:
+        ap.enter_mode(Mode.HOLD, now_s)  # PX4 repositions in Hold (AUTO.LOITER)
+        ap.hold = target
+        ap.fs_memory = ap.fs_memory.without_pending()
+        return None
+
+    def acceptance_radius_m(self, params: ParamsView) -> float:
+        return params["NAV_ACC_RAD"]
+
+    def mission_ready(self, ap: Autopilot) -> bool:
+        if not ap.mission:
+            ap.say(SEV_CRITICAL, "Mission rejected: no valid mission")
+            return False
+        return True
+
+
+PX4 = Px4Flavour(
+    name="px4",
+    autopilot=MAV_AUTOPILOT_PX4,
+    modes={
+        Mode.MANUAL: _px4(1),
+        Mode.ALTCTL: _px4(2),
+        Mode.POSCTL: _px4(3),
+        Mode.STABILIZE: _px4(7),
+        Mode.OFFBOARD: _px4(6),
+        Mode.TAKEOFF: _px4(4, 2),
+        Mode.HOLD: _px4(4, 3),
+        Mode.MISSION: _px4(4, 4),
+        Mode.RTL: _px4(4, 5),
+        Mode.LAND: _px4(4, 6),
+    },
+    mode_names={
+        Mode.MANUAL: "MANUAL",
+        Mode.ALTCTL: "ALTCTL",
+        Mode.POSCTL: "POSCTL",
+        Mode.STABILIZE: "STABILIZED",
+        Mode.OFFBOARD: "OFFBOARD",
+        Mode.TAKEOFF: "AUTO.TAKEOFF",
+        Mode.HOLD: "AUTO.LOITER",
+        Mode.MISSION: "AUTO.MISSION",
+        Mode.RTL: "AUTO.RTL",
+        Mode.LAND: "AUTO.LAND",
+    },
+    boot_mode=Mode.HOLD,  # PX4 without RC sits in Hold
+    params=PX4_PARAMS,
+    fence_params=PX4_FENCE,
+    sysid_param="MAV_SYS_ID",
+    param_bytewise=True,
+    flight_sw_version=(1 << 24) | (14 << 16) | (0 << 8) | 255,
+    streams=COMMON_STREAMS,
+    refusal=TEMPORARILY_REJECTED,
+    gcs_failsafe_param="NAV_DLL_ACT",
+    battery_capacity_param="BAT1_CAPACITY",
+    first_mission_item=0,
+    mission_home_item=False,
+    set_mode_ack_command=176,  # PX4 turns SET_MODE into DO_SET_MODE
+    banner_on_param_list=False,
+    answers_version_request=False,
+    landed_failsafe_disarms=False,
+    failsafe_delay_param="COM_FAIL_ACT_T",
+    armed_text="Armed by external command",
+    brake_to=Mode.HOLD,
+    reposition_frame=0,  # MAV_FRAME_GLOBAL (AMSL)
+    condition_yaw=False,
+    holds_after_mission=True,
+)
