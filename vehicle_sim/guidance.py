@@ -10,6 +10,7 @@ already, flies home, then lands (PX4 via RTL_DESCEND_ALT, ArduCopter after RTL_L
 from __future__ import annotations
 
 import math
+from enum import Enum
 from typing import TYPE_CHECKING, cast
 
 from vehicle_sim.dynamics import Demand
@@ -41,6 +42,18 @@ _HOLD_MODES = frozenset(
 _GLOBAL_AMSL = (0, 5)
 _GLOBAL_RELATIVE = (3, 6)
 _GLOBAL_TERRAIN = (10, 11)
+
+
+class RtlPhase(Enum):
+    """Where a return to launch is: up to its altitude, over home, waiting, down."""
+
+    CLIMB = "climb"
+    RETURN = "return"
+    LOITER = "loiter"  # over home: PX4 descends to RTL_DESCEND_ALT, ArduCopter loiters
+    FINAL = "final"  # ArduCopter's RTL_ALT_FINAL above 0: hover there, no landing
+    LAND = "land"
+
+
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME = 16, 17, 19
 NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 20, 21, 22, 178
 
@@ -83,7 +96,7 @@ class Guidance:
         self.guided_takeoff = False
         self.guided = Setpoint(st.x_m, st.y_m, st.z_m)
         self.land_xy = (st.x_m, st.y_m)
-        self.rtl_phase = "climb"
+        self.rtl_phase = RtlPhase.CLIMB
         self.rtl_z = st.z_m
         self.phase_since_s = 0.0
         self.cruise_override_mps = _NAN
@@ -127,7 +140,7 @@ class Guidance:
             self.land_xy = (st.x_m, st.y_m)
         elif mode is Mode.RTL:
             self.rtl_z = max(st.z_m, self.home_z() + self.flavour.rtl_alt_m(self.params))
-            self.rtl_phase = "climb"
+            self.rtl_phase = RtlPhase.CLIMB
             self.hold = here
         elif mode is Mode.GUIDED:
             self.guided = Setpoint(*here)
@@ -325,23 +338,23 @@ class Guidance:
         st = self.state
         hx, hy, hz = self.home or self.origin
         phase = self.rtl_phase
-        if phase == "climb":
+        if phase == RtlPhase.CLIMB:
             if st.z_m >= self.rtl_z - 0.5:
-                self.rtl_phase, self.phase_since_s = "return", now_s
+                self.rtl_phase, self.phase_since_s = RtlPhase.RETURN, now_s
             return Demand(True, self.hold[0], self.hold[1], self.rtl_z, max_climb_mps=up)
-        if phase == "return":
+        if phase == RtlPhase.RETURN:
             if math.hypot(st.x_m - hx, st.y_m - hy) < 1.0:
-                self.rtl_phase, self.phase_since_s = "loiter", now_s
+                self.rtl_phase, self.phase_since_s = RtlPhase.LOITER, now_s
             return Demand(True, hx, hy, self.rtl_z, max_speed_h_mps=cruise, max_climb_mps=up)
-        if phase == "loiter":
+        if phase == RtlPhase.LOITER:
             target_z, wait_s, arrived = self.flavour.rtl_loiter(self._autopilot, hz)
             if not arrived:
                 self.phase_since_s = now_s
             elif now_s - self.phase_since_s >= wait_s >= 0:
                 final_m = self.flavour.rtl_final_m(self.params)
-                self.rtl_phase = "land" if final_m <= 0 else "final"
+                self.rtl_phase = RtlPhase.LAND if final_m <= 0 else RtlPhase.FINAL
             return Demand(True, hx, hy, target_z, max_descent_mps=down)
-        if phase == "final":
+        if phase == RtlPhase.FINAL:
             return Demand(True, hx, hy, hz + self.flavour.rtl_final_m(self.params))
         return self._land_demand(hx, hy, slow, fast, slow_below_m)
 

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 from vehicle_sim.codec import Encoder, message_def
 from vehicle_sim.dynamics import attitude_rad, battery_current_a
 from vehicle_sim.flavour import Mode
+from vehicle_sim.guidance import RtlPhase
 
 if TYPE_CHECKING:
     from vehicle_sim.autopilot import Autopilot
@@ -189,7 +190,7 @@ class Telemetry:
             return LANDED_ON_GROUND
         if ap.busy_taking_off():
             return LANDED_TAKEOFF
-        if ap.mode is Mode.LAND or (ap.mode is Mode.RTL and ap.rtl_phase == "land"):
+        if ap.mode is Mode.LAND or (ap.mode is Mode.RTL and ap.rtl_phase is RtlPhase.LAND):
             return LANDED_LANDING
         return LANDED_IN_AIR
 
