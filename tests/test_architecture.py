@@ -118,8 +118,9 @@ def _started(tree: ast.AST) -> set[int]:
 
 
 def _by_name(node: ast.AST, *, started: bool = True) -> list[str]:
-    """Modules a node names as data: ``["-m", "pkg.mod"]`` and ``import_module("pkg.mod")``;
-    and dotted strings that are one of our modules (lazy-import tables)."""
+    """Modules a node names as data: ``import_module("pkg.mod")``; with ``started``, also
+    ``["-m", "pkg.mod"]`` and dotted strings that are one of our modules (lazy-import
+    tables), which load nothing when the module itself is imported."""
     named: list[str] = []
     if isinstance(node, ast.List | ast.Tuple) and started:
         for before, item in itertools.pairwise(node.elts):
@@ -130,7 +131,8 @@ def _by_name(node: ast.AST, *, started: bool = True) -> list[str]:
         if node.args and isinstance(node.args[0], ast.Constant):
             named.append(str(node.args[0].value))
     elif (
-        isinstance(node, ast.Constant)
+        started
+        and isinstance(node, ast.Constant)
         and isinstance(node.value, str)
         and "." in node.value
         and node.value in MODULES
@@ -193,12 +195,25 @@ def test_the_links_know_nothing_of_the_planner() -> None:
             assert _top(module) != "planner", f"{path.relative_to(ROOT)}:{line} imports {module}"
 
 
+def _loads(module: str, path: Path) -> set[str]:
+    """What importing ``module`` loads of ours: each module it imports and, as Python
+    runs them first, that module's parent packages (but not ``module``'s own, which are
+    being imported already)."""
+    loaded: set[str] = set()
+    for name, _ in _named(path, imports_only=True):
+        parts = name.split(".")
+        for k in range(1, len(parts) + 1):
+            parent = ".".join(parts[:k])
+            if parent in MODULES and parent != module and not module.startswith(parent + "."):
+                loaded.add(parent)
+    return loaded
+
+
 def _cycles(package: str) -> list[list[str]]:
     """Strongly connected groups of more than one module (Tarjan), imports for type
-    annotations left out."""
+    annotations left out: a module of such a group fails to import first."""
     graph = {
-        m: sorted({n for n, _ in _named(p, imports_only=True) if n in MODULES and n != m
-                   and _top(n) == package})
+        m: sorted(n for n in _loads(m, p) if _top(n) == package)
         for m, p in MODULES.items() if _top(m) == package
     }  # fmt: skip
     index: dict[str, int] = {}

@@ -38,7 +38,6 @@ from mavsdk.plugins.offboard import (
 from ground_station.links import messages
 from ground_station.links.channel_state import is_airborne
 from ground_station.links.errors import CommandRejectedError, LinkError
-from ground_station.links.flavours import Flavour
 from ground_station.links.link_base import Done
 from ground_station.links.mavsdk_requests import MavsdkRequests
 from ground_station.links.setpoints import SetpointRepeater
@@ -114,7 +113,7 @@ class MavsdkLink(MavsdkRequests):
             await self._action(label, lambda p, cb: p.action.land_async(cb), done=done)
         elif mode == s.rtl_mode:
             await self._action(label, lambda p, cb: p.action.return_to_launch_async(cb), done=done)
-        elif mode == s.hold_mode and self.flavour is Flavour.PX4:
+        elif mode == s.hold_mode and s.mavsdk_hold_call:
             await self._action(label, lambda p, cb: p.action.hold_async(cb), done=done)
         else:  # MAVSDK has no "any mode" call: DO_SET_MODE, answered by the vehicle
             await super()._switch_mode(mode, label, snap, done)

@@ -43,6 +43,7 @@ from ground_station.links import (
     HomePosition,
     Telemetry,
 )
+from ground_station.links.flavours import strategy_for
 from ground_station.links.names import (
     MULTIROTOR_TYPES,
     VTOL_TYPES,
@@ -190,9 +191,7 @@ def check_autopilot(t: Telemetry) -> Check:
     if t.flavour is Flavour.GENERIC:
         return fail(name, "not an ArduPilot or PX4 autopilot (HEARTBEAT.autopilot)")
     kind = vehicle_type_name(t.vehicle_type) if t.vehicle_type in MULTIROTOR_TYPES else None
-    label = f"{'ArduPilot' if t.flavour is Flavour.ARDUPILOT else 'PX4'}, " + (
-        kind or f"MAV_TYPE {t.vehicle_type}"
-    )
+    label = f"{strategy_for(t.flavour).display_name}, " + (kind or f"MAV_TYPE {t.vehicle_type}")
     if t.armed:
         return fail(name, f"{label}: already armed (mode {t.mode or '?'}); land and disarm first")
     if kind is None and t.vehicle_type not in VTOL_TYPES:
@@ -329,58 +328,22 @@ def check_terrain(
 # --- failsafes -----------------------------------------------------------------------------------
 ParamValues = Mapping[str, float | int | None]  # None: could not be read
 
-FS_GCS_ENABLE = {0: "Disabled", 1: "RTL", 2: "Continue in AUTO", 3: "SmartRTL or RTL",
-                 4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL",
-                 7: "Brake or Land"}  # fmt: skip
-NAV_DLL_ACT = {0: "Disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}
-COM_OBL_RC_ACT = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "Land", 5: "Hold",
-                  6: "Terminate", 7: "Disarm"}  # fmt: skip
-FENCE_ACTION = {0: "Report only", 1: "RTL or Land", 2: "Always Land", 3: "SmartRTL or RTL or Land",
-                4: "Brake or Land", 5: "SmartRTL or Land"}  # fmt: skip
-GF_ACTION = {0: "None", 1: "Warning", 2: "Hold", 3: "Return", 4: "Terminate", 5: "Land"}
-_DROPS = "would drop the vehicle out of the sky"
-
-FAILSAFE_PARAMS: Mapping[Flavour, tuple[str, ...]] = {
-    Flavour.ARDUPILOT: ("FS_GCS_ENABLE", "SYSID_MYGCS"),
-    Flavour.PX4: ("NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_OF_LOSS_T", "COM_OBL_RC_ACT"),
-}
-
-
-def _named(table: Mapping[int, str], value: float | int) -> str:
-    return f"{value:g} ({table.get(int(value), 'unknown')})"
-
 
 def check_failsafe(flavour: Flavour, values: ParamValues, params: PreflightParams) -> Check:
     name = "failsafe"
-    wanted = FAILSAFE_PARAMS.get(flavour)
-    if wanted is None:
+    strategy = strategy_for(flavour)
+    wanted = strategy.failsafe_params
+    if not wanted:
         return fail(name, "no failsafe parameters known for this autopilot")
     read = {p: values.get(p) for p in wanted}
     unread = [p for p, x in read.items() if x is None]
     if unread:
         return fail(name, f"cannot read {', '.join(unread)}")
     v = {p: float(x) for p, x in read.items() if x is not None}
-    if flavour is Flavour.ARDUPILOT:
-        fs, mygcs = v["FS_GCS_ENABLE"], v["SYSID_MYGCS"]
-        if fs == 0:
-            return fail(name, "FS_GCS_ENABLE 0: a lost link does nothing; set it (1 = RTL)")
-        if mygcs != params.gcs_sysid:
-            return fail(name, f"SYSID_MYGCS {mygcs:g}: the GCS failsafe listens to that system "
-                        f"id, we are {params.gcs_sysid}")  # fmt: skip
-        return ok(name, f"FS_GCS_ENABLE {_named(FS_GCS_ENABLE, fs)}, SYSID_MYGCS {mygcs:g}")
-    dll, obl = v["NAV_DLL_ACT"], v["COM_OBL_RC_ACT"]
-    dll_t, of_t = v["COM_DL_LOSS_T"], v["COM_OF_LOSS_T"]
-    if dll == 0:
-        return fail(name, "NAV_DLL_ACT 0: a lost link does nothing; set it (2 = Return)")
-    if dll in (5, 6):
-        return fail(name, f"NAV_DLL_ACT {_named(NAV_DLL_ACT, dll)} {_DROPS}")
-    if obl in (6, 7):
-        return fail(name, f"COM_OBL_RC_ACT {_named(COM_OBL_RC_ACT, obl)} {_DROPS}")
-    if not dll_t > 0:
-        return fail(name, f"COM_DL_LOSS_T {dll_t:g} s: must be positive")
-    return ok(name, f"NAV_DLL_ACT {_named(NAV_DLL_ACT, dll)} after COM_DL_LOSS_T {dll_t:g} s; "
-              f"COM_OBL_RC_ACT {_named(COM_OBL_RC_ACT, obl)} after COM_OF_LOSS_T "
-              f"{of_t:g} s")  # fmt: skip
+    problem = strategy.failsafe_problem(v, params.gcs_sysid)
+    if problem is not None:
+        return fail(name, problem)
+    return ok(name, strategy.failsafe_summary(v))
 
 
 # --- geofence ------------------------------------------------------------------------------------
@@ -450,46 +413,28 @@ def vehicle_fence(
     flavour: Flavour,
     params: PreflightParams,
     *,
-    fence_type: int | None = None,
+    read: Mapping[str, float | int] | None = None,
 ) -> VehicleFence:
+    """``read``: the values of the strategy's ``fence_reads``."""
     x, y, _ = geodetic_to_mission(home.lat_deg, home.lon_deg, home.alt_amsl_m, origin)
     dist = math.hypot(float(x) - fence.center_m[0], float(y) - fence.center_m[1])
     ceiling = float(math.ceil(fence.top_amsl_m + params.fence_margin_m - home.alt_amsl_m))
     reach = float(math.ceil(dist + fence.radius_m + params.fence_margin_m))
-    settings: tuple[tuple[str, float], ...]
-    if flavour is Flavour.ARDUPILOT:
-        # bit 0 the ceiling, bit 2 the uploaded inclusion circle; a home circle (bit 1),
-        # if the operator set one, gets a radius holding the whole mission
-        kinds = (fence_type or 0) | 0b101
-        settings = (("FENCE_ALT_MAX", ceiling), ("FENCE_RADIUS", reach),
-                    ("FENCE_TYPE", float(kinds)), ("FENCE_ENABLE", 1.0))  # fmt: skip
-    else:
-        settings = (("GF_MAX_VER_DIST", ceiling), ("GF_MAX_HOR_DIST", reach))
+    settings = strategy_for(flavour).fence_settings(ceiling, reach, read or {})
     return VehicleFence(dist, ceiling, reach, settings)
-
-
-FENCE_ACTION_PARAM: Mapping[Flavour, str] = {
-    Flavour.ARDUPILOT: "FENCE_ACTION",
-    Flavour.PX4: "GF_ACTION",
-}
 
 
 def check_fence_action(flavour: Flavour, action: float | int | None) -> Check | None:
     """A refusal if the breach action does nothing (or drops the vehicle); None if it acts."""
     name = "geofence"
-    param = FENCE_ACTION_PARAM.get(flavour)
+    strategy = strategy_for(flavour)
+    param = strategy.fence_action_param
     if param is None:
         return fail(name, "no fence parameters known for this autopilot")
     if action is None:
         return fail(name, f"cannot read {param}")
-    if flavour is Flavour.ARDUPILOT and action == 0:
-        return fail(name, "FENCE_ACTION 0 (Report only): a breach does nothing")
-    if flavour is Flavour.PX4:
-        if action in (0, 1):
-            return fail(name, f"GF_ACTION {_named(GF_ACTION, action)}: a breach does nothing")
-        if action == 4:
-            return fail(name, f"GF_ACTION {_named(GF_ACTION, action)} {_DROPS}")
-    return None
+    problem = strategy.fence_action_problem(action)
+    return None if problem is None else fail(name, problem)
 
 
 def fence_done(
@@ -500,15 +445,15 @@ def fence_done(
     changed: Iterable[tuple[str, float | int | None, float | int]],
 ) -> Check:
     """The geofence row once the fence is up and its parameters hold."""
-    table = FENCE_ACTION if flavour is Flavour.ARDUPILOT else GF_ACTION
-    param = FENCE_ACTION_PARAM[flavour]
+    strategy = strategy_for(flavour)
     sets = ", ".join(
         f"{p} {_fmt(old)}->{_fmt(new)}" if old != new else f"{p} {_fmt(new)}"
         for p, old, new in changed
     )
     return ok("geofence", f"circle r {fence.radius_m:.0f} m at {fence.center_lat_deg:.6f}, "
               f"{fence.center_lon_deg:.6f} uploaded (home {vf.home_distance_m:.0f} m from its "
-              f"centre); {sets}; {param} {_named(table, action)}")  # fmt: skip
+              f"centre); {sets}; {strategy.fence_action_param} "
+              f"{strategy.fence_action_name(action)}")  # fmt: skip
 
 
 def _fmt(value: float | int | None) -> str:

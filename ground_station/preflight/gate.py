@@ -26,15 +26,13 @@ from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.prepare import origin_for
 from ground_station.links import (
     CAP_MISSION_FENCE,
-    Flavour,
     LinkError,
     MissionItem,
     MissionType,
     Telemetry,
 )
+from ground_station.links.flavours import strategy_for
 from ground_station.preflight.checks import (
-    FAILSAFE_PARAMS,
-    FENCE_ACTION_PARAM,
     Check,
     Liveness,
     MissionFence,
@@ -183,7 +181,7 @@ class PreflightGate:
             checks += [skip("failsafe", "the link check failed"),
                        skip("geofence", "the link check failed")]  # fmt: skip
             return VehicleReport(v.sysid, tuple(checks))
-        names = FAILSAFE_PARAMS.get(t.flavour, ())
+        names = strategy_for(t.flavour).failsafe_params
         checks.append(check_failsafe(t.flavour, await _read(v.link, names), p))
         earlier = [c.name for c in checks if not c.passed]
         if earlier:
@@ -200,19 +198,20 @@ class PreflightGate:
             return fail(name, "no fence support: AUTOPILOT_VERSION lacks "
                         "MAV_PROTOCOL_CAPABILITY_MISSION_FENCE")  # fmt: skip
         assert t.home is not None  # the home check passed
-        action_param = FENCE_ACTION_PARAM[t.flavour]
-        action = (await _read(v.link, (action_param,)))[action_param]
+        strategy = strategy_for(t.flavour)
+        action_param = strategy.fence_action_param
+        action = None if action_param is None else (
+            await _read(v.link, (action_param,)))[action_param]  # fmt: skip
         refused = check_fence_action(t.flavour, action)
         if refused is not None:
             return refused
         assert action is not None
-        kinds = None
-        if t.flavour is Flavour.ARDUPILOT:
-            kinds_value = (await _read(v.link, ("FENCE_TYPE",)))["FENCE_TYPE"]
-            if kinds_value is None:
-                return fail(name, "cannot read FENCE_TYPE")
-            kinds = int(kinds_value)
-        vf = vehicle_fence(fence, t.home, origin, t.flavour, self.params, fence_type=kinds)
+        read: dict[str, float | int] = {}
+        for param, value in (await _read(v.link, strategy.fence_reads)).items():
+            if value is None:
+                return fail(name, f"cannot read {param}")
+            read[param] = value
+        vf = vehicle_fence(fence, t.home, origin, t.flavour, self.params, read=read)
         if not vf.home_inside(fence):
             return fail(name, f"home is {vf.home_distance_m:.0f} m from the fence's centre, "
                         f"outside its {fence.radius_m:.0f} m circle")  # fmt: skip

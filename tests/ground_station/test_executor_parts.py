@@ -20,11 +20,11 @@ from ground_station.executor import (
     Target,
     assign_uav_ids,
     carrot,
-    observe,
     origin_for,
     to_global,
 )
 from ground_station.executor.events import live_event, planner_event
+from ground_station.executor.observe import observe
 from ground_station.executor.setpoints import STATION_MARGIN_M, stations
 from ground_station.links import (
     Flavour,

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from ground_station.links.codec import mavlink
-from ground_station.links.modes import PX4_MODES
+from ground_station.links.firmware.px4 import PX4_MODES
 from ground_station.links.names import is_autopilot
 from ground_station.links.tracker import TelemetryTracker
 from ground_station.mqtt import VehicleState, state_payload, update_state

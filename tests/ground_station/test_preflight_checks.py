@@ -279,7 +279,7 @@ def test_each_vehicle_gets_the_fence_from_its_own_home(demo: Mission) -> None:
     assert demo.origin is not None
     f = mission_fence(demo, demo.origin)
     home = _home_at(demo, 16400.0, 3300.0, 0.0)
-    ap = vehicle_fence(f, home, demo.origin, Flavour.ARDUPILOT, P, fence_type=2)
+    ap = vehicle_fence(f, home, demo.origin, Flavour.ARDUPILOT, P, read={"FENCE_TYPE": 2})
     assert ap.home_inside(f)
     assert ap.ceiling_m == math.ceil(f.top_amsl_m + P.fence_margin_m - home.alt_amsl_m)
     assert ap.reach_m == math.ceil(ap.home_distance_m + f.radius_m + P.fence_margin_m)
