@@ -13,6 +13,12 @@ from vehicle_sim.flavour import MANUAL_MODES, POSITION_MODES, Flavour, Mode, Spe
 
 FLAVOURS: dict[str, Flavour] = {"px4": PX4, "ardupilot": ARDUPILOT}
 
+
+def register(flavour: Flavour) -> None:
+    """Offer ``flavour`` as ``--flavor NAME`` (a firmware module outside this package)."""
+    FLAVOURS[flavour.name] = flavour
+
+
 __all__ = [
     "ARDUPILOT",
     "FLAVOURS",
@@ -22,4 +28,5 @@ __all__ = [
     "Flavour",
     "Mode",
     "Speeds",
+    "register",
 ]

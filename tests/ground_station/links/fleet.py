@@ -41,14 +41,21 @@ class SimFleet:
 
     def start(self) -> None:
         home = [] if self.home is None else ["--home", ",".join(str(v) for v in self.home)]
+        # the test-only generic firmware registers itself, then runs skyrelay sim
+        sim = ["support.generic_sim"] if self.flavor == "generic" else ["skyrelay.cli", "sim"]
         cmd = [
-            sys.executable, "-m", "skyrelay.cli", "sim",
+            sys.executable, "-m", *sim,
             "--count", str(self.count), "--flavor", self.flavor,
             "--base-port", str(self.base_port), "--speedup", f"{self.speedup:g}",
             *home, *self.extra,
         ]  # fmt: skip
         log = self.log_path.open("ab")
-        self.process = subprocess.Popen(cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL)
+        tests = str(Path(__file__).resolve().parents[2])  # support.* on the path
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+            p for p in (tests, os.environ.get("PYTHONPATH", "")) if p)}  # fmt: skip
+        self.process = subprocess.Popen(
+            cmd, stdout=log, stderr=log, stdin=subprocess.DEVNULL, env=env
+        )
         log.close()
 
     def log(self) -> str:

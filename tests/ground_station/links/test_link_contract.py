@@ -1,7 +1,10 @@
 """The VehicleLink contract, run against real simulated vehicles (``skyrelay sim``).
 
-Parametrised over link backends (pymavlink today; the MAVSDK backend joins ``BACKENDS``
-when it exists) and over both vehicle flavours. Every vehicle process is started here and
+Parametrised over link backends (pymavlink, MAVSDK) and over the vehicle flavours: PX4,
+ArduPilot, and a third one that exists only in tests (support/generic_sim.py and
+support/generic_gcs.py: a generic MAVLink autopilot with its own mode numbers that flies
+as ArduCopter does), which shows that a new firmware is one module per side plus its
+registration. Every vehicle process is started here and
 stopped here, also when a test fails.
 """
 
@@ -18,6 +21,7 @@ from pathlib import Path
 import pytest
 from fleet import HOME, RadioMux, SimFleet
 from link_peer import free_udp_block, run
+from support import generic_gcs
 
 from ground_station.links import (
     CAP_MISSION_FENCE,
@@ -52,18 +56,39 @@ def _mavsdk(url: str, config: LinkConfig) -> AbstractAsyncContextManager[LinkCon
 
 
 BACKENDS: dict[str, Opener] = {"pymavlink": _pymavlink, "mavsdk": _mavsdk}
-FLAVOURS = {"px4": Flavour.PX4, "ardupilot": Flavour.ARDUPILOT}
-SYSID_PARAM = {"px4": "MAV_SYS_ID", "ardupilot": "SYSID_THISMAV"}
+FLAVOURS = {"px4": Flavour.PX4, "ardupilot": Flavour.ARDUPILOT, "generic": Flavour.GENERIC}
+SYSID_PARAM = {"px4": "MAV_SYS_ID", "ardupilot": "SYSID_THISMAV", "generic": "SYSID_THISMAV"}
+FLIES_AS = {"px4": "px4", "ardupilot": "ardupilot", "generic": "ardupilot"}
 
 
-@pytest.fixture(params=sorted(BACKENDS))
-def open_connection(request: pytest.FixtureRequest) -> Opener:
-    return BACKENDS[request.param]
+# Every backend with every flavour, except MAVSDK with the generic firmware: MAVSDK
+# chooses its own parameter handling by autopilot type and knows PX4 and ArduPilot only.
+CASES = [
+    (b, f) for b in sorted(BACKENDS) for f in sorted(FLAVOURS) if (b, f) != ("mavsdk", "generic")
+]
 
 
-@pytest.fixture(params=sorted(FLAVOURS))
-def flavor(request: pytest.FixtureRequest) -> str:
-    return str(request.param)
+@pytest.fixture(params=CASES, ids=["-".join(case) for case in CASES])
+def case(request: pytest.FixtureRequest) -> Iterator[tuple[str, str]]:
+    backend, flavour = request.param
+    if flavour != "generic":
+        yield backend, flavour
+        return
+    generic_gcs.register()
+    try:
+        yield backend, flavour
+    finally:
+        generic_gcs.unregister()
+
+
+@pytest.fixture
+def open_connection(case: tuple[str, str]) -> Opener:
+    return BACKENDS[case[0]]
+
+
+@pytest.fixture
+def flavor(case: tuple[str, str]) -> str:
+    return case[1]
 
 
 @pytest.fixture
@@ -161,7 +186,7 @@ def test_fly_takeoff_goto_land(
         async with _one_link(open_connection, fleet) as link:
             t = await link.start_offboard_control(20.0, timeout_s=30)
             assert t.armed
-            assert t.mode == {"px4": "OFFBOARD", "ardupilot": "GUIDED"}[flavor]
+            assert t.mode == {"px4": "OFFBOARD", "ardupilot": "GUIDED"}[FLIES_AS[flavor]]
             lat, lon = HOME[0] + 60 / 111_320.0, HOME[1]  # 60 m north
             await link.goto_global(lat, lon, 25.0, frame=AltitudeFrame.RELATIVE_HOME)
             await link.wait_until(
@@ -257,7 +282,7 @@ def test_param_get_and_set(
     int_param, float_param = {
         "px4": ("COM_OBL_RC_ACT", "COM_OF_LOSS_T"),
         "ardupilot": ("FS_GCS_ENABLE", "FENCE_RADIUS"),
-    }[flavor]
+    }[FLIES_AS[flavor]]
 
     async def body() -> None:
         async with _one_link(open_connection, fleet, 2) as link:
