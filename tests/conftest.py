@@ -6,7 +6,6 @@ Package-specific fixtures live in each test folder's own conftest.py.
 from __future__ import annotations
 
 import contextlib
-import random
 import shutil
 import signal
 import socket
@@ -18,6 +17,7 @@ from pathlib import Path
 
 import pytest
 from hypothesis import settings
+from support import ports
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -54,28 +54,7 @@ settings.load_profile("skyrelay")
 SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
 MISSIONS = REPO_ROOT / "missions"
 
-# Below the kernel's ephemeral range (32768+), so a port we pick is not handed to an
-# outgoing connection meanwhile; random so that concurrent test runs rarely collide.
-_PORT_RANGE = (20000, 32000)
-
-
-def _port_is_free(port: int, kind: int) -> bool:
-    with socket.socket(socket.AF_INET, kind) as sock:
-        try:
-            sock.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-def free_port(kind: int = socket.SOCK_DGRAM, *, block: int = 1) -> int:
-    """A port such that ``port .. port + block - 1`` are all free (UDP by default)."""
-    rnd = random.Random()
-    for _ in range(1000):
-        port = rnd.randrange(_PORT_RANGE[0], _PORT_RANGE[1] - block)
-        if all(_port_is_free(p, kind) for p in range(port, port + block)):
-            return port
-    raise RuntimeError("no free port block found")
+free_port = ports.free_port  # fixtures below and older imports of tests.conftest
 
 
 @pytest.fixture

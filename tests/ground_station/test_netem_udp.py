@@ -30,6 +30,7 @@ import pytest
 import rasterio
 from pymavlink.dialects.v20 import common as mav2
 from rasterio.transform import from_origin
+from support import ports
 
 from ground_station.links import parse_endpoint
 from netem import Emulator, NetemConfig
@@ -61,20 +62,7 @@ hop_latency_ms = {latency}
 
 
 def _free_port(block: int = 1) -> int:
-    """A free block of loopback UDP ports (tests/conftest.py's helper, loaded by path)."""
-    import importlib.util  # noqa: PLC0415
-
-    path = Path(__file__).resolve().parents[1] / "conftest.py"
-    spec = importlib.util.spec_from_file_location("skyrelay_tests_shared", path)
-    assert spec is not None
-    assert spec.loader is not None
-    module = sys.modules.get(spec.name)
-    if module is None:
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-    port: int = module.free_port(block=block)
-    return port
+    return ports.free_port(block=block)
 
 
 @pytest.fixture(scope="module")

@@ -18,27 +18,12 @@ from pathlib import Path
 from typing import Any
 
 import paho.mqtt.client as mqtt
+from support import ports
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
-def _shared_conftest() -> Any:
-    """tests/conftest.py, loaded by path: every test folder has a module named conftest."""
-    import importlib.util  # noqa: PLC0415
-
-    path = REPO_ROOT / "tests" / "conftest.py"
-    spec = importlib.util.spec_from_file_location("skyrelay_tests_shared", path)
-    assert spec is not None
-    assert spec.loader is not None
-    module = sys.modules.get(spec.name)
-    if module is None:
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-    return module
-
-
-free_port = _shared_conftest().free_port
+free_port = ports.free_port
 MISSIONS = REPO_ROOT / "missions"
 # the demo shortened (0.8 km: two relays, a UAV at the destination and a spare), for tests
 # that need a whole mission but not the demo itself (CI time)

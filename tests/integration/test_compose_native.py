@@ -30,7 +30,6 @@ ground station's user publishes; the replay user cannot command either.
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import json
 import os
 import queue
@@ -51,6 +50,7 @@ import paho.mqtt.client as mqtt
 import pytest
 import yaml
 from paho.mqtt.enums import CallbackAPIVersion
+from support import ports
 
 pytestmark = pytest.mark.integration
 
@@ -109,21 +109,7 @@ def interpolate_tree(node: Any, env: dict[str, str]) -> Any:
     return node
 
 
-def _shared_conftest() -> Any:
-    """tests/conftest.py, loaded by path (every test folder has a module named conftest)."""
-    path = REPO / "tests" / "conftest.py"
-    spec = importlib.util.spec_from_file_location("skyrelay_tests_shared", path)
-    assert spec is not None
-    assert spec.loader is not None
-    module = sys.modules.get(spec.name)
-    if module is None:
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-    return module
-
-
-free_port = _shared_conftest().free_port  # below the ephemeral range
+free_port = ports.free_port  # below the ephemeral range
 
 
 def dockerfile_facts() -> tuple[str, list[str]]:

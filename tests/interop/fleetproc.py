@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import signal
@@ -15,22 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from support import ports
 
-def _shared_conftest():
-    """tests/conftest.py, loaded by path: every test folder has a module named conftest."""
-    path = Path(__file__).resolve().parents[1] / "conftest.py"
-    spec = importlib.util.spec_from_file_location("skyrelay_tests_shared", path)
-    assert spec is not None
-    assert spec.loader is not None
-    module = sys.modules.get(spec.name)
-    if module is None:
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[spec.name] = module
-        spec.loader.exec_module(module)
-    return module
-
-
-free_port = _shared_conftest().free_port
+free_port = ports.free_port
 
 
 @dataclass
