@@ -23,11 +23,10 @@ Nothing here raises on input.
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterator
 from dataclasses import dataclass
 
-MAGIC_V1 = 0xFE
-MAGIC_V2 = 0xFD
+from ground_station.links.wire import spans
+
 HEARTBEAT = 0
 GLOBAL_POSITION_INT = 33
 HOME_POSITION = 242
@@ -37,40 +36,7 @@ _OFFSET = {GLOBAL_POSITION_INT: 4, HOME_POSITION: 0}
 _ARMED = 0x80  # MAV_MODE_FLAG_SAFETY_ARMED
 MAV_TYPE_GCS = 6
 _LAT_LON_ALT = struct.Struct("<iii")
-_SIGNED = 0x01  # MAVLink 2 incompat flag: a 13-byte signature follows the CRC
-
-
-def _crc_table() -> tuple[int, ...]:
-    table = []
-    for index in range(256):  # index = (crc ^ byte) & 0xFF of the bitwise algorithm
-        tmp = (index ^ (index << 4)) & 0xFF
-        table.append(((tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF)
-    return tuple(table)
-
-
-_TABLE = _crc_table()
-
-
-def x25(data: bytes | memoryview, extra: int) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX) of ``data`` followed by the CRC_EXTRA byte."""
-    crc = 0xFFFF
-    for byte in (*data, extra):
-        crc = (crc >> 8) ^ _TABLE[(crc ^ byte) & 0xFF]
-    return crc
-
-
-@dataclass(frozen=True, slots=True)
-class Frame:
-    start: int  # offset of the magic byte in the datagram
-    header_len: int  # 6 (v1) or 10 (v2)
-    payload_len: int
-    msgid: int
-    sysid: int
-    compid: int
-
-    @property
-    def crc_at(self) -> int:
-        return self.start + self.header_len + self.payload_len
+frames = spans  # the frame walk is ground_station.links.wire's
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,36 +58,6 @@ class Beat:
     armed: bool
 
 
-def frames(data: bytes) -> Iterator[Frame]:
-    """Every complete frame in ``data``, in order (CRC not checked: see :func:`fixes`)."""
-    n = len(data)
-    i = 0
-    while i < n:
-        magic = data[i]
-        if magic == MAGIC_V2 and i + 10 <= n:
-            length = data[i + 1]
-            total = 10 + length + 2 + (13 if data[i + 2] & _SIGNED else 0)
-            if i + total > n:
-                return
-            msgid = data[i + 7] | data[i + 8] << 8 | data[i + 9] << 16
-            yield Frame(i, 10, length, msgid, data[i + 5], data[i + 6])
-            i += total
-        elif magic == MAGIC_V1 and i + 6 <= n:
-            length = data[i + 1]
-            total = 6 + length + 2
-            if i + total > n:
-                return
-            yield Frame(i, 6, length, data[i + 5], data[i + 3], data[i + 4])
-            i += total
-        elif magic in (MAGIC_V1, MAGIC_V2):
-            return  # a header cut short
-        else:
-            nxt = [j for j in (data.find(b"\xfd", i + 1), data.find(b"\xfe", i + 1)) if j >= 0]
-            if not nxt:
-                return
-            i = min(nxt)
-
-
 def fixes(data: bytes) -> list[Fix]:
     """The CRC-checked positions and homes in ``data``."""
     return [r for r in read(data) if isinstance(r, Fix)]
@@ -135,8 +71,7 @@ def read(data: bytes) -> list[Fix | Beat]:
         extra = _CRC_EXTRA.get(f.msgid)
         if extra is None or f.payload_len > _PAYLOAD_LEN[f.msgid]:
             continue
-        crc = data[f.crc_at] | data[f.crc_at + 1] << 8
-        if x25(view[f.start + 1 : f.crc_at], extra) != crc:
+        if not f.crc_ok(view, extra):
             continue
         payload = bytes(view[f.start + f.header_len : f.crc_at])
         payload += bytes(_PAYLOAD_LEN[f.msgid] - len(payload))  # MAVLink 2 trims zeros

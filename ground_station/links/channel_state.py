@@ -1,4 +1,4 @@
-"""The state half of a VehicleLink, read from one ``SystemChannel`` of a ``MavlinkConnection``.
+"""The state half of a VehicleLink, read from one ``SystemChannel`` of a ``LinkWire``.
 
 Shared by the pymavlink and the MAVSDK links: both see the vehicle through the same
 socket, tracker and clock, so ``latest()``, ``telemetry()`` and the waits mean the same
@@ -18,7 +18,7 @@ from ground_station.links.tracker import MAV_COMP_ID_AUTOPILOT1
 from ground_station.links.types import LandedState, Telemetry
 
 if TYPE_CHECKING:
-    from ground_station.links.transport import MavlinkConnection
+    from ground_station.links.protocol import LinkWire
 
 _AIRBORNE = (LandedState.IN_AIR, LandedState.TAKEOFF)
 
@@ -26,7 +26,7 @@ _AIRBORNE = (LandedState.IN_AIR, LandedState.TAKEOFF)
 class ChannelState:
     """``latest``, ``telemetry``, ``wait_heartbeat``, ``wait_until`` of one system id."""
 
-    def __init__(self, transport: MavlinkConnection, sysid: int) -> None:
+    def __init__(self, transport: LinkWire, sysid: int) -> None:
         self._transport = transport
         self._sysid = sysid
         self._channel = transport.channel(sysid)

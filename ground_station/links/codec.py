@@ -20,6 +20,8 @@ from typing import Any, TypeAlias
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from ground_station.links import wire
+
 __all__ = [
     "MAVLinkMessage",
     "MavlinkCodec",
@@ -28,16 +30,15 @@ __all__ = [
     "enum_name",
     "mavlink",
     "message_id",
-    "patch_payload",
+    "payload_of",
     "raw_payload",
-    "restamp",
 ]
 
 # pymavlink ships no py.typed, so its classes are Any to a type checker; the alias names intent.
 MAVLinkMessage: TypeAlias = Any
 
-_V2_HEADER_LEN = 10
-_V1_HEADER_LEN = 6
+_V2_HEADER_LEN = wire.HEADER_V2
+_V1_HEADER_LEN = wire.HEADER_V1
 
 
 def enum_name(enum: str, value: int) -> str:
@@ -83,11 +84,21 @@ class MavlinkCodec:
     def src_component(self) -> int:
         return int(self._encoder.srcComponent)
 
-    def encode(self, message: MAVLinkMessage, dest: object = None) -> bytes:
-        """Pack as MAVLink 2 with the next sequence number towards ``dest``."""
+    def encode(
+        self, message: MAVLinkMessage, dest: object = None, *, raw: tuple[int, bytes] | None = None
+    ) -> bytes:
+        """A MAVLink 2 frame of ``message`` with the next sequence number towards ``dest``.
+
+        ``raw``: (payload offset, bytes) put into the payload before the frame is finished,
+        for fields whose exact bits matter (a bytewise integer parameter in PARAM_SET's
+        float: pymavlink's float conversion would quiet a signalling-NaN pattern).
+        """
         seq = self._seq_by_dest.get(dest, 0)
-        self._encoder.seq = seq
-        data = bytes(message.pack(self._encoder))
+        frame = wire.Frame(2, seq, self.src_system, self.src_component, message.id,
+                           payload_of(message))  # fmt: skip
+        if raw is not None:
+            frame = frame.with_payload(*raw)
+        data = wire.finish(frame)
         self._seq_by_dest[dest] = (seq + 1) % 256
         return data
 
@@ -98,7 +109,7 @@ class MavlinkCodec:
         had packed them ourselves. Signed or unknown packets go out unchanged.
         """
         seq = self._seq_by_dest.get(dest, 0)
-        out = restamp(packet, seq)
+        out = wire.restamp(packet, seq)
         if out is not packet:
             self._seq_by_dest[dest] = (seq + 1) % 256
         return out
@@ -140,71 +151,27 @@ def raw_payload(message: MAVLinkMessage) -> bytes:
     return payload + bytes(max(0, size - len(payload)))
 
 
-def patch_payload(packet: bytes, offset: int, data: bytes) -> bytes:
-    """Overwrite payload bytes of a packed MAVLink 2 packet and fix its CRC.
+class _PayloadOnly:
+    """Stands in for a message inside pymavlink's ``pack``: its fields come from the
+    message, and ``_pack`` (pymavlink's framing and checksum) hands back the payload, which
+    :func:`ground_station.links.wire.finish` then makes a frame of."""
 
-    For fields whose exact bits matter (bytewise-encoded integer parameters); the patched
-    bytes must lie within the packet's (possibly truncated) payload.
-    """
-    if packet[0] != mavlink.PROTOCOL_MARKER_V2:
-        raise ValueError("patch_payload works on MAVLink 2 packets only")
-    length = packet[1]
-    if offset + len(data) > length:
-        raise ValueError("patch lies outside the packet's payload")
-    msg_id = packet[7] | (packet[8] << 8) | (packet[9] << 16)
-    start = _V2_HEADER_LEN + offset
-    body = bytearray(packet[: _V2_HEADER_LEN + length])
-    body[start : start + len(data)] = data
-    crc = mavlink.x25crc(bytes(body[1:]))
-    crc.accumulate(bytes([mavlink.mavlink_map[msg_id].crc_extra]))
-    return bytes(body) + struct.pack("<H", crc.crc)
+    __slots__ = ("_message",)
+
+    def __init__(self, message: MAVLinkMessage) -> None:
+        self._message = message
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._message, name)
+
+    @staticmethod
+    def _pack(mav: object, crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+        return payload
 
 
-def restamp(packet: bytes, seq: int) -> bytes:
-    """``packet`` (one whole MAVLink 1 or 2 frame) with sequence number ``seq`` and its CRC
-    recomputed; the same object back if it cannot be (signed, truncated, unknown id)."""
-    if len(packet) < _V1_HEADER_LEN + 2:
-        return packet
-    if packet[0] == mavlink.PROTOCOL_MARKER_V2:
-        if packet[2] & mavlink.MAVLINK_IFLAG_SIGNED:
-            return packet
-        header, seq_at = _V2_HEADER_LEN, 4
-        msg_id = packet[7] | (packet[8] << 8) | (packet[9] << 16)
-    elif packet[0] == mavlink.PROTOCOL_MARKER_V1:
-        header, seq_at, msg_id = _V1_HEADER_LEN, 2, packet[5]
-    else:
-        return packet
-    end = header + packet[1]
-    cls = mavlink.mavlink_map.get(msg_id)
-    if cls is None or len(packet) != end + 2:
-        return packet
-    body = bytearray(packet[:end])
-    body[seq_at] = seq & 0xFF
-    return bytes(body) + struct.pack("<H", x25_crc(memoryview(body)[1:], cls.crc_extra))
-
-
-def _x25_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc, tmp = 0, byte
-        for _ in range(8):
-            crc = (crc >> 1) ^ 0x8408 if (crc ^ tmp) & 1 else crc >> 1
-            tmp >>= 1
-        table.append(crc)
-    return tuple(table)
-
-
-_X25 = _x25_table()
-
-
-def x25_crc(data: bytes | bytearray | memoryview, crc_extra: int) -> int:
-    """MAVLink's checksum (CRC-16/MCRF4XX) of ``data`` then ``crc_extra``, table-driven
-    (pymavlink's ``x25crc`` works bit by bit: too slow for every packet of a stream)."""
-    table = _X25
-    crc = 0xFFFF
-    for b in data:
-        crc = (crc >> 8) ^ table[(crc ^ b) & 0xFF]
-    return (crc >> 8) ^ table[(crc ^ crc_extra) & 0xFF]
+def payload_of(message: MAVLinkMessage) -> bytes:
+    """A message's whole payload in wire order (untrimmed), as pymavlink packs its fields."""
+    return bytes(type(message).pack(_PayloadOnly(message), None))
 
 
 @dataclass(frozen=True, slots=True)

@@ -20,7 +20,7 @@ from ground_station.links.codec import enum_name, mavlink
 from ground_station.links.errors import CommandRejectedError, LinkTimeoutError
 
 if TYPE_CHECKING:
-    from ground_station.links.transport import MavlinkConnection
+    from ground_station.links.protocol import LinkWire
 
 MAV_RESULT_ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
@@ -33,7 +33,7 @@ def said(texts: list[str]) -> str:
 
 
 async def command_long(
-    conn: MavlinkConnection,
+    conn: LinkWire,
     sysid: int,
     compid: int,
     command: int,

@@ -23,8 +23,8 @@ from ground_station.links.flavours import AirborneStep
 from ground_station.links.types import AltitudeFrame, Telemetry
 
 if TYPE_CHECKING:
+    from ground_station.links.protocol import LinkWire
     from ground_station.links.setpoints import SetpointRepeater
-    from ground_station.links.transport import MavlinkConnection
 
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_DO_SET_MODE = 176
@@ -79,7 +79,7 @@ class LinkBase(ChannelState, ABC):
 
     _stream: SetpointRepeater
 
-    def __init__(self, transport: MavlinkConnection, sysid: int) -> None:
+    def __init__(self, transport: LinkWire, sysid: int) -> None:
         super().__init__(transport, sysid)
         self._command_lock = asyncio.Lock()
         self._mission_lock = asyncio.Lock()

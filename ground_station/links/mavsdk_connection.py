@@ -96,7 +96,7 @@ class MavsdkConnection:
         """The ``MavsdkLink`` of one system id on this endpoint (one object per sysid)."""
         return self._links.get(sysid)
 
-    def _forget_link(self, sysid: int) -> None:
+    def release(self, sysid: int) -> None:
         self._links.forget(sysid)
 
     def channel(self, sysid: int) -> SystemChannel:

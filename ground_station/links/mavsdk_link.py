@@ -74,7 +74,7 @@ class MavsdkLink(MavsdkRequests):
     async def close(self) -> None:
         await self._stream.close()
         self._stop_setpoints()
-        self._conn._forget_link(self._sysid)
+        self._conn.release(self._sysid)
 
     # --- plumbing -----------------------------------------------------------------------------
     def _stop_setpoints(self) -> None:

@@ -190,7 +190,7 @@ def param_request_read(target_system: int, target_component: int, name: str) -> 
 def param_set(
     target_system: int, target_component: int, name: str, value_bytes: bytes, param_type: int
 ) -> Message:
-    """PARAM_SET; ``value_bytes`` are the float field's 4 bytes (see codec.patch_payload)."""
+    """PARAM_SET; ``value_bytes`` are the float field's 4 bytes (see MavlinkCodec.encode's raw)."""
     as_float: float = struct.unpack("<f", value_bytes)[0]
     return mavlink.MAVLink_param_set_message(
         target_system, target_component, param_id(name), as_float, param_type

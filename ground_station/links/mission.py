@@ -30,7 +30,7 @@ from ground_station.links.flavours import FlavourStrategy
 from ground_station.links.types import AltitudeFrame, HomePosition, MissionItem, MissionType
 
 if TYPE_CHECKING:
-    from ground_station.links.transport import MavlinkConnection
+    from ground_station.links.protocol import LinkWire
 
 MAV_MISSION_ACCEPTED = mavlink.MAV_MISSION_ACCEPTED
 _REQUESTS = frozenset({"MISSION_REQUEST_INT", "MISSION_REQUEST"})
@@ -63,7 +63,7 @@ _PROVOKABLE = frozenset(
 
 
 async def upload(
-    conn: MavlinkConnection,
+    conn: LinkWire,
     sysid: int,
     compid: int,
     items: Sequence[MissionItem],
@@ -87,7 +87,7 @@ class _Upload:
 
     def __init__(
         self,
-        conn: MavlinkConnection,
+        conn: LinkWire,
         *,
         sysid: int,
         compid: int,

@@ -4,7 +4,7 @@ Values travel in a float field. How an integer parameter sits in it depends on t
 autopilot: PX4 copies the integer's bytes into the float ("bytewise"), ArduPilot converts
 it (``(float)value``, "C cast"); AUTOPILOT_VERSION's capability bits say which when the
 vehicle sent them, else the flavour decides. The float's bytes are read and written raw
-(``codec.raw_payload`` / ``patch_payload``): a bytewise integer whose pattern is a
+(``codec.raw_payload`` / ``encode(raw=...)``): a bytewise integer whose pattern is a
 signalling NaN would otherwise be altered on its way through a Python float.
 
 A PARAM_SET is resent until its PARAM_VALUE echo carries the value sent. An echo with
@@ -26,7 +26,7 @@ from ground_station.links.errors import LinkTimeoutError, ParamRejectedError
 from ground_station.links.flavours import MAV_PARAM_TYPE_REAL32, FlavourStrategy
 
 if TYPE_CHECKING:
-    from ground_station.links.transport import MavlinkConnection
+    from ground_station.links.protocol import LinkWire
 
 CAP_BYTEWISE = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
 CAP_C_CAST = mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
@@ -52,7 +52,7 @@ def _same(a: float | int, b: float | int, param_type: int) -> bool:
 class ParamClient:
     """Parameter access to one vehicle; remembers each parameter's MAV_PARAM_TYPE."""
 
-    def __init__(self, conn: MavlinkConnection, sysid: int) -> None:
+    def __init__(self, conn: LinkWire, sysid: int) -> None:
         self._conn = conn
         self._sysid = sysid
         self.types: dict[str, int] = {}
@@ -114,7 +114,7 @@ class ParamClient:
             with channel.subscribe({"PARAM_VALUE", "STATUSTEXT"}, self._matcher(name)) as sub:
                 for _attempt in range(cfg.param_retries + 1):
                     self._conn.send(
-                        self._sysid, msg_out, patch=(messages.PARAM_SET_VALUE_OFFSET, raw)
+                        self._sysid, msg_out, raw=(messages.PARAM_SET_VALUE_OFFSET, raw)
                     )
                     deadline = loop.time() + cfg.param_timeout_s
                     while (msg := await sub.get(deadline)) is not None:

@@ -17,11 +17,37 @@ and ``disarm`` stop the stream.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import AsyncIterator, Callable, Sequence
-from typing import Protocol, Self, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, Self, runtime_checkable
 
 from ground_station.links.flavours import Flavour
 from ground_station.links.types import AltitudeFrame, MissionItem, MissionType, Telemetry
+
+if TYPE_CHECKING:
+    from ground_station.links.channel import Message, SystemChannel
+    from ground_station.links.config import LinkConfig
+
+
+class LinkWire(Protocol):
+    """What a link needs of the connection it rides on, and all it sees of it: its
+    settings, the channel of its system id, a way to send, the time base of what it
+    sends, and a way to say it is done (MAVSDK's plugins likewise see a channel only)."""
+
+    config: LinkConfig
+    logger: logging.Logger
+
+    def channel(self, sysid: int) -> SystemChannel: ...
+
+    def send(
+        self, sysid: int | None, msg: Message, *, raw: tuple[int, bytes] | None = None
+    ) -> None: ...
+
+    def boot_ms(self) -> int: ...
+
+    def release(self, sysid: int) -> None:
+        """The link of ``sysid`` is closed: the next ``link(sysid)`` makes a new one."""
+        ...
 
 
 @runtime_checkable

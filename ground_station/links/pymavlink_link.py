@@ -1,4 +1,4 @@
-"""PymavlinkLink: the VehicleLink of one system id on a MavlinkConnection.
+"""PymavlinkLink: the VehicleLink of one system id on a LinkWire.
 
 Commands go through ``commands.command_long`` (ACK armed before send, bounded retries,
 state check before each retry); mode and arming changes return only once the HEARTBEAT
@@ -24,7 +24,7 @@ from ground_station.links.setpoints import SetpointRepeater
 from ground_station.links.types import AltitudeFrame, MissionItem, MissionType
 
 if TYPE_CHECKING:
-    from ground_station.links.transport import MavlinkConnection
+    from ground_station.links.protocol import LinkWire
 
 _NAN = math.nan
 Builder = Callable[[int], Any]  # time_boot_ms -> a pymavlink message
@@ -33,7 +33,7 @@ Builder = Callable[[int], Any]  # time_boot_ms -> a pymavlink message
 class PymavlinkLink(LinkBase):
     """``async with connection.link(sysid) as link: await link.arm()``."""
 
-    def __init__(self, conn: MavlinkConnection, sysid: int) -> None:
+    def __init__(self, conn: LinkWire, sysid: int) -> None:
         super().__init__(conn, sysid)
         self._params = ParamClient(conn, sysid)
         cfg = conn.config
@@ -47,7 +47,7 @@ class PymavlinkLink(LinkBase):
 
     async def close(self) -> None:
         await self._stream.close()
-        self._transport._forget_link(self._sysid)
+        self._transport.release(self._sysid)
 
     # --- what LinkBase asks of a backend ------------------------------------------------------
     async def _command_long(

@@ -28,20 +28,17 @@ import socket
 import time
 from collections.abc import Callable
 from enum import StrEnum
-from typing import TYPE_CHECKING
 
-from ground_station.links import messages
+from ground_station.links import messages, wire
 from ground_station.links.channel import Address, Message, Subscription, SystemChannel
-from ground_station.links.codec import MavlinkCodec, patch_payload
+from ground_station.links.codec import MavlinkCodec
 from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint, EndpointMode, parse_endpoint
 from ground_station.links.errors import EndpointError, LinkTimeoutError
 from ground_station.links.link_base import LinkRegistry
+from ground_station.links.pymavlink_link import PymavlinkLink
 from ground_station.links.types import Telemetry
 from skyrelay.lockstep import open_udp
-
-if TYPE_CHECKING:
-    from ground_station.links.pymavlink_link import PymavlinkLink
 
 __all__ = ["MavlinkConnection", "PacketDirection", "PacketSink", "Subscription", "SystemChannel"]
 
@@ -52,13 +49,6 @@ class PacketDirection(StrEnum):
 
 
 PacketSink = Callable[[PacketDirection, float, bytes], None]
-
-
-def _header(raw: bytes | bytearray) -> tuple[int, int, int]:
-    """(seq, sysid, compid) straight from the packet bytes (works for unknown ids too)."""
-    if raw[0] == 0xFD:
-        return raw[4], raw[5], raw[6]
-    return raw[2], raw[3], raw[4]
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -192,11 +182,9 @@ class MavlinkConnection:
         return self._links.get(sysid)
 
     def _make_link(self, sysid: int) -> PymavlinkLink:
-        from ground_station.links.pymavlink_link import PymavlinkLink  # noqa: PLC0415 (cycle)
-
         return PymavlinkLink(self, sysid)
 
-    def _forget_link(self, sysid: int) -> None:
+    def release(self, sysid: int) -> None:
         self._links.forget(sysid)
 
     # --- wire -------------------------------------------------------------------------------
@@ -206,15 +194,13 @@ class MavlinkConnection:
         return round((self._clock() - self._start_s) * 1000)
 
     def send(
-        self, sysid: int | None, msg: Message, *, patch: tuple[int, bytes] | None = None
+        self, sysid: int | None, msg: Message, *, raw: tuple[int, bytes] | None = None
     ) -> None:
         """Send to one system (its address) or, with ``sysid=None``, to every vehicle's."""
         if self._transport is None:
             raise RuntimeError(f"{self.endpoint} is not open")
         for addr in self._destinations(sysid):
-            data = self.codec.encode(msg, addr)
-            if patch is not None:
-                data = patch_payload(data, *patch)
+            data = self.codec.encode(msg, addr, raw=raw)
             self._emit(PacketDirection.OUT, data)
             self._transport.sendto(data, addr)
             self.packets_out += 1
@@ -279,7 +265,7 @@ class MavlinkConnection:
     def _on_message(self, msg: Message, addr: Address) -> None:
         raw = msg.get_msgbuf()
         self._emit(PacketDirection.IN, bytes(raw))
-        seq, sysid, compid = _header(raw)
+        seq, sysid, compid = wire.header_fields(raw)
         if (sysid, compid) == (self.config.gcs_sysid, self.config.gcs_compid):
             self.own_echoes += 1  # a multiplexer reflecting our packets back
             return

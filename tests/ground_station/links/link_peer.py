@@ -25,7 +25,8 @@ from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from ground_station.links.codec import patch_payload, raw_payload
+from ground_station.links import wire
+from ground_station.links.codec import raw_payload
 from skyrelay.lockstep import run_on_virtual_time
 
 T = TypeVar("T")
@@ -201,8 +202,10 @@ class ScriptedPeer:
             return
         data = bytes(msg.pack(v.mav))
         v.mav.seq = (v.mav.seq + 1) % 256  # pack() alone does not count
-        if raw_patch is not None:
-            data = patch_payload(data, *raw_patch)
+        if raw_patch is not None:  # the peer finishes its frames as the ground station does
+            frame = wire.parse(data)
+            assert frame is not None
+            data = wire.finish(frame.with_payload(*raw_patch))
         imp = self.outbound
         if imp.drop_next[msg.get_type()] > 0:
             imp.drop_next[msg.get_type()] -= 1

@@ -24,7 +24,6 @@ from ground_station.links.codec import (
     SequenceTracker,
     enum_name,
     message_id,
-    patch_payload,
     raw_payload,
 )
 
@@ -87,10 +86,10 @@ def test_mavlink1_packets_are_read_too() -> None:
 
 
 @given(value=st.integers(-(2**31), 2**31 - 1))
-def test_patch_payload_writes_exact_bits_and_a_valid_crc(value: int) -> None:
+def test_raw_payload_bytes_are_exact_and_the_crc_valid(value: int) -> None:
     raw = struct.pack("<i", value)
     msg = m.param_set(1, 1, "MAV_SYS_ID", raw, 6)
-    packet = patch_payload(MavlinkCodec(255, 190).encode(msg), m.PARAM_SET_VALUE_OFFSET, raw)
+    packet = MavlinkCodec(255, 190).encode(msg, raw=(m.PARAM_SET_VALUE_OFFSET, raw))
     decoded = MavlinkCodec(1, 1).decode(packet)
     assert len(decoded) == 1  # the CRC is right, or the decoder would have dropped it
     assert raw_payload(decoded[0])[:4] == raw
@@ -102,8 +101,8 @@ def test_signalling_nan_bit_patterns_survive_the_wire() -> None:
     msg = m.param_set(1, 1, "X", raw, 6)
     plain = MavlinkCodec(255, 190).encode(msg)
     assert plain[10:14] != raw  # what pymavlink alone would send
-    patched = patch_payload(plain, 0, raw)
-    assert raw_payload(MavlinkCodec(1, 1).decode(patched)[0])[:4] == raw
+    exact = MavlinkCodec(255, 190).encode(msg, raw=(0, raw))
+    assert raw_payload(MavlinkCodec(1, 1).decode(exact)[0])[:4] == raw
 
 
 def test_enum_and_message_names() -> None:

@@ -34,8 +34,9 @@ from ground_station.links import (
     MavsdkConnection,
     PacketDirection,
 )
-from ground_station.links.codec import MavlinkCodec, mavlink, restamp, x25_crc
+from ground_station.links.codec import MavlinkCodec, mavlink
 from ground_station.links.mavsdk_bridge import MavsdkBridge
+from ground_station.links.wire import restamp, x25_crc
 
 REPO = Path(__file__).resolve().parents[3]
 SPEEDUP = 5.0
