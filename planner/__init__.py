@@ -38,8 +38,10 @@ if TYPE_CHECKING:
     from planner.geo import (
         GeoOrigin,
         LocalFrame,
+        enu_to_ned,
         geodetic_to_mission,
         mission_to_geodetic,
+        ned_to_enu,
         origin_placing,
     )
     from planner.link_model import LinkModel, Links, delivered, loss_probability
@@ -94,6 +96,8 @@ _LAZY: dict[str, tuple[str, str]] = {
     "geodetic_to_mission": ("planner.geo", "geodetic_to_mission"),
     "mission_to_geodetic": ("planner.geo", "mission_to_geodetic"),
     "origin_placing": ("planner.geo", "origin_placing"),
+    "enu_to_ned": ("planner.geo", "enu_to_ned"),
+    "ned_to_enu": ("planner.geo", "ned_to_enu"),
     "LinkModel": ("planner.link_model", "LinkModel"),
     "Links": ("planner.link_model", "Links"),
     "delivered": ("planner.link_model", "delivered"),
@@ -168,6 +172,7 @@ __all__ = [
     "build_report",
     "config_from_mission",
     "delivered",
+    "enu_to_ned",
     "fitness_terms",
     "geodetic_to_mission",
     "initial_state",
@@ -177,6 +182,7 @@ __all__ = [
     "load_terrain",
     "loss_probability",
     "mission_to_geodetic",
+    "ned_to_enu",
     "origin_placing",
     "paper_velocity",
     "parse_mission_text",

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+from planner import ned_to_enu
 from vehicle_sim.codec import message_def
 from vehicle_sim.flavour import Mode
 from vehicle_sim.intents import Setpoint
@@ -55,7 +56,7 @@ def _velocity_enu(ap: Autopilot, frame: int, vn: float, ve: float, vd: float):
     if frame in _BODY:  # forward, right, down -> rotate by the heading
         s, c = math.sin(ap.state.yaw_rad), math.cos(ap.state.yaw_rad)
         vn, ve = vn * c - ve * s, vn * s + ve * c
-    return ve, vn, -vd
+    return ned_to_enu(vn, ve, vd)
 
 
 def setpoint_from_local(ap: Autopilot, msg: Any) -> Setpoint | None:
@@ -76,7 +77,8 @@ def setpoint_from_local(ap: Autopilot, msg: Any) -> Setpoint | None:
             n, e = n * c - e * s, n * s + e * c
     vx, vy, vz = _velocity_enu(ap, frame, vn, ve, vd)
     yaw, rate = _yaw(msg.type_mask, msg.yaw, msg.yaw_rate)
-    return Setpoint(ox + e, oy + n, oz - d, vx, vy, vz, yaw, rate)
+    east, north, up = ned_to_enu(n, e, d)
+    return Setpoint(ox + east, oy + north, oz + up, vx, vy, vz, yaw, rate)
 
 
 def setpoint_from_global(ap: Autopilot, msg: Any) -> Setpoint | None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from planner import enu_to_ned
 from vehicle_sim.codec import Encoder, message_def
 from vehicle_sim.dynamics import attitude_rad, battery_current_a
 from vehicle_sim.flavour import Mode
@@ -145,10 +146,11 @@ class Telemetry:
         lat, lon, alt = self.latlon()
         home_z = (ap.home or ap.origin)[2]
         hdg = round(math.degrees(st.yaw_rad) * 100) % 36000
+        vn, ve, vd = enu_to_ned(st.vx_mps, st.vy_mps, st.vz_mps)
         return self.enc.pack(
             GLOBAL_POSITION_INT, round(now_s * 1000) & 0xFFFFFFFF, round(lat * 1e7),
             round(lon * 1e7), round(alt * 1000), round((st.z_m - home_z) * 1000),
-            _i16(st.vy_mps * 100), _i16(st.vx_mps * 100), _i16(-st.vz_mps * 100), hdg,
+            _i16(vn * 100), _i16(ve * 100), _i16(vd * 100), hdg,
         )  # fmt: skip
 
     def local_position_ned(self, now_s: float) -> bytes:
@@ -156,9 +158,10 @@ class Telemetry:
         st = ap.state
         ox, oy, oz = ap.origin
         err = ap.gps_error  # the estimate, as GLOBAL_POSITION_INT
+        n, e, d = enu_to_ned(st.x_m + err.walk_e_m - ox, st.y_m + err.walk_n_m - oy, st.z_m - oz)
         return self.enc.pack(
-            LOCAL_POSITION_NED, round(now_s * 1000) & 0xFFFFFFFF, st.y_m + err.walk_n_m - oy,
-            st.x_m + err.walk_e_m - ox, oz - st.z_m, st.vy_mps, st.vx_mps, -st.vz_mps,
+            LOCAL_POSITION_NED, round(now_s * 1000) & 0xFFFFFFFF, n, e, d,
+            *enu_to_ned(st.vx_mps, st.vy_mps, st.vz_mps),
         )  # fmt: skip
 
     def attitude(self, now_s: float) -> bytes:

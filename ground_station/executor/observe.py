@@ -42,7 +42,7 @@ import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.links import Telemetry
-from planner import LocalFrame, Observation
+from planner import LocalFrame, Observation, ned_to_enu
 
 MODE_GRACE_S = 10.0  # a vehicle may be out of its setpoint mode this long (sim s)
 # Modes a failsafe picks to end a flight: a vehicle in one of them has left the mission.
@@ -176,8 +176,7 @@ def observe(
             v.position_m = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
         elif pos is not None:
             position = np.array(frame.to_mission(pos.lat_deg, pos.lon_deg, pos.alt_amsl_m))
-            vn, ve, vd = snap.velocity_ned_mps or (0.0, 0.0, 0.0)
-            velocity = np.array([ve, vn, -vd])
+            velocity = np.array(ned_to_enu(*(snap.velocity_ned_mps or (0.0, 0.0, 0.0))))
             v.position_m = position
             observations.append(Observation(v.uav_id, position, velocity))
     return observations, losses, outage

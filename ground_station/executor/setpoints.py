@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planner import LocalFrame
+from planner import LocalFrame, enu_to_ned
 
 FloatArray = npt.NDArray[np.float64]
 CARROT_LEAD_S = 0.1  # about the age of a 10 Hz position fix plus half a control period
@@ -68,7 +68,7 @@ def to_global(targets: Sequence[Target], frame: LocalFrame) -> list[GlobalSetpoi
         vel = None
         if t.velocity_mps is not None:
             ve, vn, vu = (float(c) for c in t.velocity_mps)
-            vel = (vn, ve, -vu) if all(map(math.isfinite, (ve, vn, vu))) else None
+            vel = enu_to_ned(ve, vn, vu) if all(map(math.isfinite, (ve, vn, vu))) else None
         out.append(GlobalSetpoint(t.sysid, lat, lon, alt, vel))
     return out
 

@@ -38,6 +38,7 @@ from planner import (
     Observation,
     Phase,
     Status,
+    ned_to_enu,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -79,7 +80,7 @@ def targets_for(
             velocity = cmd.velocity_mps
             if math.isfinite(keep_m):
                 seen = v.latest().velocity_ned_mps
-                moving = np.array([seen[1], seen[0], -seen[2]]) if seen else velocity
+                moving = np.array(ned_to_enu(*seen)) if seen else velocity
                 ahead = here + moving * (lag_s + max(0.0, now_s - v.last_fix_s))
                 for anchor in predecessors(state, cmd.uav_id, by_uav, stations):
                     velocity = keep_in_range(velocity, here, ahead, anchor, keep_m)
