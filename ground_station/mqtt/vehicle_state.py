@@ -1,224 +1,145 @@
-"""Vehicle state from decoded MAVLink messages, and its JSON payload (pure functions).
+"""The MQTT vehicle state and its JSON payload: a pure view of the one telemetry tracker.
 
-The live ground station and the tlog replayer feed the same builder, so a dashboard sees
-the same fields either way::
+The live ground station and the tlog replayer feed the same tracker
+(:func:`ground_station.links.tracker.update`), so a dashboard sees what the executor
+decides on, named the same way::
 
     state = VehicleState(sysid=1)
     state = update_state(state, msg, time_s=t)     # any pymavlink message
     payload = state_payload(state, origin)         # JSON-ready dict
 
-Only the message types in ``HANDLED_TYPES`` change the state; every other type leaves it
-as it is. MAVLink's "unknown" sentinels (UINT16_MAX voltages, -1 battery, 255 satellites)
-become None, which JSON shows as ``null``.
+Only the message types in ``HANDLED_TYPES`` change the state. MAVLink's "unknown"
+sentinels become None, which JSON shows as ``null``.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from ground_station.links import names
-from ground_station.links.flavours import mode_name
+from ground_station.links.tracker import HANDLED_TYPES, Heard, Verdict, update
 from planner import GeoOrigin, geodetic_to_mission
+
+__all__ = [
+    "HANDLED_TYPES",
+    "VehicleState",
+    "state_events",
+    "state_payload",
+    "statustext_event",
+    "update_state",
+]
 
 
 @dataclass(frozen=True, slots=True)
 class VehicleState:
-    """What is known of one vehicle (one MAVLink system id); None = not reported yet."""
+    """What is known of one vehicle (one MAVLink system id), as the tracker heard it;
+    the named fields below read it as MQTT shows it (None: not reported yet)."""
 
     sysid: int
-    compid: int | None = None  # the autopilot's component, from its HEARTBEAT
-    time_s: float | None = None  # UNIX time of the last message applied
-    autopilot: str | None = None
-    vehicle_type: str | None = None
-    mode: str | None = None
-    armed: bool | None = None
-    system_status: str | None = None
-    landed_state: str | None = None
-    last_heartbeat_s: float | None = None
-    lat_deg: float | None = None
-    lon_deg: float | None = None
-    alt_amsl_m: float | None = None
-    alt_rel_m: float | None = None
-    vel_north_mps: float | None = None
-    vel_east_mps: float | None = None
-    vel_down_mps: float | None = None
-    groundspeed_mps: float | None = None
-    airspeed_mps: float | None = None
-    climb_mps: float | None = None
-    heading_deg: float | None = None
-    roll_deg: float | None = None
-    pitch_deg: float | None = None
-    yaw_deg: float | None = None
-    throttle_pct: float | None = None
-    battery_pct: float | None = None
-    battery_voltage_v: float | None = None
-    battery_current_a: float | None = None
-    gps_fix: str | None = None
-    gps_satellites: int | None = None
-    gps_hdop: float | None = None
-    home_lat_deg: float | None = None
-    home_lon_deg: float | None = None
-    home_alt_amsl_m: float | None = None
-    radio_rssi: int | None = None
-    radio_remrssi: int | None = None
-    radio_noise: int | None = None
-    radio_remnoise: int | None = None
-    radio_rxerrors: int | None = None
+    heard: Heard = field(default=None, compare=True)  # type: ignore[assignment]  # set below
 
     def __post_init__(self) -> None:
         if not 0 < self.sysid < 256:
             raise ValueError(f"sysid must be within 1..255, got {self.sysid}")
+        if self.heard is None:
+            object.__setattr__(self, "heard", Heard(self.sysid))
 
     @property
     def has_position(self) -> bool:
-        return self.lat_deg is not None and self.lon_deg is not None
+        return self.heard.position is not None
+
+    def __getattr__(self, name: str) -> Any:
+        view = _VIEW.get(name)
+        if view is None:
+            raise AttributeError(f"VehicleState has no field {name!r}")
+        return view(self.heard)
 
 
-Changes = dict[str, Any] | None
-Handler = Callable[[VehicleState, Any], Changes]
+def _vehicle(read: Any) -> Any:
+    """A HEARTBEAT field, once an autopilot's HEARTBEAT was heard."""
+    return lambda h: read(h) if h.is_vehicle else None
 
 
-def _heartbeat(state: VehicleState, m: Any) -> Changes:
-    if not names.is_autopilot(m.autopilot):
-        return None  # a GCS, camera, gimbal... sharing the sysid
-    if state.compid is not None and m.get_srcComponent() != state.compid:
-        return None
-    return {
-        "compid": m.get_srcComponent(),
-        "autopilot": names.autopilot_name(m.autopilot),
-        "vehicle_type": names.vehicle_type_name(m.type),
-        "mode": mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode),
-        "armed": names.is_armed(m.base_mode),
-        "system_status": names.system_status_name(m.system_status),
-    }
+def _groundspeed(h: Heard) -> float | None:
+    if h.hud is not None:
+        return h.hud.groundspeed_mps
+    v = h.velocity_ned_mps
+    return None if v is None else math.hypot(v[0], v[1])
 
 
-def _global_position_int(state: VehicleState, m: Any) -> Changes:
-    if m.lat == 0 and m.lon == 0:
-        return {"alt_rel_m": m.relative_alt / 1000.0}  # no fix yet (ArduSub logs this)
-    vn, ve = m.vx / 100.0, m.vy / 100.0
-    return {
-        "lat_deg": m.lat * 1e-7,
-        "lon_deg": m.lon * 1e-7,
-        "alt_amsl_m": m.alt / 1000.0,
-        "alt_rel_m": m.relative_alt / 1000.0,
-        "vel_north_mps": vn,
-        "vel_east_mps": ve,
-        "vel_down_mps": m.vz / 100.0,
-        "groundspeed_mps": math.hypot(vn, ve),
-        "heading_deg": None if m.hdg == 65535 else m.hdg / 100.0,
-    }
+def _heading(h: Heard) -> float | None:
+    if h.heading_deg is not None:
+        return h.heading_deg
+    return None if h.hud is None else h.hud.heading_deg
 
 
-def _gps_raw_int(state: VehicleState, m: Any) -> Changes:
-    return {
-        "gps_fix": names.gps_fix_name(m.fix_type),
-        "gps_satellites": None if m.satellites_visible == 255 else m.satellites_visible,
-        "gps_hdop": None if m.eph == 65535 else m.eph / 100.0,
-    }
+def _of(part: str, attr: str, convert: Any = None) -> Any:
+    def read(h: Heard) -> Any:
+        value = getattr(h, part)
+        if value is None:
+            return None
+        got = getattr(value, attr)
+        return got if convert is None or got is None else convert(got)
+
+    return read
 
 
-def _vfr_hud(state: VehicleState, m: Any) -> Changes:
-    return {
-        "airspeed_mps": float(m.airspeed),
-        "groundspeed_mps": float(m.groundspeed),
-        "climb_mps": float(m.climb),
-        "heading_deg": float(m.heading),
-        "throttle_pct": float(m.throttle),
-    }
-
-
-def _attitude(state: VehicleState, m: Any) -> Changes:
-    return {
-        "roll_deg": math.degrees(m.roll),
-        "pitch_deg": math.degrees(m.pitch),
-        "yaw_deg": math.degrees(m.yaw),
-    }
-
-
-def _sys_status(state: VehicleState, m: Any) -> Changes:
-    # ArduPilot sends 0 V, not UINT16_MAX, when it has no battery monitor
-    return {
-        "battery_voltage_v": None
-        if m.voltage_battery in (0, 65535)
-        else m.voltage_battery / 1000.0,
-        "battery_current_a": None if m.current_battery == -1 else m.current_battery / 100.0,
-        "battery_pct": None if m.battery_remaining == -1 else float(m.battery_remaining),
-    }
-
-
-def _battery_status(state: VehicleState, m: Any) -> Changes:
-    if m.id != 0:
-        return None  # the first battery speaks for the vehicle, as in SYS_STATUS
-    changes: dict[str, Any] = {}
-    if m.battery_remaining != -1:
-        changes["battery_pct"] = float(m.battery_remaining)
-    if m.current_battery != -1:
-        changes["battery_current_a"] = m.current_battery / 100.0
-    return changes or None
-
-
-def _radio_status(state: VehicleState, m: Any) -> Changes:
-    return {
-        "radio_rssi": m.rssi,
-        "radio_remrssi": m.remrssi,
-        "radio_noise": m.noise,
-        "radio_remnoise": m.remnoise,
-        "radio_rxerrors": m.rxerrors,
-    }
-
-
-def _home_position(state: VehicleState, m: Any) -> Changes:
-    return {
-        "home_lat_deg": m.latitude * 1e-7,
-        "home_lon_deg": m.longitude * 1e-7,
-        "home_alt_amsl_m": m.altitude / 1000.0,
-    }
-
-
-def _extended_sys_state(state: VehicleState, m: Any) -> Changes:
-    return {"landed_state": names.landed_state_name(m.landed_state)}
-
-
-_HANDLERS: dict[str, Handler] = {
-    "HEARTBEAT": _heartbeat,
-    "GLOBAL_POSITION_INT": _global_position_int,
-    "GPS_RAW_INT": _gps_raw_int,
-    "VFR_HUD": _vfr_hud,
-    "ATTITUDE": _attitude,
-    "SYS_STATUS": _sys_status,
-    "BATTERY_STATUS": _battery_status,
-    "RADIO_STATUS": _radio_status,
-    "HOME_POSITION": _home_position,
-    "EXTENDED_SYS_STATE": _extended_sys_state,
+# payload key -> how it reads the tracker's state, in the payload's order
+_VIEW: dict[str, Any] = {
+    "compid": lambda h: h.autopilot_compid,
+    "time_s": lambda h: h.time_s,
+    "autopilot": _vehicle(lambda h: names.autopilot_name(h.autopilot)),
+    "vehicle_type": _vehicle(lambda h: names.vehicle_type_name(h.vehicle_type)),
+    "mode": lambda h: h.mode or None,
+    "armed": _vehicle(lambda h: h.armed),
+    "system_status": _vehicle(lambda h: names.system_status_name(h.system_status)),
+    "landed_state": lambda h: (
+        None if h.landed_state is None else names.landed_state_name(h.landed_state)
+    ),
+    "last_heartbeat_s": lambda h: h.heartbeat_time_s,
+    "lat_deg": _of("position", "lat_deg"),
+    "lon_deg": _of("position", "lon_deg"),
+    "alt_amsl_m": _of("position", "alt_amsl_m"),
+    "alt_rel_m": lambda h: h.alt_rel_m,
+    "vel_north_mps": lambda h: None if h.velocity_ned_mps is None else h.velocity_ned_mps[0],
+    "vel_east_mps": lambda h: None if h.velocity_ned_mps is None else h.velocity_ned_mps[1],
+    "vel_down_mps": lambda h: None if h.velocity_ned_mps is None else h.velocity_ned_mps[2],
+    "groundspeed_mps": _groundspeed,
+    "airspeed_mps": _of("hud", "airspeed_mps"),
+    "climb_mps": _of("hud", "climb_mps"),
+    "heading_deg": _heading,
+    "roll_deg": _of("attitude", "roll_deg"),
+    "pitch_deg": _of("attitude", "pitch_deg"),
+    "yaw_deg": _of("attitude", "yaw_deg"),
+    "throttle_pct": _of("hud", "throttle_pct"),
+    "battery_pct": _of("battery", "remaining_pct", float),
+    "battery_voltage_v": _of("battery", "voltage_v"),
+    "battery_current_a": _of("battery", "current_a"),
+    "gps_fix": _of("gps", "fix_type", names.gps_fix_name),
+    "gps_satellites": _of("gps", "satellites"),
+    "gps_hdop": _of("gps", "eph_m"),
+    "home_lat_deg": _of("home", "lat_deg"),
+    "home_lon_deg": _of("home", "lon_deg"),
+    "home_alt_amsl_m": _of("home", "alt_amsl_m"),
+    "radio_rssi": _of("radio", "rssi"),
+    "radio_remrssi": _of("radio", "remrssi"),
+    "radio_noise": _of("radio", "noise"),
+    "radio_remnoise": _of("radio", "remnoise"),
+    "radio_rxerrors": _of("radio", "rxerrors"),
 }
-HANDLED_TYPES = frozenset(_HANDLERS)
-
 # RADIO_STATUS comes from the radio (its own sysid, e.g. 51 for SiK), so the caller
-# decides which vehicle it belongs to; the others must come from the autopilot itself.
-_ANY_COMPONENT = frozenset({"RADIO_STATUS"})
+# decides which vehicle it belongs to; the others must come from the vehicle's sysid.
+_ANY_SYSTEM = frozenset({"RADIO_STATUS"})
 
 
 def update_state(state: VehicleState, msg: Any, *, time_s: float) -> VehicleState:
     """The state after ``msg`` (a pymavlink message) received at UNIX time ``time_s``."""
-    kind = msg.get_type()
-    handler = _HANDLERS.get(kind)
-    if handler is None:
+    if msg.get_type() not in _ANY_SYSTEM and msg.get_srcSystem() != state.sysid:
         return state
-    if kind not in _ANY_COMPONENT:
-        if msg.get_srcSystem() != state.sysid:
-            return state
-        if kind != "HEARTBEAT" and state.compid not in (None, msg.get_srcComponent()):
-            return state
-    changes = handler(state, msg)
-    if changes is None:
-        return state
-    if kind == "HEARTBEAT":
-        changes["last_heartbeat_s"] = time_s
-    return replace(state, time_s=time_s, **changes)
+    heard, verdict, _ = update(state.heard, msg, now_s=time_s)
+    return state if verdict is not Verdict.CHANGED else VehicleState(state.sysid, heard)
 
 
 def state_payload(state: VehicleState, origin: GeoOrigin | None = None) -> dict[str, Any]:
@@ -226,11 +147,13 @@ def state_payload(state: VehicleState, origin: GeoOrigin | None = None) -> dict[
 
     ``z_m`` is the mission frame's z: metres AMSL minus the origin's altitude (DESIGN.md).
     """
-    payload = asdict(state)
+    h = state.heard
+    payload: dict[str, Any] = {"sysid": state.sysid}
+    payload.update((key, read(h)) for key, read in _VIEW.items())
     payload["x_m"] = payload["y_m"] = payload["z_m"] = None
-    lat, lon, alt = state.lat_deg, state.lon_deg, state.alt_amsl_m
-    if origin is not None and lat is not None and lon is not None and alt is not None:
-        x, y, z = geodetic_to_mission(lat, lon, alt, origin)
+    p = h.position
+    if origin is not None and p is not None:
+        x, y, z = geodetic_to_mission(p.lat_deg, p.lon_deg, p.alt_amsl_m, origin)
         payload["x_m"], payload["y_m"], payload["z_m"] = float(x), float(y), float(z)
     return payload
 

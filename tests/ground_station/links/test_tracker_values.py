@@ -46,7 +46,10 @@ def test_a_position_is_taken_only_when_it_can_be(
     )
     assert t.update(_position(lat, lon, alt, rel, hdg)) is ok
     snap = t.snapshot(LinkStats())
-    if ok:
+    if ok and (lat, lon) == (0, 0):  # ArduPilot's "no fix yet": no position, no rejection
+        assert snap.position is None
+        assert t.rejected["GLOBAL_POSITION_INT"] == 0
+    elif ok:
         assert snap.position is not None
         assert -90 <= snap.position.lat_deg <= 90
         assert snap.heading_deg is None or 0 <= snap.heading_deg < 360
