@@ -19,7 +19,13 @@ from skyrelay.lazy import lazy_getattr
 if TYPE_CHECKING:
     from planner.behaviours import paper_velocity
     from planner.clearpath import plan_clear_path, segment_distances
-    from planner.deployment import WATCHDOG_WINDOW_S, initial_state, step
+    from planner.deployment import (
+        WATCHDOG_WINDOW_S,
+        answer_search,
+        initial_state,
+        step,
+        step_or_search,
+    )
     from planner.deployment_config import config_from_mission, run_search
     from planner.deployment_types import (
         Command,
@@ -30,7 +36,9 @@ if TYPE_CHECKING:
         Leg,
         Observation,
         Phase,
+        SearchAnswer,
         SearchFn,
+        SearchRequest,
         Status,
     )
     from planner.errors import InfeasiblePlanError, MissionError, PlannerError, TerrainError
@@ -84,6 +92,10 @@ _LAZY: dict[str, tuple[str, str]] = {
     "Observation": ("planner.deployment_types", "Observation"),
     "Phase": ("planner.deployment_types", "Phase"),
     "SearchFn": ("planner.deployment_types", "SearchFn"),
+    "SearchRequest": ("planner.deployment_types", "SearchRequest"),
+    "SearchAnswer": ("planner.deployment_types", "SearchAnswer"),
+    "step_or_search": ("planner.deployment", "step_or_search"),
+    "answer_search": ("planner.deployment", "answer_search"),
     "Status": ("planner.deployment_types", "Status"),
     "InfeasiblePlanError": ("planner.errors", "InfeasiblePlanError"),
     "MissionError": ("planner.errors", "MissionError"),
@@ -158,8 +170,10 @@ __all__ = [
     "PsoResult",
     "RadioParams",
     "Route",
+    "SearchAnswer",
     "SearchFn",
     "SearchProblem",
+    "SearchRequest",
     "SimulationParams",
     "SimulationResult",
     "Status",
@@ -168,6 +182,7 @@ __all__ = [
     "Topology",
     "UavParams",
     "Unreachable",
+    "answer_search",
     "best_routes",
     "build_report",
     "config_from_mission",
@@ -192,6 +207,7 @@ __all__ = [
     "segment_distances",
     "simulate",
     "step",
+    "step_or_search",
     "topology",
     "write_report",
 ]

@@ -43,7 +43,7 @@ in :mod:`planner.flight`; this module is the state machine.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -60,7 +60,7 @@ from planner.deployment_config import (
     run_search,
 )
 from planner.deployment_config import tup as _tup
-from planner.deployment_step import StepContext, update_status
+from planner.deployment_step import SearchNeeded, StepContext, update_status
 from planner.deployment_types import (
     Command,
     DeploymentConfig,
@@ -71,6 +71,8 @@ from planner.deployment_types import (
     Leg,
     Observation,
     Phase,
+    SearchAnswer,
+    SearchRequest,
     Status,
     Task,
     UavState,
@@ -98,17 +100,50 @@ def initial_state(config: DeploymentConfig) -> DeploymentState:
     return DeploymentState(config=config, time_s=0.0, uavs=uavs)
 
 
-def step(
-    state: DeploymentState, observations: Sequence[Observation], dt: float
-) -> tuple[DeploymentState, tuple[Command, ...], tuple[Event, ...]]:
-    """Advance the deployment by ``dt`` s to the time of ``observations``.
+StepResult = tuple[DeploymentState, tuple[Command, ...], tuple[Event, ...]]
+
+
+def step(state: DeploymentState, observations: Sequence[Observation], dt: float) -> StepResult:
+    """Advance the deployment by ``dt`` s to the time of ``observations``, running any
+    PSO search it needs here (the offline simulator's driver; see :func:`step_or_search`).
 
     A UAV without an observation keeps its last known position (telemetry is irregular);
     ``available=False`` marks it lost for good.
     """
+    answers: dict[tuple[int, int], SearchAnswer] = {}
+    while True:
+        result = step_or_search(state, observations, dt, answers)
+        if not isinstance(result, SearchRequest):
+            return result
+        answers[result.key] = answer_search(state.config, result)
+
+
+def answer_search(cfg: DeploymentConfig, request: SearchRequest) -> SearchAnswer:
+    """Run a search the step asked for (pure, and slow: the live driver runs it off its
+    event loop)."""
+    return run_search(cfg, request.uav_id, request.k, request.origin_m, request.previous_m)
+
+
+def step_or_search(
+    state: DeploymentState,
+    observations: Sequence[Observation],
+    dt: float,
+    answers: Mapping[tuple[int, int], SearchAnswer] | None = None,
+) -> StepResult | SearchRequest:
+    """:func:`step` without its slow part: the step's result, or the first PSO search it
+    needs that ``answers`` does not hold. Stepping again with that search's answer added
+    goes on from there (the step is pure: it gets as far again, then takes the answer)."""
     if not (dt >= 0.0 and math.isfinite(dt)):
         raise ValueError(f"dt must be a finite number >= 0, got {dt}")
-    ctx = StepContext(state, state.time_s + dt)
+    try:
+        return _step(StepContext(state, state.time_s + dt, answers), state, observations)
+    except SearchNeeded as need:
+        return need.request
+
+
+def _step(
+    ctx: StepContext, state: DeploymentState, observations: Sequence[Observation]
+) -> StepResult:
     _observe(ctx, observations)
     if ctx.status is not Status.FAILED:
         for uav_id in ctx.cfg.uav_ids:
@@ -296,8 +331,11 @@ def _search(
     ctx: StepContext, u: UavState, origin: FloatArray, previous: FloatArray
 ) -> FloatArray | None:
     k = u.searches + 1
+    answer = ctx.answers.get((u.uav_id, k))
+    if answer is None:
+        raise SearchNeeded(SearchRequest(u.uav_id, k, origin, previous))
     ctx.uavs[u.uav_id] = replace(u, searches=k)
-    best, kind, data = run_search(ctx.cfg, u.uav_id, k, origin, previous)
+    best, kind, data = answer
     ctx.emit(kind, u.uav_id, **data)
     return best
 

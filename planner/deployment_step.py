@@ -7,6 +7,7 @@ complete; ``clear_leg`` is a node-to-node leg around the obstacles.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import replace
 
 import numpy as np
@@ -19,16 +20,32 @@ from planner.deployment_types import (
     EventKind,
     FloatArray,
     Phase,
+    SearchAnswer,
+    SearchRequest,
     Status,
     UavState,
 )
 
 
+class SearchNeeded(Exception):  # noqa: N818 - a control-flow signal inside the step
+    """The step reached a search it has no answer for: the driver runs it and steps again."""
+
+    def __init__(self, request: SearchRequest) -> None:
+        super().__init__(f"search {request.k} of UAV {request.uav_id}")
+        self.request = request
+
+
 class StepContext:
     """The mutable scratchpad of one step; what leaves ``step`` is immutable."""
 
-    def __init__(self, state: DeploymentState, time_s: float) -> None:
+    def __init__(
+        self,
+        state: DeploymentState,
+        time_s: float,
+        answers: Mapping[tuple[int, int], SearchAnswer] | None = None,
+    ) -> None:
         self.cfg = state.config
+        self.answers = answers or {}  # (uav_id, k) -> the driver's result of that search
         self.t = time_s
         self.uavs = {u.uav_id: u for u in state.uavs}
         self.nodes = list(state.nodes_m)

@@ -247,3 +247,27 @@ class DeploymentState:
                 for owner in self.node_owner
             )
         )
+
+
+# A PSO search's result: (the best point or None, the event kind, the event's data).
+SearchAnswer = tuple[FloatArray | None, EventKind, dict[str, object]]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class SearchRequest:
+    """A PSO search the step needs before it can go on (the step's one slow part).
+
+    The driver runs it (``planner.run_search`` with these arguments: synchronously
+    offline, in a worker thread live) and steps again with its answer under ``key``;
+    the search draws from ``default_rng([seed, uav_id, k])``, so where it runs changes
+    nothing of its result.
+    """
+
+    uav_id: int
+    k: int  # the UAV's k-th search
+    origin_m: FloatArray
+    previous_m: FloatArray
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return (self.uav_id, self.k)

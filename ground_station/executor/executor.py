@@ -11,9 +11,9 @@ observations (MAVLink telemetry, see :mod:`observe`) and the sink of the command
    UAVs start hovering at the base. A vehicle that cannot take off is lost from the
    start; the others fly.
 2. **fly**: every ``control_period_s`` of mission time, observe -> step -> setpoints.
-   A step that may run a PSO search or plan a path (:func:`steering.may_search`) runs in
-   a worker thread, so that the links' setpoint re-sending, heartbeats and telemetry go
-   on meanwhile; a plain step (~0.1 ms) runs inline. 12.5 Hz: a quarter above the 10 Hz
+   The step runs inline (~0.1 ms); a PSO search it needs comes back as a
+   ``SearchRequest`` that runs in a worker thread and is fed back, so that the links'
+   setpoint re-sending, heartbeats and telemetry go on meanwhile. 12.5 Hz: a quarter above the 10 Hz
    every airborne vehicle must get, and the links re-send the latest setpoint 0.1 s
    after the last one if a step is late. Every vehicle silent at once is an outage of
    our own link: the mission clock stops, nobody is given up (:mod:`observe`).
@@ -56,7 +56,7 @@ from ground_station.executor.prepare import (
     takeoff_plan,
 )
 from ground_station.executor.setpoints import GlobalSetpoint, Target, stations, to_global
-from ground_station.executor.steering import may_search, regain_targets, settled, targets_for
+from ground_station.executor.steering import regain_targets, settled, targets_for
 from ground_station.executor.types import (
     Control,
     ExecutorError,
@@ -77,13 +77,18 @@ from planner import (
     LinkModel,
     LocalFrame,
     Mission,
+    Observation,
+    SearchAnswer,
     SearchFn,
+    SearchRequest,
     SimulationResult,
     Status,
+    answer_search,
     config_from_mission,
     initial_state,
     run_search,
     step,
+    step_or_search,
 )
 from skyrelay.clock import Clock
 
@@ -340,15 +345,10 @@ class MissionExecutor:
         self.chain.watch(observations)  # the cut-off ones heard again, or given up
         self.fleet.recover_modes()
         dt = 0.0 if first else max(0.0, t - run.state.time_s)
-        if (
-            first
-            or losses
-            or may_search(run.state, observations, self.config, self.params.control_period_s)
-        ):
-            # a PSO search or path planning: off the loop, so setpoints keep streaming
+        if first or losses:  # the first dispatch, re-planned routes: off the loop at once
             state, commands, events = await asyncio.to_thread(step, run.state, observations, dt)
-        else:  # a plain step (~0.1 ms): a thread hand-off would cost twice that
-            state, commands, events = step(run.state, observations, dt)
+        else:
+            state, commands, events = await self._plan_step(run.state, observations, dt)
         run.state = state
         for e in events:
             self.listener.on_event(planner_event(e, self.sysid_of))
@@ -357,6 +357,18 @@ class MissionExecutor:
         await self._send(self._targets(state, commands))
         self.listener.on_step(StepView(t, state, tuple(self.vehicles), paused=False))
         return await self._verdict(run, t)
+
+    async def _plan_step(
+        self, state: DeploymentState, observations: list[Observation], dt: float
+    ) -> tuple[DeploymentState, tuple[Command, ...], tuple[Event, ...]]:
+        """The planner's step inline (~0.1 ms), each PSO search it asks for run in a worker
+        thread and fed back, so that setpoints keep streaming meanwhile."""
+        answers: dict[tuple[int, int], SearchAnswer] = {}
+        while True:
+            result = step_or_search(state, observations, dt, answers)
+            if not isinstance(result, SearchRequest):
+                return result
+            answers[result.key] = await asyncio.to_thread(answer_search, self.config, result)
 
     async def _verdict(self, run: _Run, t: float) -> Outcome | None:
         state = run.state

@@ -1,6 +1,6 @@
 """Per-step decisions of the executor, as pure functions of the planner's state and what
-the vehicles reported: the setpoint target of each vehicle, whether the coming step may
-run a search (and so belongs in a worker thread), whether a finished chain has settled.
+the vehicles reported: the setpoint target of each vehicle, whether a finished chain has
+settled.
 
 **Range keeping.** The planner puts a UAV's points within R_C of its predecessor node
 (most of them *on* it: F4 is smallest there), and a kinematic UAV stops on a point. A
@@ -30,14 +30,9 @@ import numpy.typing as npt
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.setpoints import Target, carrot
 from planner import (
-    WATCHDOG_WINDOW_S,
     Command,
-    DeploymentConfig,
     DeploymentState,
-    Leg,
-    Observation,
     Phase,
-    Status,
     ned_to_enu,
 )
 
@@ -133,34 +128,6 @@ def keep_in_range(
         return velocity_mps
     scaled: FloatArray = velocity_mps * (allowed / outward)
     return scaled
-
-
-def may_search(
-    state: DeploymentState,
-    observations: Sequence[Observation],
-    config: DeploymentConfig,
-    control_period_s: float,
-) -> bool:
-    """Whether the next step may search or plan (slow): a UAV near the end of its leg, a
-    watchdog about to trip, nobody flying while the chain is unfinished. A wrong "no"
-    costs one step run on the event loop, a few milliseconds at worst."""
-    reach = 3.0 * config.uav.max_speed * control_period_s + 1.0
-    near = max(config.deployment.node_tolerance, config.deployment.waypoint_tolerance) + reach
-    seen = {o.uav_id: o.position_m for o in observations if o.available}
-    window = WATCHDOG_WINDOW_S - 3.0 * control_period_s
-    flying = False
-    for u in state.uavs:
-        if not u.flying:
-            continue
-        flying = True
-        if u.goal_m is None or u.leg is Leg.HOLD:
-            return True
-        here = seen.get(u.uav_id, u.position_m)
-        if float(np.linalg.norm(here - u.goal_m)) < near:
-            return True
-        if state.time_s - u.watchdog.since_s > window:
-            return True
-    return not flying and state.status is Status.RUNNING
 
 
 def settled(

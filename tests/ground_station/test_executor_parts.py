@@ -365,26 +365,6 @@ def test_the_tlog_check_measures_rates_in_vehicle_time(tmp_path: Path) -> None:
 
 
 # --- steering -------------------------------------------------------------------------------
-def test_a_step_may_search_only_near_the_end_of_a_leg(demo: Mission) -> None:
-    from ground_station.executor.steering import may_search  # noqa: PLC0415
-    from planner.deployment_types import Leg, Observation, Phase, Watchdog  # noqa: PLC0415
-
-    cfg = config_from_mission(demo)
-    state = initial_state(cfg)
-    assert may_search(state, [], cfg, 0.08)  # nobody flying yet: a dispatch (and search)
-    goal = cfg.base_m + np.array([200.0, 0.0, 0.0])
-    u = dataclasses.replace(state.uavs[0], phase=Phase.EXPLORE, leg=Leg.EXPLORE, goal_m=goal,
-                            watchdog=Watchdog(since_s=0.0))  # fmt: skip
-    flying = dataclasses.replace(state, uavs=(u, *state.uavs[1:]), time_s=1.0)
-    far = [Observation(1, cfg.base_m, np.zeros(3))]
-    assert not may_search(flying, far, cfg, 0.08)
-    near = [Observation(1, goal - np.array([6.0, 0.0, 0.0]), np.zeros(3))]
-    assert may_search(flying, near, cfg, 0.08)
-    stuck = dataclasses.replace(flying, time_s=9.9)  # the watchdog's window is about to close
-    assert may_search(stuck, far, cfg, 0.08)
-
-
-# --- link timings ---------------------------------------------------------------------------
 def test_link_timings_follow_the_speedup_down_to_a_floor() -> None:
     from ground_station.executor.app import link_config_for  # noqa: PLC0415
 

@@ -20,15 +20,18 @@ from hypothesis import strategies as st
 from planner.deployment import (
     MAX_TRIPS_PER_LEG,
     WATCHDOG_WINDOW_S,
+    answer_search,
     config_from_mission,
     initial_state,
     step,
+    step_or_search,
 )
 from planner.deployment_types import (
     DeploymentState,
     EventKind,
     Observation,
     Phase,
+    SearchRequest,
     Status,
 )
 from planner.errors import InfeasiblePlanError
@@ -158,6 +161,29 @@ def test_first_step_dispatches_uav_1_which_explores_from_the_base() -> None:
     assert not first.hold
     assert first.velocity_mps[0] > 0.0  # towards the target (east)
     assert all(c.hold for c in commands if c.uav_id != 1)
+
+
+def test_a_search_comes_back_as_a_request_and_its_answer_finishes_the_step() -> None:
+    """step_or_search: the step without its slow part. The live driver runs the search in
+    a worker and steps again with the answer; the result is step()'s, event for event."""
+    search = StepTowardTarget()
+    cfg = config_from_mission(flat_mission(), search=search)
+    state = initial_state(cfg)
+    obs = [Observation(u.uav_id, u.position_m, np.zeros(3)) for u in state.uavs]
+    request = step_or_search(state, obs, 0.0)
+    assert isinstance(request, SearchRequest)
+    assert (request.uav_id, request.k) == (1, 1)
+    assert search.calls == []  # asked for, not run
+    assert state.uav(1).phase is Phase.UNASSIGNED  # nothing committed
+    answer = answer_search(cfg, request)
+    result = step_or_search(state, obs, 0.0, {request.key: answer})
+    assert not isinstance(result, SearchRequest)
+    expected = step(state, obs, 0.0)
+    assert [(e.kind, e.uav_id, sorted(e.data)) for e in result[2]] == [
+        (e.kind, e.uav_id, sorted(e.data)) for e in expected[2]
+    ]
+    assert result[0].uav(1).phase is expected[0].uav(1).phase is Phase.EXPLORE
+    np.testing.assert_array_equal(result[0].uav(1).goal_m, expected[0].uav(1).goal_m)
 
 
 def test_the_state_is_not_mutated_by_step() -> None:

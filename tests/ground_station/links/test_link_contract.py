@@ -63,12 +63,26 @@ FLIES_AS = {"px4": "px4", "ardupilot": "ardupilot", "generic": "ardupilot"}
 
 # Every backend with every flavour, except MAVSDK with the generic firmware: MAVSDK
 # chooses its own parameter handling by autopilot type and knows PX4 and ArduPilot only.
+# The generic firmware flies the tests where a firmware's rules show (modes, takeoff,
+# parameters, missions, refusals); the others test the link itself, flown twice already.
 CASES = [
     (b, f) for b in sorted(BACKENDS) for f in sorted(FLAVOURS) if (b, f) != ("mavsdk", "generic")
 ]
+GENERIC_TESTS = frozenset({
+    "test_connect_heartbeat_and_telemetry", "test_fly_takeoff_goto_land",
+    "test_param_get_and_set", "test_mission_and_fence_upload",
+    "test_refused_command_names_the_result",
+})  # fmt: skip
 
 
-@pytest.fixture(params=CASES, ids=["-".join(case) for case in CASES])
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "case" in metafunc.fixturenames:
+        name = metafunc.function.__name__
+        cases = [c for c in CASES if c[1] != "generic" or name in GENERIC_TESTS]
+        metafunc.parametrize("case", cases, ids=["-".join(c) for c in cases], indirect=True)
+
+
+@pytest.fixture
 def case(request: pytest.FixtureRequest) -> Iterator[tuple[str, str]]:
     backend, flavour = request.param
     if flavour != "generic":
