@@ -51,6 +51,7 @@ if TYPE_CHECKING:
         mission_to_geodetic,
         ned_to_enu,
         origin_placing,
+        pulled_within,
     )
     from planner.link_model import LinkModel, Links, delivered, loss_probability
     from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
@@ -108,6 +109,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "geodetic_to_mission": ("planner.geo", "geodetic_to_mission"),
     "mission_to_geodetic": ("planner.geo", "mission_to_geodetic"),
     "origin_placing": ("planner.geo", "origin_placing"),
+    "pulled_within": ("planner.geo", "pulled_within"),
     "enu_to_ned": ("planner.geo", "enu_to_ned"),
     "ned_to_enu": ("planner.geo", "ned_to_enu"),
     "LinkModel": ("planner.link_model", "LinkModel"),
@@ -203,6 +205,7 @@ __all__ = [
     "parse_mission_text",
     "plan_clear_path",
     "pso_search",
+    "pulled_within",
     "run_search",
     "segment_distances",
     "simulate",

@@ -92,6 +92,17 @@ def origin_placing(
     return origin
 
 
+def pulled_within(point: FloatArray, anchor: FloatArray, reach_m: float) -> FloatArray:
+    """``point``, or where the segment from ``anchor`` to it leaves the sphere of radius
+    ``reach_m`` round ``anchor`` (a relay's station, a repair candidate: within radio
+    range of the node before it)."""
+    gap = float(np.linalg.norm(point - anchor))
+    if gap <= reach_m:
+        return point
+    pulled: FloatArray = anchor + (point - anchor) * (reach_m / gap)
+    return pulled
+
+
 def enu_to_ned(east: float, north: float, up: float) -> tuple[float, float, float]:
     """ENU offsets -> NED offsets (MAVLink LOCAL_NED)."""
     return north, east, -up

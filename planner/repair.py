@@ -45,6 +45,7 @@ from planner.deployment_types import (
     Watchdog,
     frozen_point,
 )
+from planner.geo import pulled_within
 
 Dispatch = Callable[[StepContext, Task, int], None]
 
@@ -100,11 +101,8 @@ def _candidates(
     out = []
     for d in directions:
         for scale in OFFSET_SCALES:  # the pull below may bring it back nearer the node
-            c = node + scale * distance_m * d
-            gap = float(np.linalg.norm(c - previous))
-            if gap > cfg.uav.comm_range:  # as the executor's stations: within R_C of it
-                c = previous + (c - previous) * (cfg.uav.comm_range / gap)
-            out.append(c)
+            # within R_C of the previous node, as the executor's stations are
+            out.append(pulled_within(node + scale * distance_m * d, previous, cfg.uav.comm_range))
     return out
 
 

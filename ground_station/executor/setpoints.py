@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planner import LocalFrame, enu_to_ned
+from planner import LocalFrame, enu_to_ned, pulled_within
 
 FloatArray = npt.NDArray[np.float64]
 CARROT_LEAD_S = 0.1  # about the age of a 10 Hz position fix plus half a control period
@@ -103,9 +103,7 @@ def stations(
         for _ in range(2):  # the range pull moves z a little: clamp, pull, clamp again
             ground = ground_m(float(s[0]), float(s[1]))
             s[2] = min(max(s[2], ground + low + margin_m), ground + high - margin_m)
-            gap = float(np.linalg.norm(s - prev))
-            if gap > reach:
-                s = prev + (s - prev) * (reach / gap)
+            s = pulled_within(s, prev, reach)
         if owner is not None:
             out[owner] = s
         prev = s
