@@ -1,4 +1,6 @@
-"""Vehicle links: the VehicleLink protocol and its pymavlink implementation over asyncio UDP.
+"""Vehicle links: the VehicleLink protocol, its pymavlink and MAVSDK implementations over
+one asyncio UDP socket, the one telemetry tracker, the wire format and the firmware
+strategies.
 
 Typical use (one endpoint, any number of vehicles)::
 
