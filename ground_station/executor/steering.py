@@ -6,8 +6,8 @@ settled.
 (most of them *on* it: F4 is smallest there), and a kinematic UAV stops on a point. A
 real one does not: at 12 m/s it needs 18 m to stop at 4 m/s^2, so it overshoots the
 last point of its exploration beyond the radio's reach, and with a real network it is
-cut off at its node. So every flying UAV that is inside ``keep_m`` of its predecessor (the station the
-predecessor holds, and where it was last seen) is kept inside: the component of its
+cut off at its node. So every flying UAV that is inside ``keep_m`` of its predecessor
+(the station the predecessor holds, and where it was last seen) is kept inside: the component of its
 commanded velocity that points away from the predecessor is at most
 ``sqrt(2 a d)``, ``d`` the distance left to ``keep_m`` from where it will be when the
 command takes effect (its position advanced by its velocity over the position's age plus
