@@ -26,7 +26,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ground_station.links import names
-from ground_station.links.flavours import mode_name
+from ground_station.links.tracker import Heard, Verdict, update
 from ground_station.tlog.framing import FLAG_TIME_REPAIRED
 from ground_station.tlog.reader import TlogReader, TlogStats
 
@@ -64,6 +64,9 @@ class VehicleSeries:
     # t, the vehicle's own clock (GLOBAL_POSITION_INT time_boot_ms) in s: a SIL fleet's
     # clock runs --speedup times faster than the log's
     clock: list[tuple[float, float]] = field(default_factory=list)
+    # the vehicle as the ground station's one tracker hears it: the samples above are
+    # read from it, so a value no vehicle can have never enters a report
+    heard: Heard | None = None
 
     def positions(self) -> FloatArray:
         """(n, 7) array: t, lat_deg, lon_deg, alt_amsl_m, alt_rel_m, vn_mps, ve_mps."""
@@ -187,41 +190,16 @@ def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> No
         radio.samples.append((t, m.rssi, m.remrssi, m.noise, m.remnoise, m.rxerrors, m.fixed))
         return
     vehicle = result.vehicles.get(sysid)
-    if kind == "HEARTBEAT" and names.is_autopilot(m.autopilot):
-        if vehicle is None:
-            vehicle = result.vehicles[sysid] = VehicleSeries(
-                sysid, compid, names.autopilot_name(m.autopilot), names.vehicle_type_name(m.type)
-            )
-        if compid == vehicle.compid:
-            name = mode_name(m.autopilot, m.type, m.base_mode, m.custom_mode)
-            vehicle.heartbeat.append((t, name, names.is_armed(m.base_mode)))
-        return
-    if vehicle is None or compid != vehicle.compid:
-        return
-    if kind == "GLOBAL_POSITION_INT":
-        if m.lat != 0 or m.lon != 0:
-            vehicle.position.append(
-                (
-                    t,
-                    m.lat * 1e-7,
-                    m.lon * 1e-7,
-                    m.alt / 1e3,
-                    m.relative_alt / 1e3,
-                    m.vx / 100.0,
-                    m.vy / 100.0,
-                )
-            )
-        vehicle.clock.append((t, m.time_boot_ms / 1e3))
-    elif kind == "SYS_STATUS":  # 0 V: no battery monitor (ArduPilot sends 0, not UINT16_MAX)
-        vehicle.sys_status.append(
-            (
-                t,
-                np.nan if m.voltage_battery in (0, 65535) else m.voltage_battery / 1e3,
-                np.nan if m.current_battery == -1 else m.current_battery / 100.0,
-                np.nan if m.battery_remaining == -1 else float(m.battery_remaining),
-            )
+    if kind == "HEARTBEAT" and names.is_autopilot(m.autopilot) and vehicle is None:
+        vehicle = result.vehicles[sysid] = VehicleSeries(
+            sysid, compid, names.autopilot_name(m.autopilot), names.vehicle_type_name(m.type)
         )
-    elif kind == "BATTERY_STATUS" and m.id == 0:
+    if vehicle is None:
+        return
+    # what the tracker keeps no state of: the vehicle's clock, the energy used
+    if kind == "GLOBAL_POSITION_INT" and compid == vehicle.compid:
+        vehicle.clock.append((t, m.time_boot_ms / 1e3))
+    elif kind == "BATTERY_STATUS" and m.id == 0 and compid == vehicle.compid:
         vehicle.battery.append(
             (
                 t,
@@ -229,19 +207,32 @@ def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> No
                 np.nan if m.current_consumed == -1 else float(m.current_consumed),
             )
         )
-    elif kind == "GPS_RAW_INT":
-        vehicle.gps.append(
-            (
-                t,
-                m.fix_type,
-                np.nan if m.satellites_visible == 255 else m.satellites_visible,
-                np.nan if m.eph == 65535 else m.eph / 100.0,
-            )
-        )
-    elif kind == "EXTENDED_SYS_STATE":
-        vehicle.landed.append((t, m.landed_state))
-    elif kind == "HOME_POSITION" and vehicle.home is None:
-        vehicle.home = (m.latitude * 1e-7, m.longitude * 1e-7, m.altitude / 1e3)
+    before = vehicle.heard if vehicle.heard is not None else Heard(sysid)
+    h, verdict, _ = update(before, m, now_s=t)
+    vehicle.heard = h
+    if verdict is not Verdict.CHANGED:
+        return
+    if kind == "HEARTBEAT":
+        vehicle.heartbeat.append((t, h.mode, h.armed))
+    elif kind == "GLOBAL_POSITION_INT" and h.position is not before.position:
+        p, v = h.position, h.velocity_ned_mps
+        assert p is not None
+        assert v is not None
+        vehicle.position.append((t, p.lat_deg, p.lon_deg, p.alt_amsl_m, p.alt_rel_m, v[0], v[1]))
+    elif kind == "SYS_STATUS" and h.battery is not None:
+        b = h.battery
+        vehicle.sys_status.append((t, _nan(b.voltage_v), _nan(b.current_a), _nan(b.remaining_pct)))
+    elif kind == "GPS_RAW_INT" and h.gps is not None:
+        g = h.gps
+        vehicle.gps.append((t, g.fix_type, _nan(g.satellites), _nan(g.eph_m)))
+    elif kind == "EXTENDED_SYS_STATE" and h.landed_state is not None:
+        vehicle.landed.append((t, h.landed_state))
+    elif kind == "HOME_POSITION" and vehicle.home is None and h.home is not None:
+        vehicle.home = (h.home.lat_deg, h.home.lon_deg, h.home.alt_amsl_m)
+
+
+def _nan(value: float | None) -> float:
+    return np.nan if value is None else float(value)
 
 
 def _stream_losses(
