@@ -36,7 +36,6 @@ _OFFSET = {GLOBAL_POSITION_INT: 4, HOME_POSITION: 0}
 _ARMED = 0x80  # MAV_MODE_FLAG_SAFETY_ARMED
 MAV_TYPE_GCS = 6
 _LAT_LON_ALT = struct.Struct("<iii")
-frames = spans  # the frame walk is ground_station.links.wire's
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,7 +66,7 @@ def read(data: bytes) -> list[Fix | Beat]:
     """The CRC-checked positions, homes and vehicle HEARTBEATs in ``data``, in order."""
     out: list[Fix | Beat] = []
     view = memoryview(data)
-    for f in frames(data):
+    for f in spans(data):  # the frame walk is ground_station.links.wire's
         extra = _CRC_EXTRA.get(f.msgid)
         if extra is None or f.payload_len > _PAYLOAD_LEN[f.msgid]:
             continue

@@ -37,9 +37,6 @@ __all__ = [
 # pymavlink ships no py.typed, so its classes are Any to a type checker; the alias names intent.
 MAVLinkMessage: TypeAlias = Any
 
-_V2_HEADER_LEN = wire.HEADER_V2
-_V1_HEADER_LEN = wire.HEADER_V1
-
 
 def enum_name(enum: str, value: int) -> str:
     """MAVLink enum value -> its name without the enum prefix (``MAV_RESULT`` 2 -> ``DENIED``)."""
@@ -144,7 +141,7 @@ def raw_payload(message: MAVLinkMessage) -> bytes:
     quieted on the way through a Python float).
     """
     buf = bytes(message.get_msgbuf())
-    header = _V2_HEADER_LEN if buf[0] == mavlink.PROTOCOL_MARKER_V2 else _V1_HEADER_LEN
+    header = wire.HEADER_V2 if buf[0] == wire.MAGIC_V2 else wire.HEADER_V1
     length = buf[1]
     payload = buf[header : header + length]
     size = type(message).unpacker.size

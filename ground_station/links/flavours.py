@@ -7,7 +7,7 @@ other autopilot gets :data:`GENERIC`, which names modes but commands nothing.
 
 from __future__ import annotations
 
-from ground_station.links.firmware.ardupilot import ARDUPILOT, MAV_AUTOPILOT_ARDUPILOTMEGA
+from ground_station.links.firmware.ardupilot import ARDUPILOT
 from ground_station.links.firmware.generic import GENERIC
 from ground_station.links.firmware.px4 import MAV_AUTOPILOT_PX4, PX4
 from ground_station.links.flavour import (
@@ -19,6 +19,7 @@ from ground_station.links.flavour import (
     FlavourStrategy,
     ModeCodec,
 )
+from ground_station.links.names import MAV_AUTOPILOT_ARDUPILOTMEGA
 
 STRATEGY_BY_AUTOPILOT: dict[int, FlavourStrategy] = {
     MAV_AUTOPILOT_PX4: PX4,

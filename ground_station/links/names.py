@@ -9,10 +9,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from ground_station.links.codec import enum_name
+from ground_station.links.flavour import MAV_MODE_FLAG_SAFETY_ARMED
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_INVALID = 8
-MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_TYPE_GCS = 6
 
 # MAV_TYPEs that hover as multirotors (helicopters and coaxials included): ArduCopter's
 # vehicles, and what the relays must be.

@@ -29,6 +29,7 @@ from ground_station.links.flavours import (
     FlavourStrategy,
     strategy_for_autopilot,
 )
+from ground_station.links.names import MAV_AUTOPILOT_INVALID, MAV_TYPE_GCS
 from ground_station.links.types import (
     Battery,
     GlobalPosition,
@@ -42,8 +43,6 @@ from ground_station.links.types import (
 
 logger = logging.getLogger(__name__)
 
-MAV_AUTOPILOT_INVALID = 8
-MAV_TYPE_GCS = 6
 MAV_COMP_ID_AUTOPILOT1 = 1
 _U16_UNKNOWN = 0xFFFF
 

@@ -66,7 +66,10 @@ class VehicleSeries:
     clock: list[tuple[float, float]] = field(default_factory=list)
     # the vehicle as the ground station's one tracker hears it: the samples above are
     # read from it, so a value no vehicle can have never enters a report
-    heard: Heard | None = None
+    heard: Heard = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.heard = Heard(self.sysid)
 
     def positions(self) -> FloatArray:
         """(n, 7) array: t, lat_deg, lon_deg, alt_amsl_m, alt_rel_m, vn_mps, ve_mps."""
@@ -207,7 +210,7 @@ def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> No
                 np.nan if m.current_consumed == -1 else float(m.current_consumed),
             )
         )
-    before = vehicle.heard if vehicle.heard is not None else Heard(sysid)
+    before = vehicle.heard
     h, verdict, _ = update(before, m, now_s=t)
     vehicle.heard = h
     if verdict is not Verdict.CHANGED:

@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v10 import common as mav1
 from pymavlink.dialects.v20 import common as mav2
 
+from ground_station.links.wire import spans
 from ground_station.mqtt import NetworkNode, network_payload, to_json
 from ground_station.mqtt.payloads import NetworkRoute, network_routes
 from netem import Direction, Network, Outcome, fixes
-from netem.frames import Beat, frames, read
+from netem.frames import Beat, read
 from planner import GeoOrigin, Mission, Terrain, mission_to_geodetic, parse_mission_text
 from planner.link_model import LinkModel
 from planner.mission import build_mission
@@ -71,7 +72,7 @@ def test_positions_and_homes_are_read_from_a_bundle(v1: bool) -> None:
     assert (got[1].lat_deg, got[1].alt_amsl_m) == (pytest.approx(47.0), pytest.approx(500.0))
     # MAVLink 2 trims the zero tail of a payload: HOME_POSITION here is much shorter
     if not v1:
-        assert list(frames(data))[2].payload_len < 52
+        assert list(spans(data))[2].payload_len < 52
 
 
 def test_a_damaged_or_cut_frame_is_not_a_position() -> None:

@@ -25,8 +25,6 @@ from ground_station.links.flavour import (
 )
 from ground_station.links.names import MULTIROTOR_TYPES
 
-MAV_AUTOPILOT_ARDUPILOTMEGA = 3
-
 ARDUCOPTER_MODES: Mapping[int, str] = {
     0: "STABILIZE",
     1: "ACRO",
