@@ -20,6 +20,7 @@ from planner import GeoOrigin
 from skyrelay.clock import parse_speedup
 from skyrelay.errors import run_verb
 from skyrelay.lockstep import DEFAULT_TICK_S, HostSettings, LockstepError, new_loop
+from skyrelay.signing import KEY_OPTION_HELP, read_key
 from vehicle_sim.errors import SimConfigError
 from vehicle_sim.flavours import FLAVOURS
 from vehicle_sim.fleet import FleetConfig
@@ -161,6 +162,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--start-time", type=float, metavar="UNIX_S",
                    help="lockstep: UNIX time at simulated 0, for SYSTEM_TIME and tlogs "
                    "(default: now, to the second)")  # fmt: skip
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help=KEY_OPTION_HELP)
     status = p.add_mutually_exclusive_group()
     status.add_argument("--status", dest="status", action="store_true", default=None)
     status.add_argument("--no-status", dest="status", action="store_false")
@@ -236,6 +238,7 @@ def config_from_args(argv: list[str]) -> FleetConfig:
         duration_s=a.duration,
         status=a.status,
         lockstep=lockstep,
+        signing_key=None if a.signing_key is None else read_key(a.signing_key),
     )
 
 

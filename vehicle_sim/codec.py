@@ -19,6 +19,8 @@ from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
 
+from skyrelay.signing import Signing
+
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
 SIGNATURE_LEN = 13
@@ -56,19 +58,25 @@ def message_def(name: str, fmt: str | None = None) -> MessageDef:
 
 
 class Encoder:
-    """Frames payloads as MAVLink 2 from one system/component, counting ``seq``."""
+    """Frames payloads as MAVLink 2 from one system/component, counting ``seq``, each
+    frame signed while ``signing`` is set (a key from the command line or SETUP_SIGNING)."""
 
-    __slots__ = ("_prefix_comp", "compid", "seq", "sysid")
+    __slots__ = ("_stamps", "compid", "seq", "signing", "sysid")
 
-    def __init__(self, sysid: int, compid: int = 1) -> None:
+    def __init__(self, sysid: int, compid: int = 1, signing: Signing | None = None) -> None:
         self.sysid = sysid
         self.compid = compid
         self.seq = 0
+        self.signing = signing
+        self._stamps: dict[int, int] = {}  # reserved seq -> its signing timestamp
 
     def reserve(self) -> int:
-        """Take the next sequence number now, for a frame built later but sent first."""
+        """Take the next sequence number (and signing timestamp) now, for a frame built
+        later but sent first."""
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
+        if self.signing is not None:
+            self._stamps[seq] = self.signing.reserve()
         return seq
 
     def frame(self, m: MessageDef, payload: bytes, seq: int | None = None) -> bytes:
@@ -79,24 +87,27 @@ class Encoder:
             seq = self.seq
             self.seq = (seq + 1) & 0xFF
         mid = m.msgid
-        header = _HDR.pack(
-            len(body), 0, 0, seq, self.sysid, self.compid, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16
-        )
+        signing = self.signing
+        header = _HDR.pack(len(body), 0 if signing is None else 1, 0, seq, self.sysid,
+                           self.compid, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16)  # fmt: skip
         crc = crc16(header + body + bytes((m.crc_extra,)))
-        return b"\xfd" + header + body + bytes((crc & 0xFF, crc >> 8))
+        out = b"\xfd" + header + body + bytes((crc & 0xFF, crc >> 8))
+        return out if signing is None else signing.sign(out, self._stamps.pop(seq, None))
 
     def pack(self, m: MessageDef, *values: Any, seq: int | None = None) -> bytes:
         return self.frame(m, m.wire.pack(*values), seq)
 
 
 class Frame(NamedTuple):
-    """One checked frame: who sent it, what it is, its payload (as sent, maybe truncated)."""
+    """One checked frame: who sent it, what it is, its payload (as sent, maybe truncated);
+    a signed frame also its whole bytes, which its signature covers."""
 
     msgid: int
     sysid: int
     compid: int
     payload: bytes
     version: int  # 1 or 2
+    signed: bytes = b""
 
 
 @dataclass(slots=True)
@@ -158,9 +169,8 @@ def parse_datagram(data: bytes, stats: ParseStats) -> Iterator[Frame]:
             i += 1
             continue
         stats.frames += 1
-        yield Frame(
-            msgid, data[i + sys_at], data[i + sys_at + 1], data[i + header : crc_at], version
-        )
+        yield Frame(msgid, data[i + sys_at], data[i + sys_at + 1], data[i + header : crc_at],
+                    version, data[i:end] if incompat else b"")  # fmt: skip
         i = end
 
 

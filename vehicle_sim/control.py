@@ -58,6 +58,7 @@ def vehicle_status(v: VehicleHandle) -> dict[str, Any]:
             "truncated": s.truncated, "other_target": s.other_target,
             "handler_errors": s.handler_errors, "rejected_setpoints": s.rejected_setpoints,
         },
+        "signing": v.face.signing_status(),
     }  # fmt: skip
 
 

@@ -113,6 +113,8 @@ class Flavour:
     reposition_frame: int  # MAV_FRAME of a COMMAND_LONG DO_REPOSITION
     condition_yaw: bool  # MAV_CMD_CONDITION_YAW is supported
     holds_after_mission: bool  # switches to HOLD when the last item is done
+    # with a signing key, the messages still believed unsigned (a radio's own reports)
+    unsigned_allowed: frozenset[str] = frozenset({"RADIO_STATUS"})
 
     # --- modes in HEARTBEAT, SET_MODE and DO_SET_MODE --------------------------------------
     def base_mode(self, mode: Mode, armed: bool) -> int:

@@ -60,6 +60,7 @@ class FleetConfig:
     status: bool | None = None  # None: when stderr is a terminal
     # lockstep: the fleet hosts the world's clock; speedup is then 1 (virtual seconds)
     lockstep: HostSettings | None = None
+    signing_key: bytes | None = None  # every vehicle signs and checks with it
 
     def __post_init__(self) -> None:
         if not 1 <= self.count <= 250:
@@ -169,5 +170,6 @@ def make_vehicle(
         stream_cap_hz=cfg.stream_cap_hz if cfg.lockstep is None else 0.0,
         rates_hz=cfg.rates_hz,
         boot_unix_s=boot_unix_s,
+        signing_key=cfg.signing_key,
     )
     return ap, face

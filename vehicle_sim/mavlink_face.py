@@ -7,6 +7,11 @@ intervals are simulated seconds; at ``--speedup S`` a stream of R Hz goes out at
 ``min(R * S, stream_cap_hz)`` frames per wall second (HEARTBEAT is never capped). Frames
 for another system id, unknown ids, bad checksums and malformed payloads are counted in
 ``stats`` and ignored; no input makes this class raise.
+
+With a signing key (``signing_key``, or one a trusted SETUP_SIGNING sets) every frame out
+is signed, and a frame in is handled only if it is signed with the key and not a replay
+(the firmware's ``unsigned_allowed`` messages excepted); the rest are counted by reason
+in ``signing.rejected``. Signing timestamps run on ``boot_unix_s`` + simulated time.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from skyrelay.signing import Signing
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.codec import Decoder, Encoder, Frame, ParseStats, c_string, message_def, msg_id
 from vehicle_sim.codec import parse_datagram as _parse
@@ -51,6 +57,7 @@ INBOUND = [
     "REQUEST_DATA_STREAM", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
     "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
     "MISSION_SET_CURRENT", "FILE_TRANSFER_PROTOCOL", "TIMESYNC", "AUTOPILOT_VERSION_REQUEST",
+    "SETUP_SIGNING",
 ]  # fmt: skip
 _DECODER = Decoder(
     INBOUND,
@@ -59,6 +66,8 @@ _DECODER = Decoder(
                                     "param_type")),
         "FILE_TRANSFER_PROTOCOL": ("<BBB251s", ("target_network", "target_system",
                                                 "target_component", "payload")),
+        "SETUP_SIGNING": ("<QBB32s", ("initial_timestamp", "target_system", "target_component",
+                                      "secret_key")),
     },
 )  # fmt: skip
 # Accepted and deliberately not acted on: other systems' telemetry and acks, RC input
@@ -102,10 +111,18 @@ class MavlinkFace:
         stream_cap_hz: float = 0.0,
         rates_hz: dict[int, float] | None = None,
         boot_unix_s: float | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
         self.ap = ap
         self.enc = Encoder(ap.sysid, 1)
         self.tel = Telemetry(ap, self.enc, boot_unix_s=boot_unix_s)
+        self._now_s = 0.0  # the latest simulated time seen: the signing clock's
+        self._boot_unix_s = 0.0 if boot_unix_s is None else boot_unix_s
+        self._unsigned_ok = frozenset(msg_id(name) for name in ap.flavour.unsigned_allowed)
+        self.signing: Signing | None = None
+        self.believed = 0  # frames of the last datagram that passed the signing check
+        if signing_key is not None:
+            self._use_key(signing_key)
         self.stats = FaceStats()
         self.min_interval_s = speedup / stream_cap_hz if stream_cap_hz > 0 else 0.0
         self.streams = streams_for(ap.flavour)
@@ -152,6 +169,7 @@ class MavlinkFace:
             "MISSION_REQUEST": self._mission_request, "MISSION_CLEAR_ALL": self._mission_clear,
             "MISSION_SET_CURRENT": self._mission_set_current,
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
+            "SETUP_SIGNING": self._setup_signing,
         }  # fmt: skip
         if fl.answers_version_request:
             handlers["AUTOPILOT_VERSION_REQUEST"] = self._autopilot_version_request
@@ -170,6 +188,7 @@ class MavlinkFace:
 
     def tick(self, now_s: float, wall_s: float) -> list[bytes]:
         """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries)."""
+        self._now_s = now_s
         ap = self.ap
         out: list[bytes] = []
         if ap.changed or now_s >= self._next_heartbeat_s:
@@ -231,9 +250,16 @@ class MavlinkFace:
 
     def receive(self, data: bytes, now_s: float, wall_s: float) -> list[bytes]:
         """Handle one datagram; returns the frames to send back at once."""
+        self._now_s = now_s
         out: list[bytes] = []
         stats = self.stats
+        self.believed = 0
         for frame in _parse(data, stats):
+            signing = self.signing
+            if signing is not None and signing.check(frame.signed, frame.sysid, frame.compid,
+                                                     frame.msgid) is not None:  # fmt: skip
+                continue
+            self.believed += 1
             handler = self._handlers.get(frame.msgid)
             if handler is None:
                 if frame.msgid in IGNORED_IDS:
@@ -254,6 +280,39 @@ class MavlinkFace:
                           exc_info=True)  # fmt: skip
             self._drain_missions(out)
         return out
+
+    # -- signing ------------------------------------------------------------------------
+
+    def _unix_now(self) -> float:
+        return self._boot_unix_s + self._now_s
+
+    def _use_key(self, key: bytes, initial_timestamp: int = 0) -> None:
+        signing = Signing(key, unix_clock=self._unix_now, allow_unsigned=self._unsigned_ok)
+        signing.newest = initial_timestamp
+        self.signing = self.enc.signing = signing
+
+    def _setup_signing(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        # A vehicle started without a key ignores it, as before signing existed; with one,
+        # only a frame believed gets here (signed with the current key: a trusted link).
+        # The new key holds for the run; all zeros with timestamp 0 switch signing off, as
+        # ArduPilot's load_signing_key and PX4's MavlinkSignControl do.
+        if self.signing is None:
+            self.stats.unhandled += 1
+            return []
+        key = bytes(msg.secret_key)
+        if not any(key) and msg.initial_timestamp == 0:
+            self.signing = self.enc.signing = None
+        else:
+            self._use_key(key, max(msg.initial_timestamp, self.signing.newest))
+        log.info("vehicle %d: signing %s by SETUP_SIGNING from %d/%d", self.ap.sysid,
+                 "on" if self.signing else "off", frame.sysid, frame.compid)  # fmt: skip
+        return []
+
+    def signing_status(self) -> dict[str, int | bool]:
+        """Frames believed and refused by reason (the control port's ``signing``)."""
+        if self.signing is None:
+            return {"enabled": False}
+        return {"enabled": True, **self.signing.counts()}
 
     def _ack(self, frame: Frame, command: int, result: int, seq: int | None = None) -> bytes:
         return self.enc.pack(COMMAND_ACK, command, result, 0, 0, frame.sysid, frame.compid,

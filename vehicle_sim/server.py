@@ -62,8 +62,11 @@ class VehicleLink(asyncio.DatagramProtocol):
         if self.v.silenced:
             return
         wall = self.fleet.wall_s()
-        self.peers[addr] = wall
-        replies = self.v.face.receive(data, self.fleet.sim_now(wall), wall)
+        face = self.v.face
+        replies = face.receive(data, self.fleet.sim_now(wall), wall)
+        if face.believed or face.signing is None:
+            # with a key, telemetry goes only to whoever proved it holds it
+            self.peers[addr] = wall
         if replies:
             self.send(replies)
 
@@ -398,11 +401,13 @@ class StatusPrinter:
             flag for flag, on in (("S", v.silenced), ("X", st.crashed),
                                   ("F", bool(ap.fs_memory.active))) if on
         )  # fmt: skip
+        signing = v.face.signing
+        refused = "" if signing is None else f" refused {sum(signing.rejected.values())}"
         return (
             f"sysid {ap.sysid:3d} {ap.flavour.mode_name(ap.mode):<12} "
             f"{'ARMED' if ap.armed else 'disarmed':<8} alt {st.z_m - home_z:7.1f} m "
             f"speed {math.hypot(st.vx_mps, st.vy_mps):5.1f} m/s "
-            f"bat {100 * ap.battery_fraction():5.1f}% t {ap.now_s:8.1f} s {flags}"
+            f"bat {100 * ap.battery_fraction():5.1f}% t {ap.now_s:8.1f} s{refused} {flags}"
         )
 
     def finish(self) -> None:

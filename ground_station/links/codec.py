@@ -21,6 +21,7 @@ from typing import Any, TypeAlias
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ground_station.links import wire
+from skyrelay.signing import Signing
 
 __all__ = [
     "MAVLinkMessage",
@@ -63,9 +64,12 @@ def message_id(message: str | int) -> int:
 
 
 class MavlinkCodec:
-    """Datagram <-> messages for one endpoint; we send as ``src_system``/``src_component``."""
+    """Datagram <-> messages for one endpoint; we send as ``src_system``/``src_component``,
+    every frame signed when ``signing`` is set (checking what arrives is the endpoint's:
+    it needs the sender, and counts per endpoint)."""
 
-    def __init__(self, src_system: int, src_component: int) -> None:
+    def __init__(self, src_system: int, src_component: int, signing: Signing | None = None) -> None:
+        self.signing = signing
         self._encoder = mavlink.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self._decoder = mavlink.MAVLink(None)
         self._decoder.robust_parsing = True
@@ -95,7 +99,7 @@ class MavlinkCodec:
                            payload_of(message))  # fmt: skip
         if raw is not None:
             frame = frame.with_payload(*raw)
-        data = wire.finish(frame)
+        data = wire.finish(frame, self.signing)
         self._seq_by_dest[dest] = (seq + 1) % 256
         return data
 
@@ -106,7 +110,7 @@ class MavlinkCodec:
         had packed them ourselves. Signed or unknown packets go out unchanged.
         """
         seq = self._seq_by_dest.get(dest, 0)
-        out = wire.restamp(packet, seq)
+        out = wire.restamp(packet, seq, self.signing)
         if out is not packet:
             self._seq_by_dest[dest] = (seq + 1) % 256
         return out

@@ -6,7 +6,7 @@ uses this module: the codec (encoding, re-stamping another stack's frames), the
 transport (header fields of any frame), netem (a frame walk that needs no dialect). The
 tlog splitter keeps its compiled copy of the checksum (numba), held equal to this one by
 a test. :func:`finish` is the last step that makes bytes: nothing patches a frame after
-it (signing, when it comes, happens there too).
+it: a signature (:mod:`skyrelay.signing`) is computed there, once, over the final bytes.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+from skyrelay.signing import Signing
 
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
@@ -112,12 +114,18 @@ def parse(packet: bytes | bytearray | memoryview) -> Frame | None:
     return None
 
 
-def finish(frame: Frame) -> bytes:
+def finish(frame: Frame, signing: Signing | None = None) -> bytes:
     """The frame's bytes: header, payload (MAVLink 2: trailing zeros trimmed, one byte
-    kept), checksum. ValueError for an id the dialect does not know (no CRC_EXTRA)."""
+    kept), checksum, and with ``signing`` (MAVLink 2 only) the signed flag in the header
+    and the signature block after the checksum. ValueError for an id the dialect does not
+    know (no CRC_EXTRA) or a MAVLink 1 frame to sign."""
     extra = crc_extra(frame.msgid)
     if extra is None:
         raise ValueError(f"message id {frame.msgid} is not in the dialect")
+    if signing is not None:
+        if frame.version != 2:
+            raise ValueError("MAVLink 1 frames cannot be signed")
+        frame = replace(frame, incompat=frame.incompat | IFLAG_SIGNED)
     if frame.version == 2:
         payload = frame.payload.rstrip(b"\0") or frame.payload[:1]
         head = struct.pack("<BBBBBBBHB", MAGIC_V2, len(payload), frame.incompat, frame.compat,
@@ -128,17 +136,21 @@ def finish(frame: Frame) -> bytes:
         head = struct.pack("<BBBBBB", MAGIC_V1, len(payload), frame.seq & 0xFF, frame.sysid,
                            frame.compid, frame.msgid)  # fmt: skip
     body = head + payload
-    return body + struct.pack("<H", x25_crc(memoryview(body)[1:], extra))
+    done = body + struct.pack("<H", x25_crc(memoryview(body)[1:], extra))
+    return done if signing is None else signing.sign(done)
 
 
-def restamp(packet: bytes, seq: int) -> bytes:
+def restamp(packet: bytes, seq: int, signing: Signing | None = None) -> bytes:
     """Another stack's whole frame finished again with sequence number ``seq`` (a frame
-    built anew, not patched); the same object back if it cannot be (signed: its signature
-    covers the old number; cut short; an id the dialect does not know)."""
+    built anew, not patched), signed with ``signing`` if given; the same object back if it
+    cannot be (signed already: its signature covers the old number; cut short; an id the
+    dialect does not know; MAVLink 1 to be signed)."""
     frame = parse(packet)
     if frame is None or crc_extra(frame.msgid) is None:
         return packet
-    return finish(frame.with_seq(seq))
+    if signing is not None and frame.version != 2:
+        return packet
+    return finish(frame.with_seq(seq), signing)
 
 
 @dataclass(frozen=True, slots=True)

@@ -263,6 +263,8 @@ ARDUPILOT = ArduCopterFlavour(
     set_mode_ack_command=11,  # acknowledged as command 11, the SET_MODE message id
     banner_on_param_list=True,  # send_banner() before a parameter download
     answers_version_request=True,  # Mission Planner still sends it
+    # GCS_Signing.cpp's accept_unsigned_callback: the radio's own reports
+    unsigned_allowed=frozenset({"RADIO_STATUS", "RADIO"}),
     landed_failsafe_disarms=True,
     failsafe_delay_param=None,
     armed_text=None,

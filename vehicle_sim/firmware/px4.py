@@ -256,6 +256,8 @@ PX4 = Px4Flavour(
     set_mode_ack_command=176,  # PX4 turns SET_MODE into DO_SET_MODE
     banner_on_param_list=False,
     answers_version_request=False,
+    # mavlink_sign_control.cpp's unsigned_messages
+    unsigned_allowed=frozenset({"RADIO_STATUS", "ADSB_VEHICLE", "COLLISION"}),
     landed_failsafe_disarms=False,
     failsafe_delay_param="COM_FAIL_ACT_T",
     armed_text="Armed by external command",

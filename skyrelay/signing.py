@@ -1,0 +1,205 @@
+"""MAVLink 2 message signing, shared by the fleet and the ground station: the key file, the
+signature of a finished frame, and the check of a received one (sans-I/O but for the
+key file).
+
+The SHA-256 framing is pymavlink's own (``MAVLink_message.sign_packet`` and
+``MAVLink.check_signature``), never written here. What is ours is the policy around it,
+as the MAVLink signing spec asks and as pymavlink's parser does not do it: a signature is
+checked *before* its timestamp is believed (pymavlink records a stream's timestamp even
+for a frame whose signature then fails, so one forged frame dated far ahead would lock
+the true sender out), and a rejection says why (unsigned, bad signature, replay).
+
+Timestamps are in 10 µs units since 2015-01-01 UTC, from the owner's UNIX clock (the wall
+clock in real time, the run's epoch plus virtual time in lockstep), and never go backwards
+for one signer: each frame gets max(clock, last + 1).
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import stat
+from collections import Counter
+from collections.abc import Callable, Iterable
+from enum import StrEnum
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+from skyrelay.errors import InputError
+
+KEY_BYTES = 32
+EPOCH_2015_UNIX_S = 1_420_070_400
+TICKS_PER_S = 100_000  # the signing timestamp counts 10 µs
+REPLAY_WINDOW = 60 * TICKS_PER_S  # a new stream more than a minute behind is a replay
+SIGNATURE_BYTES = 13  # link id, 48-bit timestamp, 48-bit signature
+MAGIC_V2 = 0xFD
+IFLAG_SIGNED = 0x01
+KEY_OPTION_HELP = (
+    "MAVLink 2 signing key (32 bytes hex, mode 0600; skyrelay keygen FILE "
+    "writes one): sign every frame sent, believe only frames signed with it"
+)
+
+
+class KeyFileError(InputError):
+    """A signing key file that is missing, readable by others, or not 32 bytes of hex."""
+
+
+class Rejection(StrEnum):
+    """Why a received frame was not believed."""
+
+    UNSIGNED = "unsigned"
+    BAD_SIGNATURE = "bad_signature"
+    REPLAY = "replay"
+
+
+def timestamp_at(unix_s: float) -> int:
+    """The signing timestamp of a UNIX time (0 before 2015)."""
+    return max(0, int((unix_s - EPOCH_2015_UNIX_S) * TICKS_PER_S))
+
+
+def write_key(path: str | os.PathLike[str], *, force: bool = False) -> bytes:
+    """A new random key written to ``path`` as hex, mode 0600; FileExistsError unless
+    ``force``. The file is created with its mode, never widened and narrowed later."""
+    key = secrets.token_bytes(KEY_BYTES)
+    flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if force else os.O_EXCL)
+    fd = os.open(path, flags, 0o600)
+    try:
+        os.fchmod(fd, 0o600)  # an existing file overwritten with --force keeps no wider mode
+        os.write(fd, key.hex().encode() + b"\n")
+    finally:
+        os.close(fd)
+    return key
+
+
+def read_key(path: str | os.PathLike[str]) -> bytes:
+    """The key in ``path``; KeyFileError naming the file and what is wrong with it."""
+    p = Path(path)
+    try:
+        mode = p.stat().st_mode
+        text = p.read_bytes()
+    except OSError as exc:
+        raise KeyFileError(f"signing key {p}: {exc.strerror}") from None
+    if not stat.S_ISREG(mode):
+        raise KeyFileError(f"signing key {p}: not a regular file")
+    if mode & 0o077:
+        raise KeyFileError(f"signing key {p}: mode {stat.S_IMODE(mode):04o} lets others read "
+                           f"it; chmod 600 {p}")  # fmt: skip
+    try:
+        key = bytes.fromhex(text.decode("ascii").strip())
+    except (UnicodeDecodeError, ValueError):
+        raise KeyFileError(f"signing key {p}: not hex (skyrelay keygen writes one)") from None
+    if len(key) != KEY_BYTES:
+        raise KeyFileError(f"signing key {p}: {len(key)} bytes, a MAVLink key has {KEY_BYTES}")
+    return key
+
+
+def is_signed(frame: bytes | bytearray | memoryview) -> bool:
+    return len(frame) > 2 and frame[0] == MAGIC_V2 and bool(frame[2] & IFLAG_SIGNED)
+
+
+class _Unsigned:
+    """What pymavlink's ``sign_packet`` reads and extends: a frame's bytes, checksum made
+    over a header that already carries the signed flag."""
+
+    __slots__ = ("_msgbuf",)
+
+    def __init__(self, frame: bytes) -> None:
+        self._msgbuf = bytearray(frame)
+
+
+class Signing:
+    """One key at one end of a link: signs what it sends under ``link_id``, checks what it
+    receives, and counts what it refused (``rejected``, by :class:`Rejection`).
+
+    ``unix_clock``: the process's UNIX time. ``allow_unsigned``: message ids believed
+    without a signature (a firmware's list: RADIO_STATUS from a radio that cannot sign).
+    """
+
+    def __init__(
+        self,
+        key: bytes,
+        *,
+        link_id: int = 0,
+        unix_clock: Callable[[], float],
+        allow_unsigned: Iterable[int] = (),
+    ) -> None:
+        if len(key) != KEY_BYTES:
+            raise ValueError(f"a MAVLink signing key has {KEY_BYTES} bytes, got {len(key)}")
+        if not 0 <= link_id <= 255:
+            raise ValueError(f"link id must be 0..255, got {link_id}")
+        self.key = key
+        self.link_id = link_id
+        self._clock = unix_clock
+        self.allow_unsigned = frozenset(allow_unsigned)
+        self._signer = dialect.MAVLink(None)
+        self._signer.signing.secret_key = key
+        self._signer.signing.link_id = link_id
+        self._checker = dialect.MAVLink(None)
+        self._checker.signing.secret_key = key
+        self._streams: dict[tuple[int, int, int], int] = {}
+        self.newest = 0  # the newest timestamp sent or believed (the spec's "current")
+        self.rejected: Counter[Rejection] = Counter()
+        self.accepted = 0
+
+    # -- sending ---------------------------------------------------------------------------
+    def reserve(self) -> int:
+        """The next timestamp, taken now for a frame signed later but sent first (the
+        receiver believes a stream's timestamps only in increasing order)."""
+        stamp = max(self.newest + 1, timestamp_at(self._clock()))
+        self.newest = stamp
+        return stamp
+
+    def sign(self, frame: bytes, stamp: int | None = None) -> bytes:
+        """``frame`` (finished, its header's signed flag set before the checksum) with its
+        13-byte signature block appended, under the next timestamp or a ``reserve``d one."""
+        if not is_signed(frame):
+            raise ValueError("only a MAVLink 2 frame flagged as signed can be signed")
+        self._signer.signing.timestamp = self.reserve() if stamp is None else stamp
+        buf = _Unsigned(frame)
+        dialect.MAVLink_message.sign_packet(buf, self._signer)
+        return bytes(buf._msgbuf)
+
+    # -- receiving -------------------------------------------------------------------------
+    def check(
+        self, frame: bytes | bytearray, sysid: int, compid: int, msgid: int
+    ) -> Rejection | None:
+        """None if ``frame`` (whole, as received) is to be believed; else why not. Each
+        refusal is counted."""
+        why = self._verdict(frame, sysid, compid, msgid)
+        if why is None:
+            self.accepted += 1
+        else:
+            self.rejected[why] += 1
+        return why
+
+    def _verdict(
+        self, frame: bytes | bytearray, sysid: int, compid: int, msgid: int
+    ) -> Rejection | None:
+        if not is_signed(frame) or len(frame) < SIGNATURE_BYTES + 12:
+            return None if msgid in self.allow_unsigned else Rejection.UNSIGNED
+        # pymavlink checks the hash; a scratch stream table makes it check nothing else
+        checker = self._checker.signing
+        checker.stream_timestamps.clear()
+        checker.timestamp = 0
+        if not self._checker.check_signature(bytearray(frame), sysid, compid):
+            return Rejection.BAD_SIGNATURE
+        block = frame[-SIGNATURE_BYTES:]
+        link_id = block[0]
+        stamp = int.from_bytes(block[1:7], "little")
+        stream = (link_id, sysid, compid)
+        last = self._streams.get(stream)
+        if last is not None:
+            if stamp <= last:
+                return Rejection.REPLAY
+        elif stamp + REPLAY_WINDOW < self.newest:
+            return Rejection.REPLAY
+        self._streams[stream] = stamp
+        self.newest = max(self.newest, stamp)
+        return None
+
+    def counts(self) -> dict[str, int]:
+        """Accepted and rejected frames by reason, every reason present (for status)."""
+        out = {"accepted": self.accepted}
+        out.update((r.value, self.rejected[r]) for r in Rejection)
+        return out
