@@ -76,15 +76,17 @@ from planner import Mission, load_mission, simulate, write_report
 from skyrelay.cli_args import (
     BadInputError,
     RaisingParser,
+    add_mqtt_options,
     endpoint,
     lockstep_address,
-    mqtt_url,
+    mqtt_settings,
     seed,
     speedup,
 )
 from skyrelay.errors import run_verb
 from skyrelay.lockstep import new_loop
 from skyrelay.run_folder import adopt, claim_out
+from skyrelay.signing import KEY_OPTION_HELP, read_key
 
 PROG = "skyrelay gcs"
 
@@ -115,7 +117,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    help="MAVLink endpoint, e.g. udpin://0.0.0.0:14540 (repeat; one URL may "
                    "carry several system ids)")  # fmt: skip
     p.add_argument("--out", type=Path, help="output folder (default: out/<mission name>)")
-    p.add_argument("--mqtt", type=mqtt_url, metavar="URL", help="mqtt://[user:pass@]host:port")
+    add_mqtt_options(p)
     p.add_argument("--speedup", type=speedup,
                    help="simulated seconds per wall second of the fleet (default 1: real "
                    "vehicles; not with --lockstep, whose clock sets the pace)")  # fmt: skip
@@ -152,6 +154,11 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     p.add_argument("--emulator-port", type=_port, metavar="PORT",
                    help="the network emulator's control port (skyrelay netem "
                    "--control-port): its counters go to MQTT and report.json")  # fmt: skip
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help=KEY_OPTION_HELP)
+    p.add_argument("--sysids", type=_sysids, metavar="ID,ID,...",
+                   help="the fleet's system ids, adopted and no other (default: the "
+                   "mission's [fleet] sysids; with --sil 1..uav.count; else the lowest "
+                   "heard)")  # fmt: skip
     p.add_argument(
         "--sil",
         action="store_true",
@@ -174,6 +181,29 @@ def _non_negative(name: str) -> Any:
 
     parse.__name__ = name
     return parse
+
+
+def _sysids(text: str) -> tuple[int, ...]:
+    try:
+        ids = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected system ids like 1,2,3") from None
+    if any(not 1 <= i <= 254 for i in ids) or len(set(ids)) != len(ids):
+        raise argparse.ArgumentTypeError(f"{text!r}: distinct system ids within 1..254")
+    return ids
+
+
+def _fleet(args: argparse.Namespace, mission: Mission) -> tuple[int, ...] | None:
+    """The explicit fleet: --sysids, else the mission's [fleet], else 1..N for a SIL run
+    (the simulator's numbering); --real without one needs a signing key."""
+    ids: tuple[int, ...] | None = args.sysids or mission.fleet_sysids
+    if ids is None and args.sil:
+        ids = tuple(range(1, mission.uav.count + 1))
+    if ids is None and args.real and args.signing_key is None:
+        raise BadInputError("--real: name the fleet (--sysids or the mission's [fleet] "
+                            "sysids) or sign (--signing-key): otherwise the first system ids "
+                            "heard are flown, whoever sends them")  # fmt: skip
+    return ids
 
 
 def _port(text: str) -> int:
@@ -213,7 +243,7 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             mission=mission,
             endpoints=tuple(args.vehicle),
             out_dir=out,
-            mqtt=args.mqtt,
+            mqtt=mqtt_settings(args),
             speedup=1.0 if args.speedup is None else args.speedup,
             discovery_timeout_s=args.discovery_timeout,
             params=params,
@@ -223,6 +253,8 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             run_kind="SIL" if args.sil else "live",
             emulator_port=args.emulator_port,
             lockstep=args.lockstep,
+            signing_key=None if args.signing_key is None else read_key(args.signing_key),
+            fleet_sysids=_fleet(args, mission),
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None

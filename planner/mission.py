@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from planner.errors import MissionError, TerrainError
 from planner.geo import GeoOrigin
@@ -21,6 +21,7 @@ from planner.obstacles import Obstacles
 from planner.params import (
     BehaviorParams,
     DeploymentParams,
+    FleetParams,
     MissionInfo,
     ObstacleSpec,
     PositionSpec,
@@ -52,6 +53,14 @@ class MissionFile(BaseModel):
     behavior: BehaviorParams = BehaviorParams()
     deployment: DeploymentParams = DeploymentParams()
     simulation: SimulationParams = SimulationParams()
+    fleet: FleetParams = FleetParams()
+
+    @model_validator(mode="after")
+    def _fleet_fits(self) -> MissionFile:
+        ids = self.fleet.sysids
+        if ids is not None and len(ids) != self.uav.count:
+            raise ValueError(f"fleet: {len(ids)} sysids for uav.count {self.uav.count}")
+        return self
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -88,6 +97,12 @@ class Mission:
         return np.array([x, y, agl + self.terrain.height_at_point(x, y)])
 
     @property
+    def fleet_sysids(self) -> tuple[int, ...] | None:
+        """``[fleet] sysids``: the system ids to adopt (None: not named)."""
+        ids = self.spec.fleet.sysids
+        return None if ids is None else tuple(ids)
+
+    @property
     def radio(self) -> RadioParams:
         """The ``[radio]`` table (planner.link_model); the paper's pure-range model by default."""
         return self.spec.radio
@@ -121,7 +136,7 @@ def _first_error(path: str, exc: ValidationError) -> MissionError:
     # model validators name their field first ("altitude: ..."): make it part of the key
     field, sep, rest = reason.partition(": ")
     if sep and field.isidentifier():
-        key, reason = f"{key}.{field}", rest
+        key, reason = (field if not loc else f"{key}.{field}"), rest
     given = err.get("input")
     if not isinstance(given, dict) and not sep:
         shown = repr(given)

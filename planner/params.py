@@ -63,6 +63,20 @@ class ObstacleSpec(_Section):
     height: Positive | None = None
 
 
+class FleetParams(_Section):
+    """``[fleet]``: not in the paper. The MAVLink system ids of the vehicles to fly (the
+    ground station adopts exactly these and ignores any other; the planner never reads
+    them). Unset: the simulator's numbering in SIL, whatever answers elsewhere."""
+
+    sysids: Annotated[list[Annotated[int, Field(ge=1, le=254)]], Field(min_length=1)] | None = None
+
+    @model_validator(mode="after")
+    def _distinct(self) -> FleetParams:
+        if self.sysids is not None and len(set(self.sysids)) != len(self.sysids):
+            raise ValueError(f"sysids: each system id once, got {self.sysids}")
+        return self
+
+
 class UavParams(_Section):
     count: Annotated[int, Field(ge=1, le=250)] = 6  # fleet size, spares included
     size: Positive = 1.0  # D

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from skyrelay.clock import parse_speedup
@@ -87,6 +88,35 @@ def mqtt_url(text: str) -> MqttSettings:
         return parse_mqtt_url(text, check_files=True)
     except MqttUrlError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+MQTT_HELP = (
+    "mqtt://[user[:password]@]host:port; a password on a command line is "
+    "visible to every user of the machine: give it in --mqtt-password-file or "
+    "$SKYRELAY_MQTT_PASSWORD instead"
+)
+
+
+def add_mqtt_options(p: argparse.ArgumentParser) -> None:
+    """``--mqtt URL`` and ``--mqtt-password-file FILE`` (read with :func:`mqtt_settings`)."""
+    p.add_argument("--mqtt", type=mqtt_url, metavar="URL", help=MQTT_HELP)
+    p.add_argument("--mqtt-password-file", type=Path, metavar="FILE",
+                   help="the MQTT password, the first line of FILE")  # fmt: skip
+
+
+def mqtt_settings(args: argparse.Namespace) -> MqttSettings | None:
+    """The broker settings of ``--mqtt`` with their password (URL, file or environment)."""
+    from ground_station.mqtt import MqttUrlError  # noqa: PLC0415 - as above
+    from ground_station.mqtt.settings import with_password  # noqa: PLC0415 - as above
+
+    if args.mqtt is None:
+        if args.mqtt_password_file is not None:
+            raise BadInputError("--mqtt-password-file: only with --mqtt")
+        return None
+    try:
+        return with_password(args.mqtt, args.mqtt_password_file)
+    except MqttUrlError as exc:
+        raise BadInputError(str(exc)) from None
 
 
 def geo_origin(text: str) -> GeoOrigin:

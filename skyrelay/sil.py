@@ -58,6 +58,7 @@ from skyrelay.clock import parse_speedup
 from skyrelay.errors import RuntimeFaultError, run_verb
 from skyrelay.lockstep import DEFAULT_TICK_S
 from skyrelay.run_folder import claim_out
+from skyrelay.signing import KEY_OPTION_HELP, read_key
 
 PROG = "skyrelay sil"
 FLEET_READY_S = 20.0  # wall seconds for the fleet's control port to answer
@@ -106,7 +107,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--flavor", "--flavour", choices=["px4", "ardupilot"], default="px4")
     p.add_argument("--seed", type=number("seed", low=0, high=2**63 - 1, integer=True),
                    help="overrides the mission's [mission] seed")  # fmt: skip
-    p.add_argument("--mqtt", metavar="URL", help="mqtt://[user:pass@]host:port")
+    p.add_argument("--mqtt", metavar="URL", help="mqtt://[user:pass@]host:port (a password "
+                   "goes to the ground station in its environment, never on its command "
+                   "line; or give it in SKYRELAY_MQTT_PASSWORD)")  # fmt: skip
+    p.add_argument("--mqtt-password-file", type=Path, metavar="FILE",
+                   help="the MQTT password in a file (passed on by name)")  # fmt: skip
+    p.add_argument("--signing-key", type=Path, metavar="FILE", help=KEY_OPTION_HELP)
     p.add_argument("--base-port", type=number("port", low=1, high=65535, integer=True),
                    help="vehicle i uses UDP port P+i-1 (default: a free block)")  # fmt: skip
     p.add_argument("--control-port", type=number("port", low=1, high=65535, integer=True),
@@ -160,13 +166,16 @@ def _die_with_parent() -> None:
         libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
 
 
-def spawn(name: str, cmd: list[str], *, log: Path | None) -> Child:
+def spawn(
+    name: str, cmd: list[str], *, log: Path | None, env: dict[str, str] | None = None
+) -> Child:
     out: Any = None
     if log is not None:
         out = log.open("ab")
     try:
         process = subprocess.Popen(
             cmd,
+            env=env,
             stdin=subprocess.DEVNULL,
             stdout=out,
             stderr=subprocess.STDOUT if out is not None else None,
@@ -267,6 +276,8 @@ def run(args: argparse.Namespace) -> int:
             mqtt_url(args.mqtt)  # checked here, passed on to the ground station as given
         except argparse.ArgumentTypeError as exc:
             raise BadInputError(f"--mqtt: {exc}") from None
+    if args.signing_key is not None:
+        read_key(args.signing_key)  # a bad key file: one line now, not two children failing
     out: Path = args.out if args.out is not None else Path("out") / mission.name
     if out.exists() and not out.is_dir():
         raise BadInputError(f"--out: {out} exists and is not a folder")
@@ -338,8 +349,20 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
         gcs_cmd += ["--linger", f"{args.linger:g}"]
     if args.seed is not None:
         gcs_cmd += ["--seed", str(args.seed)]
+    gcs_env = None
     if args.mqtt is not None:
-        gcs_cmd += ["--mqtt", args.mqtt]
+        from ground_station.mqtt.settings import MQTT_PASSWORD_ENV, split_password  # noqa: PLC0415
+
+        url, password = split_password(args.mqtt)
+        gcs_cmd += ["--mqtt", url]
+        if password is not None:  # ps shows a command line to everyone, not the environment
+            gcs_env = {**os.environ, MQTT_PASSWORD_ENV: password}
+    if args.mqtt_password_file is not None:
+        gcs_cmd += ["--mqtt-password-file", str(args.mqtt_password_file)]
+    if args.signing_key is not None:
+        key = ["--signing-key", str(args.signing_key)]
+        fleet_cmd += key
+        gcs_cmd += key
     if args.heartbeat_timeout is not None:
         gcs_cmd += ["--heartbeat-timeout", f"{args.heartbeat_timeout:g}"]
     sup = Supervisor()
@@ -349,6 +372,7 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
             sup,
             fleet_cmd=fleet_cmd,
             gcs_cmd=gcs_cmd,
+            gcs_env=gcs_env,
             fleet_log=fleet_log,
             control=control,
             base=base,
@@ -368,6 +392,7 @@ def _supervise(
     *,
     fleet_cmd: list[str],
     gcs_cmd: list[str],
+    gcs_env: dict[str, str] | None,
     fleet_log: Path,
     control: int,
     base: int,
@@ -402,7 +427,7 @@ def _supervise(
     else:
         print(f"{PROG}: --direct: no network emulator, every vehicle in reach",
               file=sys.stderr, flush=True)  # fmt: skip
-    gcs = sup.gcs = spawn("ground station", gcs_cmd + joins, log=None)
+    gcs = sup.gcs = spawn("ground station", gcs_cmd + joins, log=None, env=gcs_env)
     if lockstep and net is not None and sup.netem is not None:
         _wait_ready(sup, sup.netem, net.control, net.log)
     forced = False

@@ -15,12 +15,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from ground_station.executor.events import live_event
 from ground_station.executor.executor import MissionExecutor
 from ground_station.executor.fleet import FleetError, FleetVehicle, discover
 from ground_station.executor.network_view import EmulatorStatus, emulator_summary
@@ -50,6 +53,7 @@ from planner import LinkModel, Mission
 from skyrelay.clock import Clock, LoopClock, ScaledClock, check_speedup
 from skyrelay.errors import RuntimeFaultError
 from skyrelay.lockstep import LockstepError, LockstepLoop, Participant
+from skyrelay.signing import Signing
 
 log = logging.getLogger(__name__)
 MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
@@ -82,6 +86,8 @@ class GcsConfig:
     run_kind: str = "live"  # what report.json calls the run: "live" or "SIL"
     emulator_port: int | None = None  # the network emulator's control port (network_view.py)
     lockstep: tuple[str, int] | None = None  # the lockstep clock to join (host, TCP port)
+    signing_key: bytes | None = None  # MAVLink 2 signing: every endpoint signs and checks
+    fleet_sysids: tuple[int, ...] | None = None  # the explicit fleet (--sysids, [fleet])
 
     def __post_init__(self) -> None:
         if not self.endpoints:
@@ -89,6 +95,10 @@ class GcsConfig:
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         check_speedup(self.speedup)
+        ids = self.fleet_sysids
+        if ids is not None and len(ids) != self.mission.uav.count:
+            raise ValueError(f"--sysids: {len(ids)} system ids for the mission's "
+                             f"{self.mission.uav.count} vehicles (uav.count)")  # fmt: skip
         if self.lockstep is not None and self.backend != "pymavlink":
             raise ValueError(f"--backend {self.backend} runs on the wall clock: lockstep needs "
                              "the pymavlink backend")  # fmt: skip
@@ -117,7 +127,7 @@ class TlogSink:
     def __init__(self, writer: TlogWriter) -> None:
         self.writer = writer
         self.error: TlogError | None = None
-        self.packets_in = self.packets_out = 0
+        self.packets_in = self.packets_out = self.packets_rejected = 0
 
     def __call__(self, direction: PacketDirection, unix_time_s: float, raw: bytes) -> None:
         if self.error is not None:
@@ -130,6 +140,8 @@ class TlogSink:
             return
         if direction is PacketDirection.IN:
             self.packets_in += 1
+        elif direction is PacketDirection.REJECTED:
+            self.packets_rejected += 1  # in the tlog as received; its signature tells
         else:
             self.packets_out += 1
 
@@ -240,12 +252,17 @@ class GcsApp:
                 finally:
                     mqtt_log.setLevel(logging.NOTSET)
             await self._join()
-            unix_time = getattr(self.clock, "unix_time", None)
+            unix_time = getattr(self.clock, "unix_time", None) or time.time
             conns = []
-            for ep in cfg.endpoints:
+            for index, ep in enumerate(cfg.endpoints):
+                signing = (
+                    None if cfg.signing_key is None
+                    else Signing(cfg.signing_key, link_id=index % 256, unix_clock=unix_time)
+                )  # fmt: skip
                 conn = make_connection(
                     cfg.backend, ep, config=link_config, packet_sink=sink, clock=self.clock.now,
-                    wall_clock=unix_time,
+                    wall_clock=unix_time, signing=signing,
+                    on_suspect=functools.partial(_suspected, mqtt, self.clock),
                 )  # fmt: skip
                 try:
                     await stack.enter_async_context(conn)
@@ -327,7 +344,8 @@ class GcsApp:
     ) -> list[FleetVehicle]:
         count = self.config.mission.uav.count
         try:
-            found = await discover(conns, count, timeout_s=self.config.discovery_timeout_s)
+            found = await discover(conns, count, timeout_s=self.config.discovery_timeout_s,
+                                   sysids=self.config.fleet_sysids)  # fmt: skip
         except FleetError as exc:
             raise GcsRuntimeError(str(exc)) from None
         vehicles = []
@@ -348,6 +366,14 @@ class GcsApp:
         with contextlib.suppress(OSError):
             await self.emulator.ask()
         return emulator_summary(self.emulator.latest, {v.sysid: v.uav_id for v in vehicles})
+
+
+def _suspected(mqtt: MqttPublisher | None, clock: Clock, sysid: int, addr: tuple[str, int],
+               count: int) -> None:  # fmt: skip
+    """A stranger claims a pinned system id: the operator hears of it (the link logs it)."""
+    if mqtt is not None:
+        mqtt.publish_event(live_event("spoof_suspected", clock.now(), sysid=sysid,
+                                      address=f"{addr[0]}:{addr[1]}", count=count))  # fmt: skip
 
 
 async def _commands(mqtt: MqttPublisher, executor: MissionExecutor) -> None:

@@ -11,6 +11,7 @@ planner's separation keeping ignores UAVs that have not been dispatched yet).
 from __future__ import annotations
 
 import asyncio
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ import numpy.typing as npt
 from ground_station.links import LinkTimeoutError, Telemetry, VehicleLink
 
 FloatArray = npt.NDArray[np.float64]
+log = logging.getLogger(__name__)
 DISCOVERY_POLL_S = 0.05  # wall seconds between looks at the endpoints while discovering
 
 
@@ -90,37 +92,67 @@ class Discovered:
     endpoint_index: int
 
 
-async def discover(connections: Sequence[Any], count: int, *, timeout_s: float) -> list[Discovered]:
-    """Wait (``timeout_s`` wall seconds) until ``count`` autopilots have been heard.
+async def discover(
+    connections: Sequence[Any],
+    count: int,
+    *,
+    timeout_s: float,
+    sysids: Sequence[int] | None = None,
+) -> list[Discovered]:
+    """Wait (``timeout_s`` wall seconds) until the fleet's autopilots have been heard.
 
     ``connections`` are open ``LinkConnection`` objects (``vehicles()`` lists the system
-    ids each has heard). Returns the ``count`` lowest system ids. Raises FleetError if
-    fewer are heard in time or one system id answers on two endpoints.
+    ids each has heard). With ``sysids`` (an explicit fleet) exactly those are adopted and
+    any other system id is ignored (one warning each); without, the ``count`` lowest heard.
+    A system id heard on two endpoints (a stray or spoofed HEARTBEAT on the other one) is
+    never a reason to abort: the endpoint that has carried most of its frames is taken,
+    with a warning. FleetError if the fleet is not heard in time.
     """
     loop = asyncio.get_running_loop()
     deadline = loop.time() + timeout_s
+    wanted = None if sysids is None else tuple(sysids)
+    warned: set[tuple[int, ...]] = set()
     while True:
-        seen: dict[int, int] = {}
+        heard: dict[int, list[int]] = {}
         for index, conn in enumerate(connections):
             for sysid in conn.vehicles():
-                if sysid in seen and seen[sysid] != index:
-                    first = _name(connections, seen[sysid])
-                    raise FleetError(
-                        f"system id {sysid} answers on two endpoints ({first} and "
-                        f"{_name(connections, index)}); give each vehicle its own SYSID "
-                        "or list the endpoint once"
-                    )
-                seen[sysid] = index
-        if len(seen) >= count:
-            return [Discovered(s, seen[s]) for s in sorted(seen)[:count]]
+                heard.setdefault(sysid, []).append(index)
+        if wanted is None:
+            fleet = sorted(heard)[:count]
+        else:
+            strangers = tuple(sorted(set(heard) - set(wanted)))
+            if strangers and strangers not in warned:
+                warned.add(strangers)
+                log.warning("ignoring system id(s) %s: not in the fleet %s",
+                            ", ".join(map(str, strangers)), list(wanted))  # fmt: skip
+            fleet = [s for s in wanted if s in heard]
+        if len(fleet) >= (count if wanted is None else len(wanted)):
+            return [Discovered(s, _endpoint_of(connections, s, heard[s])) for s in fleet]
         if loop.time() >= deadline:
-            heard = ", ".join(str(s) for s in sorted(seen)) or "none"
+            names = ", ".join(str(s) for s in sorted(heard)) or "none"
             where = ", ".join(_name(connections, i) for i in range(len(connections)))
+            expected = f"{count} vehicles" if wanted is None else f"fleet {list(wanted)}"
             raise FleetError(
-                f"heard {len(seen)} of the mission's {count} vehicles within {timeout_s:g} s "
-                f"(system ids: {heard}) on {where}"
+                f"heard {len(fleet)} of the mission's {expected} within {timeout_s:g} s "
+                f"(system ids: {names}) on {where}"
             )
         await asyncio.sleep(DISCOVERY_POLL_S)
+
+
+def _endpoint_of(connections: Sequence[Any], sysid: int, indices: list[int]) -> int:
+    """The endpoint a system id answers on; of several, the one with most of its frames."""
+    if len(indices) == 1:
+        return indices[0]
+
+    def frames(index: int) -> int:
+        telemetry_of = getattr(connections[index], "telemetry_of", None)
+        return 0 if telemetry_of is None else int(telemetry_of(sysid).link.received)
+
+    best = max(indices, key=frames)
+    log.warning("system id %d answers on %s; flying it on %s, where most of its frames come "
+                "from", sysid, " and ".join(_name(connections, i) for i in indices),
+                _name(connections, best))  # fmt: skip
+    return best
 
 
 def _name(connections: Sequence[Any], index: int) -> str:

@@ -10,13 +10,14 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import AsyncIterator, Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ground_station.links.config import LinkConfig
 from ground_station.links.endpoint import Endpoint
 from ground_station.links.errors import LinkTimeoutError
 from ground_station.links.pymavlink_link import PymavlinkLink
-from ground_station.links.transport import MavlinkConnection, PacketSink
+from ground_station.links.transport import MavlinkConnection, PacketSink, SuspectHandler
+from skyrelay.signing import Signing
 
 if TYPE_CHECKING:
     from ground_station.links.mavsdk_connection import MavsdkConnection
@@ -32,20 +33,26 @@ def make_connection(
     packet_sink: PacketSink | None = None,
     clock: Callable[[], float] = time.monotonic,
     wall_clock: Callable[[], float] | None = None,
+    signing: Signing | None = None,
+    on_suspect: SuspectHandler | None = None,
 ) -> MavlinkConnection | MavsdkConnection:
-    """A ``LinkConnection`` of ``backend`` ("pymavlink" or "mavsdk") on ``endpoint``.
+    """A ``LinkConnection`` of ``backend`` ("pymavlink" or "mavsdk") on ``endpoint``,
+    signing and checking every frame with ``signing`` if given (one per endpoint: its
+    link id).
 
     ``ValueError`` naming the choices for any other backend name.
     """
     wall = wall_clock or time.time  # the packets' log times (tlog)
+    common: dict[str, Any] = {
+        "config": config, "packet_sink": packet_sink, "clock": clock, "wall_clock": wall,
+        "signing": signing, "on_suspect": on_suspect,
+    }  # fmt: skip
     if backend == "pymavlink":
-        return MavlinkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock,
-                                 wall_clock=wall)  # fmt: skip
+        return MavlinkConnection(endpoint, **common)
     if backend == "mavsdk":
         from ground_station.links.mavsdk_connection import MavsdkConnection  # noqa: PLC0415
 
-        return MavsdkConnection(endpoint, config=config, packet_sink=packet_sink, clock=clock,
-                                wall_clock=wall)  # fmt: skip
+        return MavsdkConnection(endpoint, **common)
     raise ValueError(f"unknown link backend {backend!r}; choose one of {', '.join(BACKENDS)}")
 
 

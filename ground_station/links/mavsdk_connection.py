@@ -24,8 +24,9 @@ from ground_station.links.endpoint import Endpoint
 from ground_station.links.link_base import LinkRegistry
 from ground_station.links.mavsdk_bridge import MavsdkBridge
 from ground_station.links.mavsdk_link import MavsdkLink
-from ground_station.links.transport import MavlinkConnection, PacketSink
+from ground_station.links.transport import MavlinkConnection, PacketSink, SuspectHandler
 from ground_station.links.types import Telemetry
+from skyrelay.signing import Signing
 
 
 class MavsdkConnection:
@@ -40,10 +41,13 @@ class MavsdkConnection:
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         logger: logging.Logger | None = None,
+        signing: Signing | None = None,
+        on_suspect: SuspectHandler | None = None,
     ) -> None:
         self.transport = MavlinkConnection(
             endpoint, config=config, packet_sink=packet_sink, clock=clock,
             wall_clock=wall_clock, logger=logger or logging.getLogger(__name__),
+            signing=signing, on_suspect=on_suspect,
         )  # fmt: skip
         self.bridge = MavsdkBridge(self.transport, logger=self.transport.logger)
         self._links: LinkRegistry[MavsdkLink] = LinkRegistry(lambda s: MavsdkLink(self, s))

@@ -4,11 +4,17 @@
 sender (``SequenceTracker``), and routes each message by source system id to a
 ``SystemChannel`` (``channel.py``): the channel's ``TelemetryTracker`` and whatever
 ``Subscription``s the links have armed (a late, overtaken copy of streamed state is kept
-from the tracker). For ``udpin``
-endpoints, packets to a system go to the address it was last heard from (a MAVProxy or
-radio multiplexer may carry many); for ``udpout`` they go to the configured host. Our
-GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every address we know, and at
-once to a new one (for udpout at once, so that the far end learns ours).
+from the tracker). For ``udpout`` packets go to the configured host. For ``udpin``
+endpoints a system's address is *pinned* by the first HEARTBEAT of its autopilot (a
+MAVProxy or radio multiplexer may carry many systems, each at its own address): frames
+that claim that system id from any other address never change where commands go and
+never reach its channel; they are counted (``suspects``) and reported through
+``on_suspect(sysid, address, count)`` at most once per address per minute. With
+``signing`` a vehicle's signed frames prove who it is, so its address follows them (a
+radio that moved); every frame is then checked (``skyrelay.signing``) and one that is
+unsigned, wrongly signed or replayed reaches nothing but the packet sink (as
+``REJECTED``). Our GCS HEARTBEAT goes out every ``heartbeat_period_s`` to every vehicle's
+address, and at once to a new one (for udpout at once, so that the far end learns ours).
 
 Every packet in and out is handed to ``packet_sink(direction, unix_time_s, raw)`` if one
 is given (a tlog writer). It runs on the event loop, so it must not block; an exception
@@ -39,6 +45,7 @@ from ground_station.links.link_base import LinkRegistry
 from ground_station.links.pymavlink_link import PymavlinkLink
 from ground_station.links.types import Telemetry
 from skyrelay.lockstep import open_udp
+from skyrelay.signing import Signing
 
 __all__ = ["MavlinkConnection", "PacketDirection", "PacketSink", "Subscription", "SystemChannel"]
 
@@ -46,9 +53,14 @@ __all__ = ["MavlinkConnection", "PacketDirection", "PacketSink", "Subscription",
 class PacketDirection(StrEnum):
     IN = "in"
     OUT = "out"
+    REJECTED = "rejected"  # in, but not believed: its signature fails, or it claims a pinned id
+
+
+SUSPECT_REPORT_S = 60.0  # one on_suspect per address per this many seconds of the clock
 
 
 PacketSink = Callable[[PacketDirection, float, bytes], None]
+SuspectHandler = Callable[[int, "Address", int], None]  # (sysid, address, frames so far)
 
 
 class _Protocol(asyncio.DatagramProtocol):
@@ -75,6 +87,8 @@ class MavlinkConnection:
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         logger: logging.Logger | None = None,
+        signing: Signing | None = None,
+        on_suspect: SuspectHandler | None = None,
     ) -> None:
         self.endpoint = parse_endpoint(endpoint) if isinstance(endpoint, str) else endpoint
         self.config = config or LinkConfig()
@@ -84,7 +98,12 @@ class MavlinkConnection:
         self._handler_failed = False
         self._clock = clock
         self._wall_clock = wall_clock
-        self.codec = MavlinkCodec(self.config.gcs_sysid, self.config.gcs_compid)
+        self.codec = MavlinkCodec(self.config.gcs_sysid, self.config.gcs_compid, signing)
+        self.signing = signing
+        # frames claiming a pinned system id from elsewhere: (sysid, address) -> count
+        self.suspects: dict[tuple[int, Address], int] = {}
+        self._suspect_reported: dict[Address, float] = {}
+        self.on_suspect = on_suspect
         self._channels: dict[int, SystemChannel] = {}
         self._transport: asyncio.DatagramTransport | None = None
         self._remote: Address | None = None
@@ -264,29 +283,62 @@ class MavlinkConnection:
 
     def _on_message(self, msg: Message, addr: Address) -> None:
         raw = msg.get_msgbuf()
-        self._emit(PacketDirection.IN, bytes(raw))
         seq, sysid, compid = wire.header_fields(raw)
         if (sysid, compid) == (self.config.gcs_sysid, self.config.gcs_compid):
+            self._emit(PacketDirection.IN, bytes(raw))
             self.own_echoes += 1  # a multiplexer reflecting our packets back
             return
+        signing = self.signing
+        if signing is not None and signing.check(raw, sysid, compid, msg.get_msgId()) is not None:
+            self._emit(PacketDirection.REJECTED, bytes(raw))
+            return
+        ch = self._channels.get(sysid)
+        pinned = ch.address if ch is not None and self._remote is None else None
+        moved = False
+        if pinned is not None and addr != pinned:
+            assert ch is not None
+            if signing is None or compid != ch.tracker.autopilot_compid:
+                self._emit(PacketDirection.REJECTED, bytes(raw))
+                self._suspect(sysid, addr)
+                return
+            moved = True  # signed with our key by the vehicle itself: its radio moved
+        self._emit(PacketDirection.IN, bytes(raw))
         if sysid == 0:
             return
-        ch = self.channel(sysid)
+        ch = ch or self.channel(sysid)
         crc = msg.get_crc()
         verdict = ch.check(compid, seq, crc if crc is not None else hash(bytes(raw)))
         if not (verdict.accept or verdict.late):
             return  # a duplicate
-        moved = verdict.accept and ch.address != addr
-        if moved:
-            ch.address = addr
         ch.dispatch(msg, late=verdict.late)
-        if ch.tracker.is_vehicle and (moved or ch.became_vehicle):
+        if ch.tracker.is_vehicle and (moved or ch.address is None):
+            if moved and pinned is not None:
+                self.logger.warning("%s: vehicle %d moved from %s:%d to %s:%d (signed)",
+                                    self.endpoint, sysid, *pinned, *addr)  # fmt: skip
+            ch.address = addr  # pinned by its autopilot's HEARTBEAT (or followed, signed)
             self._greet(addr)  # a vehicle, new or at a new address: never a stranger
         if self.raw_tap is not None:
             self._tap(bytes(raw))
         if ch.became_vehicle:
             self.logger.info("%s: vehicle %d found at %s:%d", self.endpoint, sysid, *addr)
             self._vehicle_found.set()
+
+    def _suspect(self, sysid: int, addr: Address) -> None:
+        key = (sysid, addr)
+        count = self.suspects[key] = self.suspects.get(key, 0) + 1
+        now = self._clock()
+        last = self._suspect_reported.get(addr)
+        if last is not None and now - last < SUSPECT_REPORT_S:
+            return
+        self._suspect_reported[addr] = now
+        pinned = self._channels[sysid].address or ("?", 0)
+        self.logger.warning("%s: %s:%d claims to be system %d, pinned at %s:%d (%d frames "
+                            "ignored)", self.endpoint, *addr, sysid, *pinned, count)  # fmt: skip
+        if self.on_suspect is not None:
+            try:
+                self.on_suspect(sysid, addr, count)
+            except Exception:
+                self.logger.exception("%s: on_suspect failed", self.endpoint)
 
     def _tap(self, raw: bytes) -> None:
         assert self.raw_tap is not None

@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import os
 import ssl
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from urllib.parse import parse_qsl, unquote, urlsplit
 
 from ground_station.mqtt.errors import MqttUrlError
@@ -143,6 +144,45 @@ def parse_mqtt_url(url: str, *, check_files: bool = False) -> MqttSettings:
         )
     except MqttUrlError as exc:
         raise MqttUrlError(f"{shown!r}: {exc}") from None
+
+
+MQTT_PASSWORD_ENV = "SKYRELAY_MQTT_PASSWORD"
+
+
+def split_password(url: str) -> tuple[str, str | None]:
+    """``url`` without its password, and the password (percent-decoded), or None: for a
+    parent that passes the URL on a command line and the password out of ``ps``'s sight."""
+    scheme, sep, rest = url.partition("://")
+    userinfo, at, host = rest.rpartition("@")
+    if not sep or not at or ":" not in userinfo:
+        return url, None
+    user, password = userinfo.split(":", 1)
+    return f"{scheme}://{user}@{host}", unquote(password)
+
+
+def with_password(
+    settings: MqttSettings, password_file: str | os.PathLike[str] | None = None,
+    environ: dict[str, str] | os._Environ[str] = os.environ,
+) -> MqttSettings:  # fmt: skip
+    """``settings`` with the password from the URL, else from ``password_file`` (its first
+    line), else from ``$SKYRELAY_MQTT_PASSWORD`` when the URL names a user; MqttUrlError
+    naming the file for one that cannot be read or a password without a user."""
+    if settings.password is not None:
+        return settings
+    password = None
+    if password_file is not None:
+        try:
+            text = Path(password_file).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            why = exc.strerror if isinstance(exc, OSError) else "not UTF-8 text"
+            raise MqttUrlError(f"--mqtt-password-file {password_file}: {why}") from None
+        password = text.splitlines()[0] if text else ""
+        if settings.username is None:
+            raise MqttUrlError(f"--mqtt-password-file {password_file}: the --mqtt URL names "
+                               "no user (mqtt://USER@host:port)")  # fmt: skip
+    elif settings.username is not None:
+        password = environ.get(MQTT_PASSWORD_ENV)
+    return settings if password is None else replace(settings, password=password)
 
 
 def _without_password(url: str) -> str:

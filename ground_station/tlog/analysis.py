@@ -28,7 +28,8 @@ import numpy.typing as npt
 from ground_station.links import names
 from ground_station.links.tracker import Heard, Verdict, update
 from ground_station.tlog.framing import FLAG_TIME_REPAIRED
-from ground_station.tlog.reader import TlogReader, TlogStats
+from ground_station.tlog.reader import TlogChunk, TlogReader, TlogStats
+from skyrelay.signing import Signing
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -119,6 +120,7 @@ class TlogAnalysis:
     vehicles: dict[int, VehicleSeries] = field(default_factory=dict)
     radios: dict[tuple[int, int], RadioSeries] = field(default_factory=dict)
     statustext: list[dict[str, Any]] = field(default_factory=list)
+    signing: dict[str, int] | None = None  # with a key: frames believed and refused by reason
 
     @property
     def duration_s(self) -> float:
@@ -132,9 +134,14 @@ class TlogAnalysis:
         return 0.0 if self.last_us is None else (self.last_us - self.base_us) * 1e-6
 
 
-def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> TlogAnalysis:
-    """Read ``path`` once and gather everything the report needs."""
+def analyse(
+    path: str | os.PathLike[str], *, dialect: str = "ardupilotmega", signing: Signing | None = None
+) -> TlogAnalysis:
+    """Read ``path`` once and gather everything the report needs. With ``signing`` every
+    frame's signature is checked, in order, and a frame not believed (unsigned, wrongly
+    signed, replayed: what the ground station refused) feeds no vehicle's series."""
     reader = TlogReader(path, dialect=dialect)
+    decoded_ids = np.array(sorted(reader.dialect.ids_of(list(DECODED))), np.int32)
     result = TlogAnalysis(path=os.fspath(path), size_bytes=os.path.getsize(path), dialect=dialect)
     ids: list[npt.NDArray[np.int32]] = []
     keys: list[npt.NDArray[np.int64]] = []
@@ -142,7 +149,8 @@ def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> 
     times: list[npt.NDArray[np.int64]] = []
     v2 = 0
     base: int | None = None
-    for chunk, records in reader.scan(DECODED):
+    for chunk, scanned in reader.scan(DECODED):
+        records = scanned
         if base is None:
             base = result.base_us = int(chunk.timestamps_us[0])
         believed = chunk.timestamps_us[(chunk.flags & FLAG_TIME_REPAIRED) == 0]
@@ -155,9 +163,15 @@ def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> 
         seqs.append(chunk.seqs)
         times.append(chunk.timestamps_us)
         v2 += int(np.count_nonzero(chunk.flags & 4))
+        if signing is not None:
+            believed_rows = _believed(chunk, signing)
+            rows = np.flatnonzero(np.isin(chunk.msgids, decoded_ids))
+            records = [r for r, ok in zip(records, believed_rows[rows].tolist(), strict=True) if ok]
         for rec in records:
             _take(result, rec.msg, rec.sysid, rec.compid, (rec.timestamp_us - base) * 1e-6)
     result.stats = reader.stats
+    if signing is not None:
+        result.signing = signing.counts()
     if not ids:
         return result
     all_ids = np.concatenate(ids)
@@ -169,6 +183,16 @@ def analyse(path: str | os.PathLike[str], *, dialect: str = "ardupilotmega") -> 
     rel_s = ((np.concatenate(times) - result.base_us) * 1e-6).astype(np.float64)
     result.streams = _stream_losses(np.concatenate(keys), np.concatenate(seqs), rel_s)
     return result
+
+
+def _believed(chunk: TlogChunk, signing: Signing) -> npt.NDArray[np.bool_]:
+    """Row i: whether the chunk's frame i passes ``signing``'s check (in log order)."""
+    ok = np.ones(len(chunk), np.bool_)
+    for i, (msgid, sysid, compid) in enumerate(
+        zip(chunk.msgids.tolist(), chunk.sysids.tolist(), chunk.compids.tolist(), strict=True)
+    ):
+        ok[i] = signing.check(chunk.packet(i), sysid, compid, msgid) is None
+    return ok
 
 
 def _take(result: TlogAnalysis, m: Any, sysid: int, compid: int, t: float) -> None:

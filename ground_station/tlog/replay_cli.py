@@ -25,7 +25,14 @@ from ground_station.tlog.reader import TlogRecord
 from ground_station.tlog.replay import ReplaySummary, ReplayWindow, log_span, replay
 from ground_station.tlog.sinks import MQTT_TYPES, MqttSink, UdpSink
 from planner import GeoOrigin, load_mission
-from skyrelay.cli_args import BadInputError, RaisingParser, endpoint, mqtt_url, number
+from skyrelay.cli_args import (
+    BadInputError,
+    RaisingParser,
+    add_mqtt_options,
+    endpoint,
+    mqtt_settings,
+    number,
+)
 from skyrelay.errors import run_verb
 
 PROG = "skyrelay replay"
@@ -87,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="UDP endpoint: udpout://HOST:PORT (or udpout:HOST:PORT), or udpin://HOST:PORT "
         "to wait for a ground station to talk first; may be repeated",
     )
-    p.add_argument("--mqtt", type=mqtt_url, metavar="URL", help="mqtt://[user:pass@]host:port")
+    add_mqtt_options(p)
     p.add_argument("--name", help="MQTT topic root name (default: the mission's, else the tlog's)")
     p.add_argument("--mission", type=Path, help="mission file: its origin gives x_m/y_m/z_m")
     p.add_argument("--speed", type=parse_speed, default=1.0, help="pace factor or 'max'")
@@ -229,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
+    args.mqtt = mqtt_settings(args)
     if not args.to and args.mqtt is None:
         raise BadInputError("nothing to replay to: give --to URL and/or --mqtt URL")
     if not args.max_gap > 0:

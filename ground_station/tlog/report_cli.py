@@ -32,6 +32,7 @@ from skyrelay.cli_args import RaisingParser
 from skyrelay.errors import run_verb
 from skyrelay.outputs import write_atomic
 from skyrelay.run_folder import claim_out, interrupt_on_sigterm
+from skyrelay.signing import Signing, read_key
 
 if TYPE_CHECKING:
     from ground_station.tlog.chain import ChainResult
@@ -47,6 +48,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--dialect", default="ardupilotmega", help="MAVLink dialect (default ardupilotmega)"
     )
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="check every frame's MAVLink 2 signature with this key; frames "
+                   "not signed with it (or replayed) are counted and left out")  # fmt: skip
     p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 
@@ -108,6 +112,7 @@ def build_report(
         "vehicles": [vehicle_summary(v, end_s) for _, v in sorted(analysis.vehicles.items())],
         "radios": radios,
         "statustext": analysis.statustext,
+        **({} if analysis.signing is None else {"signing": analysis.signing}),
         "chain": chain.section if chain is not None else None,
         "pictures": pictures,
         "definitions": {
@@ -162,9 +167,12 @@ def _main(argv: list[str]) -> int:
         except MissionError as exc:
             print(f"{PROG}: {exc}", file=sys.stderr)
             return 2
+    signing = None
+    if args.signing_key is not None:  # the tlog's own times, not a clock: nothing is signed
+        signing = Signing(read_key(args.signing_key), unix_clock=lambda: 0.0)
     try:
         with interrupt_on_sigterm():
-            analysis = analyse(tlog, dialect=args.dialect)
+            analysis = analyse(tlog, dialect=args.dialect, signing=signing)
     except TlogError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 2
@@ -196,6 +204,12 @@ def _main(argv: list[str]) -> int:
         f"{st.bad_crc} bad CRC, {st.garbage_bytes} garbage bytes, {st.truncated} truncated; "
         f"repaired {st.repaired_times} record times"
     )
+    if analysis.signing is not None:
+        sig = analysis.signing
+        bad = sig["unsigned"] + sig["bad_signature"] + sig["replay"]
+        print(f"signing: {sig['accepted']} frames signed with the key, {bad} bad "
+              f"({sig['unsigned']} unsigned, {sig['bad_signature']} bad signature, "
+              f"{sig['replay']} replayed)")  # fmt: skip
     for v in report["vehicles"]:
         print(
             f"  sysid {v['sysid']} {v['vehicle_type']}: flight {v['flight_time_s']} s, "

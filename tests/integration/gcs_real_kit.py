@@ -18,6 +18,7 @@ from typing import Any
 from siltools import REPO_ROOT, free_port
 
 from ground_station.tlog import TlogReader
+from planner import load_mission
 
 MISSIONS = REPO_ROOT / "missions"
 TEST_MISSIONS = Path(__file__).resolve().parent / "missions"
@@ -112,6 +113,9 @@ def gcs_command(mission: Path, out: Path, *urls: str, extra: tuple[str, ...] = (
            *pace, "--no-progress", "--discovery-timeout", "30"]  # fmt: skip
     for url in urls:
         cmd += ["--vehicle", url]
+    if "--real" in extra and "--sysids" not in extra:  # --real flies a named fleet only
+        count = load_mission(mission).uav.count
+        cmd += ["--sysids", ",".join(str(i) for i in range(1, count + 1))]
     return cmd + list(extra)
 
 
