@@ -1,0 +1,73 @@
+"""Issue 12's attacks, scripted from outside: a second process on loopback sends a fake
+fleet, redirect HEARTBEATs and spoofed telemetry at the ground station while ``skyrelay
+sil`` flies the short demo, once trusting pinned addresses and the explicit fleet (SIL's
+1..N) and once with MAVLink 2 signing. Either way the attacker is sent no setpoint and no
+command, the state published on MQTT never shows its position or mode, no vehicle is
+lost, and the mission completes."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+from siltools import REPO_ROOT, SHORT_DEMO, SilRun, Subscriber, free_port, wait_gone
+from support.attacker import SPOOF_LAT_DEG, SPOOF_MODE
+
+from ground_station.links.flavours import mode_name
+from skyrelay.signing import write_key
+
+pytestmark = [pytest.mark.integration]
+
+RUN_S = 300.0
+VICTIM = 3  # a relay of the short demo (sysids 1..4)
+
+
+@pytest.mark.parametrize("signed", [False, True], ids=["pinned", "signed"])
+def test_the_attacks_change_nothing(tmp_path: Path, mosquitto: Any, signed: bool) -> None:
+    base = free_port(block=4)
+    received = tmp_path / "attacker.json"
+    attacker = subprocess.Popen(
+        [sys.executable, "-m", "support.attacker", "--victim-port", str(base + VICTIM - 1),
+         "--fleet-port", str(base), "--sysid", str(VICTIM), "--out", str(received)],
+        cwd=REPO_ROOT / "tests",
+    )  # fmt: skip
+    key = []
+    if signed:
+        write_key(tmp_path / "key")
+        key = ["--signing-key", str(tmp_path / "key")]
+    sub = Subscriber(mosquitto.host, mosquitto.port, "skyrelay/demo-short/#")
+    run = SilRun.start(str(SHORT_DEMO), "--out", str(tmp_path / "out"), "--base-port",
+                       str(base), "--direct", "--mqtt", mosquitto.url, *key)  # fmt: skip
+    try:
+        code = run.wait(RUN_S)
+    finally:
+        run.kill()
+        attacker.terminate()
+        attacker.wait(10)
+        sub.close()
+    assert code == 0, run.output
+    assert "mission complete" in run.output
+    got = json.loads(received.read_text())
+    sent_to_attacker = {k: n for k, n in got.items() if k.startswith(("SET_POSITION", "COMMAND"))}
+    assert sent_to_attacker == {}, f"the attacker received {got}"
+    states = [s for s in sub.json("/state") if s.get("sysid") == VICTIM]
+    assert states
+    assert all(abs((s["lat_deg"] or 0.0) - SPOOF_LAT_DEG) > 1.0 for s in states)
+    spoofed_mode = mode_name(12, 2, 0x81, SPOOF_MODE)
+    assert all(s.get("mode") != spoofed_mode for s in states)
+    events = sub.json("/events")
+    assert not [e for e in events if "lost" in e["kind"]], "a vehicle was lost"
+    suspected = [e for e in events if e["kind"] == "spoof_suspected"]
+    if signed:  # a frame without the key is refused before it claims anything
+        assert suspected == []
+    else:
+        assert suspected
+        assert {e["sysid"] for e in suspected} == {VICTIM}
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert (report["status"], report["fleet_size"]) == ("complete", 4)
+    assert all(u["state"] != "lost" for u in report["uavs"])
+    wait_gone(base)
