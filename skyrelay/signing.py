@@ -16,6 +16,7 @@ for one signer: each frame gets max(clock, last + 1).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import secrets
 import stat
@@ -58,10 +59,21 @@ def timestamp_at(unix_s: float) -> int:
     return max(0, int((unix_s - EPOCH_2015_UNIX_S) * TICKS_PER_S))
 
 
-def write_key(path: str | os.PathLike[str], *, force: bool = False) -> bytes:
-    """A new random key written to ``path`` as hex, mode 0600; FileExistsError unless
-    ``force``. The file is created with its mode, never widened and narrowed later."""
-    key = secrets.token_bytes(KEY_BYTES)
+def key_from_passphrase(passphrase: str) -> bytes:
+    """The key MAVProxy's ``signing setup``/``signing key`` and Mission Planner make of a
+    passphrase: its SHA-256 (so one passphrase provisions our processes and theirs)."""
+    return hashlib.sha256(passphrase.encode("utf-8")).digest()
+
+
+def write_key(
+    path: str | os.PathLike[str], *, force: bool = False, key: bytes | None = None
+) -> bytes:
+    """``key`` (default: a new random one) written to ``path`` as hex, mode 0600;
+    FileExistsError unless ``force``. The file is created with its mode, never widened
+    and narrowed later."""
+    key = secrets.token_bytes(KEY_BYTES) if key is None else key
+    if len(key) != KEY_BYTES:
+        raise ValueError(f"a MAVLink signing key has {KEY_BYTES} bytes, got {len(key)}")
     flags = os.O_WRONLY | os.O_CREAT | (os.O_TRUNC if force else os.O_EXCL)
     fd = os.open(path, flags, 0o600)
     try:

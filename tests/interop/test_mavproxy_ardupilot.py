@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from skyrelay.signing import key_from_passphrase, write_key
 from vehicle_sim.params import ARDUPILOT_PARAMS
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(120)]
@@ -93,4 +94,37 @@ def test_mavproxy_guided_arm_takeoff_and_params(fleet_factory, tmp_path: Path) -
     finally:
         console.close()
     assert console.proc.returncode is not None
+    assert fleet.stop() == 0
+
+
+def test_mavproxy_signing_module_with_the_same_key_flies_a_signed_vehicle(
+    fleet_factory, tmp_path: Path
+) -> None:
+    """MAVProxy's own signing module, given the passphrase our key file was made of."""
+    passphrase = "relay-chain-test"
+    key_file = tmp_path / "key"
+    write_key(key_file, key=key_from_passphrase(passphrase))
+    fleet = fleet_factory("--flavor", "ardupilot", "--speedup", "4", "--signing-key",
+                          str(key_file))  # fmt: skip
+    console = Console(fleet.base_port, tmp_path)
+    try:
+        console.expect(r"Detected vehicle 1:1", 15)
+        mark = len(console.lines)
+        console.type("arm throttle")  # unsigned: the vehicle does not hear it
+        refused = lambda: fleet.status(1)["signing"]["unsigned"] >= 1  # noqa: E731
+        fleet.wait_for(refused, 10, "an unsigned ARM refused")
+        assert not fleet.status(1)["armed"]
+        console.type("signing key " + passphrase)
+        console.expect(r"Setup signing key", 10, mark)
+        mark = len(console.lines)
+        console.type("mode GUIDED")
+        console.expect(r"DO_SET_MODE: ACCEPTED|Mode GUIDED", 10, mark)
+        console.type("arm throttle")
+        console.expect(r"COMPONENT_ARM_DISARM: ACCEPTED", 10, mark)
+        status = fleet.status(1)
+        assert status["armed"]
+        assert status["mode"] == "GUIDED"
+        assert status["signing"]["bad_signature"] == 0
+    finally:
+        console.close()
     assert fleet.stop() == 0
