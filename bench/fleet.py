@@ -1,6 +1,6 @@
 """Fleet benchmark: CPU per vehicle-second at 1x, vehicles per core, delivered rates.
 
-    .venv/bin/python bench/fleet.py [--count 250] [--seconds 20]
+    .venv/bin/python bench/fleet.py [--count 250] [--seconds 10] [--pairs 3]
 
 The fleet runs in this process (real sockets, real asyncio loop) with the issue's load:
 six telemetry streams at 10 Hz (GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE,
@@ -8,7 +8,10 @@ SYS_STATUS, GPS_RAW_INT, VFR_HUD) and a 1 Hz HEARTBEAT out, a 10 Hz setpoint str
 dynamics and autopilot stepping. A ground-station process (this file with ``--gcs``)
 sends the setpoints and counts what arrives. The peer, measured in the same run, is bare
 pymavlink doing the same message mix for one vehicle-second: encode + sendto of 61
-messages and recvfrom + decode of 10 setpoints. Prints ratios, never asserts.
+messages and recvfrom + decode of 10 setpoints. Then the same fleet again with MAVLink 2
+signing (every vehicle signs all it sends and checks every setpoint, which the ground
+station signs): the cost of signing per vehicle-second, beside the unsigned run. Prints
+ratios, never asserts.
 """
 
 from __future__ import annotations
@@ -23,9 +26,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from skyrelay.signing import timestamp_at
 from vehicle_sim.codec import ParseStats, parse_datagram
 from vehicle_sim.fleet import FleetConfig
 from vehicle_sim.server import Fleet
@@ -55,7 +60,10 @@ def _free_base(count: int) -> int:
 # -- the ground-station side (a separate process) ------------------------------------------
 
 
-def gcs(count: int, base: int, seconds: float, warmup: float) -> None:
+KEY = bytes(range(32))  # the signed run's key (a benchmark: nothing to protect)
+
+
+def gcs(count: int, base: int, seconds: float, warmup: float, signed: bool) -> None:
     socks = []
     for i in range(count):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -64,10 +72,13 @@ def gcs(count: int, base: int, seconds: float, warmup: float) -> None:
         s.setblocking(False)
         socks.append(s)
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    if signed:  # pymavlink's own signing: each frame packed anew, its timestamp the next
+        mav.signing.secret_key, mav.signing.sign_outgoing = KEY, True
+        mav.signing.timestamp = timestamp_at(time.time())
     setpoints = [
         mavlink.MAVLink_set_position_target_global_int_message(
             0, i + 1, 1, 6, 0b110111111000, 473977420, 85455940, 20.0, 0, 0, 0, 0, 0, 0, 0, 0
-        ).pack(mav)
+        )
         for i in range(count)
     ]  # fmt: skip
     peers: list[tuple[str, int] | None] = [None] * count
@@ -89,7 +100,7 @@ def gcs(count: int, base: int, seconds: float, warmup: float) -> None:
             next_sp += 0.1  # 10 Hz setpoints to every vehicle
             for i, addr in enumerate(peers):
                 if addr is not None:
-                    socks[i].sendto(setpoints[i], addr)
+                    socks[i].sendto(setpoints[i].pack(mav), addr)
                     if measure_from <= now:
                         sent += 1
         for key, _ in sel.select(timeout=max(0.0, min(next_sp, measure_to) - time.monotonic())):
@@ -165,11 +176,12 @@ def bare_pymavlink_ms_per_vehicle_second(repeats: int = 300) -> float:
 
 
 async def run_fleet(
-    count: int, base: int, seconds: float, warmup: float, peer: subprocess.Popen[bytes]
-) -> dict[str, float]:
+    count: int, base: int, seconds: float, warmup: float, peer: subprocess.Popen[bytes],
+    *, signed: bool,
+) -> dict[str, float]:  # fmt: skip
     rates = {**dict.fromkeys(STREAMS_10HZ, 10.0), **dict.fromkeys(OTHER_STREAMS, 0.0)}
     cfg = FleetConfig(count=count, base_port=base, rates_hz=rates, status=False,
-                      stream_cap_hz=0.0)  # fmt: skip
+                      stream_cap_hz=0.0, signing_key=KEY if signed else None)  # fmt: skip
     fleet = Fleet(cfg)
     await fleet.open()
     task = asyncio.create_task(fleet.run())
@@ -179,6 +191,9 @@ async def run_fleet(
     await asyncio.sleep(seconds)
     cpu1, wall1, sim1 = time.process_time(), time.monotonic(), fleet.sim_now()
     frames1 = sum(h.face.stats.frames for h in fleet.handles.values())
+    refused = sum(
+        sum(h.face.signing.rejected.values()) for h in fleet.handles.values() if h.face.signing
+    )
     await asyncio.to_thread(peer.wait, seconds + warmup + 30)  # fly on until it has counted
     fleet.stop.set()
     await task
@@ -188,36 +203,54 @@ async def run_fleet(
         "wall_s": wall1 - wall0,
         "sim_s": sim1 - sim0,
         "setpoints_in": frames1 - frames0,
+        "refused": refused,
     }
+
+
+def measure(
+    count: int, seconds: float, warmup: float, *, signed: bool
+) -> tuple[dict[str, float], dict[str, Any]]:
+    """One fleet run with its ground-station process: (fleet figures, what arrived)."""
+    base = _free_base(count)
+    peer = subprocess.Popen(
+        [sys.executable, str(Path(__file__).resolve()), "--gcs", "--count", str(count),
+         "--base-port", str(base), "--seconds", str(seconds), "--warmup", str(warmup),
+         *(["--signed"] if signed else [])],
+        stdout=subprocess.PIPE,
+    )  # fmt: skip
+    try:
+        run = asyncio.run(run_fleet(count, base, seconds, warmup, peer, signed=signed))
+        out, _ = peer.communicate(timeout=seconds + warmup + 30)
+    finally:
+        if peer.poll() is None:
+            peer.kill()
+            peer.wait(5)
+    return run, json.loads(out)
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=250)
-    ap.add_argument("--seconds", type=float, default=20.0)
+    ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--warmup", type=float, default=3.0)
+    ap.add_argument("--pairs", type=int, default=3, help="unsigned + signed runs (default 3)")
     ap.add_argument("--gcs", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--base-port", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--signed", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.gcs:
-        gcs(a.count, a.base_port, a.seconds, a.warmup)
+        gcs(a.count, a.base_port, a.seconds, a.warmup, a.signed)
         return 0
-    base = _free_base(a.count)
     bare_ms = bare_pymavlink_ms_per_vehicle_second()
-    peer = subprocess.Popen(
-        [sys.executable, str(Path(__file__).resolve()), "--gcs", "--count", str(a.count),
-         "--base-port", str(base), "--seconds", str(a.seconds), "--warmup", str(a.warmup)],
-        stdout=subprocess.PIPE,
-    )  # fmt: skip
-    try:
-        run = asyncio.run(run_fleet(a.count, base, a.seconds, a.warmup, peer))
-        out, _ = peer.communicate(timeout=a.seconds + a.warmup + 30)
-    finally:
-        if peer.poll() is None:
-            peer.kill()
-            peer.wait(5)
-    got = json.loads(out)
-    ms = run["cpu_s"] * 1000 / (a.count * run["wall_s"])
+    # unsigned and signed runs alternate (this machine's noise is as large as the effect):
+    # the median of each is compared
+    runs: dict[bool, list[tuple[float, dict[str, float], dict[str, Any]]]] = {False: [], True: []}
+    for _ in range(a.pairs):
+        for signed in (False, True):
+            r, g = measure(a.count, a.seconds, a.warmup, signed=signed)
+            runs[signed].append((r["cpu_s"] * 1000 / (a.count * r["wall_s"]), r, g))
+    ms, run, got = sorted(runs[False], key=lambda x: x[0])[(a.pairs - 1) // 2]
+    signed_ms, signed_run, signed_got = sorted(runs[True], key=lambda x: x[0])[(a.pairs - 1) // 2]
     print(f"fleet of {a.count} vehicles at 1x for {run['wall_s']:.1f} s "
           f"(simulated {run['sim_s']:.1f} s)")  # fmt: skip
     print(f"  vehicle_sim:     {ms:.3f} ms CPU per vehicle-second -> "
@@ -237,6 +270,14 @@ def main() -> int:
     print(f"  setpoints parsed by the vehicles: {run['setpoints_in']} "
           f"({100 * run['setpoints_in'] / sp_nominal:.1f} % of 10 Hz x {a.count})")  # fmt: skip
     print(f"  worst stream: {100 * worst:.1f} % of nominal (target >= 95 %)")
+    arrived = sum(signed_got["counts"].values()) / max(1, sum(got["counts"].values()))
+    print(f"signed (median of {a.pairs}, alternating with unsigned: "
+          f"{' '.join(f'{x[0]:.3f}' for x in runs[False])} | "
+          f"{' '.join(f'{x[0]:.3f}' for x in runs[True])} ms)")  # fmt: skip
+    print(f"signed: {signed_ms:.3f} ms CPU per vehicle-second, {100 * (signed_ms / ms - 1):+.1f} "
+          f"% against unsigned (target <= +15 %); {signed_run['setpoints_in']} setpoints in, "
+          f"{signed_run['refused']} refused; {100 * arrived:.1f} % of the unsigned run's "
+          "frames arrived")  # fmt: skip
     return 0
 
 

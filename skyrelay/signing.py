@@ -2,12 +2,18 @@
 signature of a finished frame, and the check of a received one (sans-I/O but for the
 key file).
 
-The SHA-256 framing is pymavlink's own (``MAVLink_message.sign_packet`` and
-``MAVLink.check_signature``), never written here. What is ours is the policy around it,
-as the MAVLink signing spec asks and as pymavlink's parser does not do it: a signature is
-checked *before* its timestamp is believed (pymavlink records a stream's timestamp even
-for a frame whose signature then fails, so one forged frame dated far ahead would lock
-the true sender out), and a rejection says why (unsigned, bad signature, replay).
+A received frame's signature is checked by pymavlink (``MAVLink.check_signature``). What
+is ours is the policy around it, as the MAVLink signing spec asks and as pymavlink's parser
+does not do it: a signature is checked *before* its timestamp is believed (pymavlink
+records a stream's timestamp even for a frame whose signature then fails, so one forged
+frame dated far ahead would lock the true sender out), and a rejection says why
+(unsigned, bad signature, replay).
+
+Signing is the one exception to "pymavlink's own": a vehicle signs every frame it sends,
+and pymavlink's ``sign_packet`` (``hashlib.new`` and a bytearray per frame) alone would
+cost a simulated vehicle a fifth more CPU (bench/fleet.py). :meth:`Signing.sign` computes
+the same bytes from a SHA-256 state already fed the key; tests hold it equal to
+``sign_packet`` byte for byte, and pymavlink verifies what it signs.
 
 Timestamps are in 10 µs units since 2015-01-01 UTC, from the owner's UNIX clock (the wall
 clock in real time, the run's epoch plus virtual time in lockstep), and never go backwards
@@ -20,6 +26,7 @@ import hashlib
 import os
 import secrets
 import stat
+import struct
 from collections import Counter
 from collections.abc import Callable, Iterable
 from enum import StrEnum
@@ -110,22 +117,17 @@ def is_signed(frame: bytes | bytearray | memoryview) -> bool:
     return len(frame) > 2 and frame[0] == MAGIC_V2 and bool(frame[2] & IFLAG_SIGNED)
 
 
-class _Unsigned:
-    """What pymavlink's ``sign_packet`` reads and extends: a frame's bytes, checksum made
-    over a header that already carries the signed flag."""
-
-    __slots__ = ("_msgbuf",)
-
-    def __init__(self, frame: bytes) -> None:
-        self._msgbuf = bytearray(frame)
+_LINK_AND_STAMP = struct.Struct("<BQ")  # the first 7 bytes: link id, 48-bit timestamp
 
 
 class Signing:
     """One key at one end of a link: signs what it sends under ``link_id``, checks what it
     receives, and counts what it refused (``rejected``, by :class:`Rejection`).
 
-    ``unix_clock``: the process's UNIX time. ``allow_unsigned``: message ids believed
-    without a signature (a firmware's list: RADIO_STATUS from a radio that cannot sign).
+    ``unix_clock``: the process's UNIX time; None for an owner that tells the time with
+    :meth:`at` instead (a vehicle, once per step, not once per frame). ``allow_unsigned``:
+    message ids believed without a signature (a firmware's list: RADIO_STATUS from a
+    radio that cannot sign).
     """
 
     def __init__(
@@ -133,7 +135,7 @@ class Signing:
         key: bytes,
         *,
         link_id: int = 0,
-        unix_clock: Callable[[], float],
+        unix_clock: Callable[[], float] | None = None,
         allow_unsigned: Iterable[int] = (),
     ) -> None:
         if len(key) != KEY_BYTES:
@@ -144,9 +146,8 @@ class Signing:
         self.link_id = link_id
         self._clock = unix_clock
         self.allow_unsigned = frozenset(allow_unsigned)
-        self._signer = dialect.MAVLink(None)
-        self._signer.signing.secret_key = key
-        self._signer.signing.link_id = link_id
+        self._keyed = hashlib.sha256(key)  # copied for each frame: the key hashed once
+        self._now = 0  # the timestamp of the owner's time, without a clock (at())
         self._checker = dialect.MAVLink(None)
         self._checker.signing.secret_key = key
         self._streams: dict[tuple[int, int, int], int] = {}
@@ -155,22 +156,32 @@ class Signing:
         self.accepted = 0
 
     # -- sending ---------------------------------------------------------------------------
+    def at(self, unix_s: float) -> None:
+        """The owner's UNIX time now (for a Signing made without a clock)."""
+        self._now = int((unix_s - EPOCH_2015_UNIX_S) * TICKS_PER_S)
+
     def reserve(self) -> int:
         """The next timestamp, taken now for a frame signed later but sent first (the
         receiver believes a stream's timestamps only in increasing order)."""
-        stamp = max(self.newest + 1, timestamp_at(self._clock()))
-        self.newest = stamp
+        clock = self._clock
+        now = self._now if clock is None else int((clock() - EPOCH_2015_UNIX_S) * TICKS_PER_S)
+        stamp = self.newest + 1
+        self.newest = stamp = stamp if stamp > now else now
         return stamp
 
     def sign(self, frame: bytes, stamp: int | None = None) -> bytes:
         """``frame`` (finished, its header's signed flag set before the checksum) with its
-        13-byte signature block appended, under the next timestamp or a ``reserve``d one."""
-        if not is_signed(frame):
+        13-byte signature block appended, under the next timestamp or a ``reserve``d one:
+        link id, timestamp, then the first 6 bytes of SHA-256(key, frame, link id,
+        timestamp), as the spec (and pymavlink's ``sign_packet``) make it."""
+        if frame[0] != MAGIC_V2 or not frame[2] & IFLAG_SIGNED:
             raise ValueError("only a MAVLink 2 frame flagged as signed can be signed")
-        self._signer.signing.timestamp = self.reserve() if stamp is None else stamp
-        buf = _Unsigned(frame)
-        dialect.MAVLink_message.sign_packet(buf, self._signer)
-        return bytes(buf._msgbuf)
+        if stamp is None:
+            stamp = self.reserve()
+        block = frame + _LINK_AND_STAMP.pack(self.link_id, stamp)[:7]
+        digest = self._keyed.copy()
+        digest.update(block)
+        return block + digest.digest()[:6]
 
     # -- receiving -------------------------------------------------------------------------
     def check(

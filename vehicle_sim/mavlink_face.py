@@ -116,7 +116,6 @@ class MavlinkFace:
         self.ap = ap
         self.enc = Encoder(ap.sysid, 1)
         self.tel = Telemetry(ap, self.enc, boot_unix_s=boot_unix_s)
-        self._now_s = 0.0  # the latest simulated time seen: the signing clock's
         self._boot_unix_s = 0.0 if boot_unix_s is None else boot_unix_s
         self._unsigned_ok = frozenset(msg_id(name) for name in ap.flavour.unsigned_allowed)
         self.signing: Signing | None = None
@@ -188,7 +187,8 @@ class MavlinkFace:
 
     def tick(self, now_s: float, wall_s: float) -> list[bytes]:
         """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries)."""
-        self._now_s = now_s
+        if self.signing is not None:
+            self.signing.at(self._boot_unix_s + now_s)
         ap = self.ap
         out: list[bytes] = []
         if ap.changed or now_s >= self._next_heartbeat_s:
@@ -250,7 +250,8 @@ class MavlinkFace:
 
     def receive(self, data: bytes, now_s: float, wall_s: float) -> list[bytes]:
         """Handle one datagram; returns the frames to send back at once."""
-        self._now_s = now_s
+        if self.signing is not None:
+            self.signing.at(self._boot_unix_s + now_s)
         out: list[bytes] = []
         stats = self.stats
         self.believed = 0
@@ -283,12 +284,11 @@ class MavlinkFace:
 
     # -- signing ------------------------------------------------------------------------
 
-    def _unix_now(self) -> float:
-        return self._boot_unix_s + self._now_s
-
-    def _use_key(self, key: bytes, initial_timestamp: int = 0) -> None:
-        signing = Signing(key, unix_clock=self._unix_now, allow_unsigned=self._unsigned_ok)
+    def _use_key(self, key: bytes, initial_timestamp: int = 0, now_s: float = 0.0) -> None:
+        # no clock: tick() and receive() tell it the time, once per call (not per frame)
+        signing = Signing(key, allow_unsigned=self._unsigned_ok)
         signing.newest = initial_timestamp
+        signing.at(self._boot_unix_s + now_s)
         self.signing = self.enc.signing = signing
 
     def _setup_signing(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
@@ -303,7 +303,7 @@ class MavlinkFace:
         if not any(key) and msg.initial_timestamp == 0:
             self.signing = self.enc.signing = None
         else:
-            self._use_key(key, max(msg.initial_timestamp, self.signing.newest))
+            self._use_key(key, max(msg.initial_timestamp, self.signing.newest), now_s)
         log.info("vehicle %d: signing %s by SETUP_SIGNING from %d/%d", self.ap.sysid,
                  "on" if self.signing else "off", frame.sysid, frame.compid)  # fmt: skip
         return []
