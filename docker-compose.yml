@@ -57,13 +57,15 @@ services:
     <<: *skyrelay
     command: ["skyrelay", "gcs", "${SKYRELAY_MISSION:-missions/demo.toml}",
               "--vehicle", "udpin://0.0.0.0:${SKYRELAY_MAVLINK_PORT:-14550}",
-              "--mqtt", "mqtt://gcs:${SKYRELAY_MQTT_GCS_PASSWORD:-gcs-demo}@mosquitto:${SKYRELAY_MQTT_PORT:-1883}",
+              "--mqtt", "mqtt://gcs@mosquitto:${SKYRELAY_MQTT_PORT:-1883}",
               "--lockstep", "vehicles:${SKYRELAY_CLOCK_PORT:-14700}",
               "--discovery-timeout", "${SKYRELAY_DISCOVERY_TIMEOUT:-60}",
               "--out", "/out", "--no-progress", "--log-level", "${SKYRELAY_LOG_LEVEL:-warning}"]
     environment:
       <<: *skyrelay-env
       SKYRELAY_HEALTHCHECK: udp:${SKYRELAY_MAVLINK_PORT:-14550}
+      # the password in the environment, not on the command line (ps shows that to all)
+      SKYRELAY_MQTT_PASSWORD: ${SKYRELAY_MQTT_GCS_PASSWORD:-gcs-demo}
     depends_on:
       mosquitto:
         condition: service_healthy
@@ -93,8 +95,11 @@ services:
     profiles: ["replay"]
     command: ["skyrelay", "replay", "/out/mission.tlog",
               "--mission", "${SKYRELAY_MISSION:-missions/demo.toml}",
-              "--mqtt", "mqtt://replay:${SKYRELAY_MQTT_REPLAY_PASSWORD:-replay-demo}@mosquitto:${SKYRELAY_MQTT_PORT:-1883}",
+              "--mqtt", "mqtt://replay@mosquitto:${SKYRELAY_MQTT_PORT:-1883}",
               "--speed", "${SKYRELAY_REPLAY_SPEED:-1}"]
+    environment:
+      <<: *skyrelay-env
+      SKYRELAY_MQTT_PASSWORD: ${SKYRELAY_MQTT_REPLAY_PASSWORD:-replay-demo}
     depends_on:
       mosquitto:
         condition: service_healthy
