@@ -91,21 +91,27 @@ class Frame:
         return replace(self, payload=bytes(payload))
 
 
-def parse(packet: bytes | bytearray | memoryview) -> Frame | None:
+def parse(packet: bytes | bytearray | memoryview, *, unsign: bool = False) -> Frame | None:
     """One whole unsigned frame -> its content; None if it is not one (cut short, signed,
-    trailing bytes). The checksum is not checked here."""
+    trailing bytes). ``unsign``: a signed frame too, its signature dropped (its content,
+    to be finished and signed anew). The checksum is not checked here."""
     if len(packet) < HEADER_V1 + CRC_LEN:
         return None
     raw = bytes(packet)
     if raw[0] == MAGIC_V2:
-        if len(raw) < HEADER_V2 + CRC_LEN or raw[2] & IFLAG_SIGNED:
+        if len(raw) < HEADER_V2 + CRC_LEN:
             return None
+        signature = 0
+        if raw[2] & IFLAG_SIGNED:
+            if not unsign:
+                return None
+            signature = SIGNATURE_LEN
         length = raw[1]
-        if len(raw) != HEADER_V2 + length + CRC_LEN:
+        if len(raw) != HEADER_V2 + length + CRC_LEN + signature:
             return None
         msgid = raw[7] | (raw[8] << 8) | (raw[9] << 16)
         return Frame(2, raw[4], raw[5], raw[6], msgid, raw[HEADER_V2 : HEADER_V2 + length],
-                     raw[2], raw[3])  # fmt: skip
+                     raw[2] & ~IFLAG_SIGNED, raw[3])  # fmt: skip
     if raw[0] == MAGIC_V1:
         length = raw[1]
         if len(raw) != HEADER_V1 + length + CRC_LEN:
@@ -151,6 +157,16 @@ def restamp(packet: bytes, seq: int, signing: Signing | None = None) -> bytes:
     if signing is not None and frame.version != 2:
         return packet
     return finish(frame.with_seq(seq), signing)
+
+
+def resign(packet: bytes, signing: Signing) -> bytes:
+    """A recorded frame (signed or not) finished again and signed with ``signing`` under a
+    fresh timestamp, sequence number and content kept; unchanged if it cannot be (MAVLink
+    1, cut short, an id the dialect does not know)."""
+    frame = parse(packet, unsign=True)
+    if frame is None or frame.version != 2 or crc_extra(frame.msgid) is None:
+        return packet
+    return finish(frame, signing)
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,6 +15,7 @@ import contextlib
 import logging
 import math
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -34,6 +35,7 @@ from skyrelay.cli_args import (
     number,
 )
 from skyrelay.errors import run_verb
+from skyrelay.signing import Signing, read_key
 
 PROG = "skyrelay replay"
 log = logging.getLogger("ground_station.tlog.replay")
@@ -147,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="for udpin: how long to wait for a peer (default 60)",
     )
+    p.add_argument("--signing-key", type=Path, metavar="FILE",
+                   help="sign every packet sent to UDP anew with this key (MAVLink 2)")  # fmt: skip
     p.add_argument("--log-level", default="WARNING", choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 
@@ -175,11 +179,14 @@ async def _run(args: argparse.Namespace, origin: GeoOrigin | None, name: str) ->
     if span is None:
         print(f"{PROG}: {args.tlog}: no MAVLink records (empty or not a tlog)", file=sys.stderr)
         return 2
+    # the packets' new timestamps: the wall clock, as a live vehicle's would be
+    signing = None if args.signing_key is None else Signing(args.signing_key, unix_clock=time.time)
     async with contextlib.AsyncExitStack() as stack:
         sinks: list[Callable[[TlogRecord], None]] = []
         for target in args.to:
             try:
-                udp = await UdpSink.open(target, peer_timeout_s=args.peer_wait)
+                udp = await UdpSink.open(target, peer_timeout_s=args.peer_wait,
+                                         signing=signing)  # fmt: skip
             except TimeoutError:
                 print(
                     f"{PROG}: no peer talked to {target} within {args.peer_wait:g} s",
@@ -237,6 +244,8 @@ def main(argv: list[str] | None = None) -> int:
 def _main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     args.mqtt = mqtt_settings(args)
+    if args.signing_key is not None:
+        args.signing_key = read_key(args.signing_key)
     if not args.to and args.mqtt is None:
         raise BadInputError("nothing to replay to: give --to URL and/or --mqtt URL")
     if not args.max_gap > 0:

@@ -13,7 +13,7 @@ import asyncio
 import logging
 from typing import Any
 
-from ground_station.links import Endpoint, EndpointMode
+from ground_station.links import Endpoint, EndpointMode, wire
 from ground_station.links.names import is_autopilot
 from ground_station.mqtt import (
     HANDLED_TYPES,
@@ -26,6 +26,7 @@ from ground_station.mqtt import (
 )
 from ground_station.tlog.reader import TlogRecord
 from planner import GeoOrigin
+from skyrelay.signing import Signing
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +47,9 @@ class _Datagrams(asyncio.DatagramProtocol):
 
 
 class UdpSink:
-    """Send every packet, unchanged, as one datagram to ``endpoint``.
+    """Send every packet, unchanged, as one datagram to ``endpoint``; with ``signing``,
+    signed anew (a recording played to a ground station that believes only signed frames:
+    the original signatures' timestamps are past, and a replay is what they refuse).
 
     ``udpout`` sends to the given host and port; ``udpin`` binds there and sends to the
     first peer that talks to it (a GCS configured with ``udpout`` to us).
@@ -58,22 +61,27 @@ class UdpSink:
         transport: asyncio.DatagramTransport,
         protocol: _Datagrams,
         peer: tuple[str, int] | None,
+        signing: Signing | None = None,
     ) -> None:
         self.endpoint = endpoint
+        self.signing = signing
         self._transport = transport
         self._protocol = protocol
         self._peer = peer
         self.sent = 0
 
     @classmethod
-    async def open(cls, endpoint: Endpoint, *, peer_timeout_s: float | None = None) -> UdpSink:
+    async def open(
+        cls, endpoint: Endpoint, *, peer_timeout_s: float | None = None,
+        signing: Signing | None = None,
+    ) -> UdpSink:  # fmt: skip
         """Open the socket; for ``udpin``, wait (up to ``peer_timeout_s``) for a peer."""
         loop = asyncio.get_running_loop()
         if endpoint.mode is EndpointMode.UDPOUT:
             transport, protocol = await loop.create_datagram_endpoint(
                 _Datagrams, remote_addr=(endpoint.host, endpoint.port)
             )
-            return cls(endpoint, transport, protocol, None)
+            return cls(endpoint, transport, protocol, None, signing)
         transport, protocol = await loop.create_datagram_endpoint(
             _Datagrams, local_addr=(endpoint.host, endpoint.port)
         )
@@ -82,17 +90,18 @@ class UdpSink:
         except BaseException:
             transport.close()
             raise
-        return cls(endpoint, transport, protocol, peer)
+        return cls(endpoint, transport, protocol, peer, signing)
 
     @property
     def errors(self) -> int:
         return self._protocol.errors
 
     def __call__(self, rec: TlogRecord) -> None:
+        packet = rec.packet if self.signing is None else wire.resign(rec.packet, self.signing)
         if self._peer is None:
-            self._transport.sendto(rec.packet)
+            self._transport.sendto(packet)
         else:
-            self._transport.sendto(rec.packet, self._peer)
+            self._transport.sendto(packet, self._peer)
         self.sent += 1
 
     def close(self) -> None:

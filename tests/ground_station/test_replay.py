@@ -19,8 +19,10 @@ import pytest
 from ground_station.tlog import TlogReader, TlogRecord
 from ground_station.tlog.replay import ReplaySchedule, ReplayWindow, log_span, replay
 from ground_station.tlog.replay_cli import main
+from skyrelay.signing import Signing, read_key, write_key
 
 DEADLINE_S = 30.0
+TLOG_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "tlogs"
 
 
 def _expected(
@@ -424,3 +426,44 @@ def test_mavproxy_watches_a_replay(
         last = next((i for i, p in rest if p == packet), None)
         assert last is not None, "MAVProxy logged a packet we did not send, or out of order"
     assert len(theirs) >= 0.95 * (last + 1)
+
+
+@pytest.mark.integration
+def test_replay_with_a_key_signs_every_packet_anew(
+    udp_port: int, skyrelay_env: dict[str, str], tmp_path: Path
+) -> None:
+    """A real (unsigned, MAVLink 2) ArduSub log played to a ground station that believes
+    only signed frames: every packet arrives signed with the key, its content as
+    recorded (MAVLink 1 cannot be signed and would go as it was)."""
+    log = TLOG_DIR / "ardusub_small.tlog"
+    assert log.is_file(), f"test data missing: {log}"
+    write_key(tmp_path / "key")
+    key = read_key(tmp_path / "key")
+    with _udp_listener(udp_port) as sock:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "skyrelay.cli", "replay", str(log), "--to",
+             f"udpout:127.0.0.1:{udp_port}", "--speed", "max", "--from", "100", "--to-time",
+             "103", "--signing-key", str(tmp_path / "key")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=skyrelay_env,
+        )  # fmt: skip
+        try:
+            got = _receive_until_exit(sock, proc)
+            _, err = proc.communicate(timeout=DEADLINE_S)
+        finally:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, err
+    expected = _expected(log, 100, 103)
+    assert len(got) == len(expected) > 300
+    checker = Signing(key)
+    v2 = 0
+    for sent, recorded in zip(got, expected, strict=True):
+        if recorded[0] != 0xFD:
+            assert sent == recorded
+            continue
+        v2 += 1
+        assert checker.check(sent, sent[5], sent[6], sent[7]) is None
+        assert sent[:2] == recorded[:2]
+        assert sent[3:-15] == recorded[3:-2]  # the same header (but the flag) and payload
+    assert v2 > 300
+    assert checker.accepted == v2
