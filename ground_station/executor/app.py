@@ -18,6 +18,7 @@ import contextlib
 import functools
 import logging
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -347,7 +348,7 @@ class GcsApp:
             found = await discover(conns, count, timeout_s=self.config.discovery_timeout_s,
                                    sysids=self.config.fleet_sysids)  # fmt: skip
         except FleetError as exc:
-            raise GcsRuntimeError(str(exc)) from None
+            raise GcsRuntimeError(f"{exc}{_refused_hint(conns)}") from None
         vehicles = []
         for d in found:
             conn = conns[d.endpoint_index]
@@ -366,6 +367,19 @@ class GcsApp:
         with contextlib.suppress(OSError):
             await self.emulator.ask()
         return emulator_summary(self.emulator.latest, {v.sysid: v.uav_id for v in vehicles})
+
+
+def _refused_hint(conns: Sequence[LinkConnection]) -> str:
+    """Why a vehicle may not have been heard: frames refused for want of the key."""
+    refused: Counter[str] = Counter()
+    for conn in conns:
+        signing = getattr(conn, "signing", None)  # both backends; test fakes have none
+        if signing is not None:
+            refused.update({r.value: n for r, n in signing.rejected.items()})
+    if not refused:
+        return ""
+    what = ", ".join(f"{n} {why.replace('_', ' ')}" for why, n in sorted(refused.items()))
+    return f"; refused for the signing key: {what} (is each vehicle given the same key?)"
 
 
 def _suspected(mqtt: MqttPublisher | None, clock: Clock, sysid: int, addr: tuple[str, int],

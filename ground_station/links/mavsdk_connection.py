@@ -64,6 +64,10 @@ class MavsdkConnection:
     def local_port(self) -> int:
         return self.transport.local_port
 
+    @property
+    def signing(self) -> Signing | None:
+        return self.transport.signing
+
     # --- lifetime ---------------------------------------------------------------------------
     async def __aenter__(self) -> MavsdkConnection:
         await self.open()

@@ -10,15 +10,17 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
 from siltools import REPO_ROOT, SHORT_DEMO, SilRun, Subscriber, free_port, wait_gone
-from support.attacker import SPOOF_LAT_DEG, SPOOF_MODE
+from support.attacker import FAKE_SYSIDS, SPOOF_LAT_DEG, SPOOF_MODE
 
 from ground_station.links.flavours import mode_name
-from skyrelay.signing import write_key
+from ground_station.tlog import TlogReader
+from skyrelay.signing import Signing, is_signed, read_key, write_key
 
 pytestmark = [pytest.mark.integration]
 
@@ -70,4 +72,34 @@ def test_the_attacks_change_nothing(tmp_path: Path, mosquitto: Any, signed: bool
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert (report["status"], report["fleet_size"]) == ("complete", 4)
     assert all(u["state"] != "lost" for u in report["uavs"])
+    if signed:
+        _every_frame_signed_but_the_attackers(tmp_path)
     wait_gone(base)
+
+
+def _every_frame_signed_but_the_attackers(tmp_path: Path) -> None:
+    """The tlog holds every frame both ways; all are signed with the key except the
+    attacker's (refused, kept as received), and ``report --signing-key`` counts just those."""
+    tlog = tmp_path / "out" / "mission.tlog"
+    signing = Signing(read_key(tmp_path / "key"))
+    directions: Counter[str] = Counter()
+    unsigned = 0
+    for rec in TlogReader(tlog):
+        if is_signed(rec.packet):
+            assert signing.check(rec.packet, rec.sysid, rec.compid, rec.msgid) is None
+            directions["out" if rec.sysid == 255 else "in"] += 1
+        else:
+            unsigned += 1
+            attacker = rec.sysid in FAKE_SYSIDS or rec.sysid == VICTIM
+            assert attacker, f"an unsigned frame from sysid {rec.sysid}"
+    assert directions["out"] > 1000
+    assert directions["in"] > 1000
+    assert unsigned > 0
+    done = subprocess.run(
+        [sys.executable, "-m", "skyrelay", "report", str(tlog), "--signing-key",
+         str(tmp_path / "key"), "--out", str(tmp_path / "report")],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert (f"{unsigned} bad ({unsigned} unsigned, 0 bad signature, 0 replayed)"
+            in done.stdout), done.stdout  # fmt: skip
