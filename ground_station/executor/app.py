@@ -45,10 +45,12 @@ from ground_station.links import (
     LinkError,
     PacketDirection,
     make_connection,
+    wire,
 )
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
 from ground_station.preflight.gate import PreflightGate
 from ground_station.tlog.errors import TlogError
+from ground_station.tlog.refused import RefusedMarks
 from ground_station.tlog.writer import TlogWriter
 from planner import LinkModel, Mission
 from skyrelay.clock import Clock, LoopClock, ScaledClock, check_speedup
@@ -123,10 +125,12 @@ def link_config_for(speedup: float, resend_period_s: float) -> LinkConfig:
 
 
 class TlogSink:
-    """The links' packet sink: every packet to mission.tlog; a failing disk is remembered."""
+    """The links' packet sink: every packet to mission.tlog; a failing disk is remembered.
+    A refused packet is logged as received and marked in mission.tlog.refused."""
 
     def __init__(self, writer: TlogWriter) -> None:
         self.writer = writer
+        self.marks = RefusedMarks(writer.path)
         self.error: TlogError | None = None
         self.packets_in = self.packets_out = self.packets_rejected = 0
 
@@ -134,7 +138,10 @@ class TlogSink:
         if self.error is not None:
             return
         try:
+            offset = self.writer.bytes_written
             self.writer.write(raw, round(unix_time_s * 1e6))  # rounded: see transport.boot_ms
+            if direction is PacketDirection.REJECTED:
+                self.marks.add(offset)
         except TlogError as exc:  # the mission goes on; the exit code will say so
             self.error = exc
             log.error("mission.tlog: %s; no more packets are logged", exc)
@@ -142,9 +149,38 @@ class TlogSink:
         if direction is PacketDirection.IN:
             self.packets_in += 1
         elif direction is PacketDirection.REJECTED:
-            self.packets_rejected += 1  # in the tlog as received; its signature tells
+            self.packets_rejected += 1  # in the tlog as received, and marked
         else:
             self.packets_out += 1
+
+    def endpoint(self) -> EndpointSink:
+        return EndpointSink(self)
+
+
+class EndpointSink:
+    """One endpoint's packets to the tlog. Until :meth:`settle`, where each system id's
+    received frames lie in it: a system id discovery then does not fly on this endpoint
+    (a stray vehicle, or a spoofed id heard before the fleet was known) has its frames
+    marked refused after the fact, as the endpoint refuses them from then on."""
+
+    def __init__(self, sink: TlogSink) -> None:
+        self.sink = sink
+        self._heard: dict[int, list[int]] | None = {}
+
+    def __call__(self, direction: PacketDirection, unix_time_s: float, raw: bytes) -> None:
+        offset = self.sink.writer.bytes_written
+        self.sink(direction, unix_time_s, raw)
+        if self._heard is not None and direction is PacketDirection.IN:
+            self._heard.setdefault(wire.header_fields(raw)[1], []).append(offset)
+
+    def settle(self, flown: set[int]) -> None:
+        heard, self._heard = self._heard or {}, None
+        refused = sorted(o for sysid, offsets in heard.items() if sysid not in flown
+                         for o in offsets)  # fmt: skip
+        try:
+            self.sink.marks.add_many(refused)
+        except TlogError as exc:
+            log.error("mission.tlog: %s", exc)
 
 
 class _Tee:
@@ -212,7 +248,11 @@ class GcsApp:
             writer = TlogWriter(tlog_path)
         except TlogError as exc:
             raise GcsRuntimeError(str(exc)) from None
-        sink = TlogSink(writer)
+        try:
+            sink = TlogSink(writer)
+        except TlogError as exc:
+            writer.close()
+            raise GcsRuntimeError(str(exc)) from None
         try:
             outcome, vehicles = await self._run(sink)
         except asyncio.CancelledError:
@@ -226,6 +266,7 @@ class GcsApp:
             if self.participant is not None:
                 self.participant.close()
             writer.close(fsync=True)
+            sink.marks.close()
         return RunSummary(
             outcome, tlog_path, sink.packets_in, sink.packets_out,
             None if sink.error is None else str(sink.error), tuple(vehicles),
@@ -255,13 +296,17 @@ class GcsApp:
             await self._join()
             unix_time = getattr(self.clock, "unix_time", None) or time.time
             conns = []
+            sinks: list[EndpointSink] = []
             for index, ep in enumerate(cfg.endpoints):
                 signing = (
                     None if cfg.signing_key is None
                     else Signing(cfg.signing_key, link_id=index % 256, unix_clock=unix_time)
                 )  # fmt: skip
+                endpoint_sink = sink.endpoint()
+                sinks.append(endpoint_sink)
                 conn = make_connection(
-                    cfg.backend, ep, config=link_config, packet_sink=sink, clock=self.clock.now,
+                    cfg.backend, ep, config=link_config, packet_sink=endpoint_sink,
+                    clock=self.clock.now,
                     wall_clock=unix_time, signing=signing,
                     on_suspect=functools.partial(_suspected, mqtt, self.clock),
                 )  # fmt: skip
@@ -272,7 +317,7 @@ class GcsApp:
                 conns.append(conn)
             if self.participant is not None:
                 self.participant.ready()
-            vehicles = await self._discover(conns, stack)
+            vehicles = await self._discover(conns, sinks, stack)
             if cfg.preflight is not None:
                 await cfg.preflight.run(mission, vehicles, self.clock)
             glue = (
@@ -341,7 +386,10 @@ class GcsApp:
             self.clock.epoch_unix_s = participant.epoch_unix_s
 
     async def _discover(
-        self, conns: Sequence[LinkConnection], stack: contextlib.AsyncExitStack
+        self,
+        conns: Sequence[LinkConnection],
+        sinks: Sequence[EndpointSink],
+        stack: contextlib.AsyncExitStack,
     ) -> list[FleetVehicle]:
         count = self.config.mission.uav.count
         try:
@@ -349,6 +397,10 @@ class GcsApp:
                                    sysids=self.config.fleet_sysids)  # fmt: skip
         except FleetError as exc:
             raise GcsRuntimeError(f"{exc}{_refused_hint(conns)}") from None
+        for index, conn in enumerate(conns):  # the fleet, each on its one endpoint
+            flown = {d.sysid for d in found if d.endpoint_index == index}
+            conn.keep_only(flown)
+            sinks[index].settle(flown)
         vehicles = []
         for d in found:
             conn = conns[d.endpoint_index]

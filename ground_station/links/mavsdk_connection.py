@@ -68,6 +68,9 @@ class MavsdkConnection:
     def signing(self) -> Signing | None:
         return self.transport.signing
 
+    def keep_only(self, sysids: set[int] | frozenset[int]) -> None:
+        self.transport.keep_only(sysids)
+
     # --- lifetime ---------------------------------------------------------------------------
     async def __aenter__(self) -> MavsdkConnection:
         await self.open()

@@ -104,6 +104,8 @@ class MavlinkConnection:
         self.suspects: dict[tuple[int, Address], int] = {}
         self._suspect_reported: dict[Address, float] = {}
         self.on_suspect = on_suspect
+        self._flown: frozenset[int] | None = None  # keep_only(): the system ids believed here
+        self.others_refused = 0
         self._channels: dict[int, SystemChannel] = {}
         self._transport: asyncio.DatagramTransport | None = None
         self._remote: Address | None = None
@@ -206,6 +208,12 @@ class MavlinkConnection:
     def release(self, sysid: int) -> None:
         self._links.forget(sysid)
 
+    def keep_only(self, sysids: set[int] | frozenset[int]) -> None:
+        """From now on believe only these system ids here (the fleet flown on this
+        endpoint, once discovery has chosen it): frames of any other, a stray vehicle's or
+        one that claims a fleet member's id on the wrong endpoint, are refused."""
+        self._flown = frozenset(sysids)
+
     # --- wire -------------------------------------------------------------------------------
     def boot_ms(self) -> int:
         # rounded, not truncated: on a virtual clock t = k * tick lands a hair either side
@@ -291,6 +299,10 @@ class MavlinkConnection:
         signing = self.signing
         if signing is not None and signing.check(raw, sysid, compid, msg.get_msgId()) is not None:
             self._emit(PacketDirection.REJECTED, bytes(raw))
+            return
+        if self._flown is not None and sysid not in self._flown:
+            self._emit(PacketDirection.REJECTED, bytes(raw))
+            self.others_refused += 1
             return
         ch = self._channels.get(sysid)
         pinned = ch.address if ch is not None and self._remote is None else None

@@ -29,6 +29,7 @@ from ground_station.links import names
 from ground_station.links.tracker import Heard, Verdict, update
 from ground_station.tlog.framing import FLAG_TIME_REPAIRED
 from ground_station.tlog.reader import TlogChunk, TlogReader, TlogStats
+from ground_station.tlog.refused import read_marks
 from skyrelay.signing import Signing
 
 FloatArray = npt.NDArray[np.float64]
@@ -121,6 +122,7 @@ class TlogAnalysis:
     radios: dict[tuple[int, int], RadioSeries] = field(default_factory=dict)
     statustext: list[dict[str, Any]] = field(default_factory=list)
     signing: dict[str, int] | None = None  # with a key: frames believed and refused by reason
+    refused: int = 0  # records the ground station marked refused (mission.tlog.refused)
 
     @property
     def duration_s(self) -> float:
@@ -137,10 +139,12 @@ class TlogAnalysis:
 def analyse(
     path: str | os.PathLike[str], *, dialect: str = "ardupilotmega", signing: Signing | None = None
 ) -> TlogAnalysis:
-    """Read ``path`` once and gather everything the report needs. With ``signing`` every
-    frame's signature is checked, in order, and a frame not believed (unsigned, wrongly
-    signed, replayed: what the ground station refused) feeds no vehicle's series."""
+    """Read ``path`` once and gather everything the report needs. A record the ground
+    station marked refused (``refused.py``) feeds no vehicle's series; with ``signing``
+    every frame's signature is checked, in order, and one not believed (unsigned, wrongly
+    signed, replayed) feeds none either."""
     reader = TlogReader(path, dialect=dialect)
+    refused = np.array(sorted(read_marks(path)), np.int64)
     decoded_ids = np.array(sorted(reader.dialect.ids_of(list(DECODED))), np.int32)
     result = TlogAnalysis(path=os.fspath(path), size_bytes=os.path.getsize(path), dialect=dialect)
     ids: list[npt.NDArray[np.int32]] = []
@@ -163,8 +167,15 @@ def analyse(
         seqs.append(chunk.seqs)
         times.append(chunk.timestamps_us)
         v2 += int(np.count_nonzero(chunk.flags & 4))
+        believed_rows = None
+        if refused.size:
+            marked = np.isin(chunk.offset + chunk.starts, refused)
+            result.refused += int(np.count_nonzero(marked))
+            believed_rows = ~marked
         if signing is not None:
-            believed_rows = _believed(chunk, signing)
+            signed_ok = _believed(chunk, signing)
+            believed_rows = signed_ok if believed_rows is None else believed_rows & signed_ok
+        if believed_rows is not None:
             rows = np.flatnonzero(np.isin(chunk.msgids, decoded_ids))
             records = [r for r, ok in zip(records, believed_rows[rows].tolist(), strict=True) if ok]
         for rec in records:

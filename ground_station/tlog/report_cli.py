@@ -113,6 +113,7 @@ def build_report(
         "radios": radios,
         "statustext": analysis.statustext,
         **({} if analysis.signing is None else {"signing": analysis.signing}),
+        "refused_when_recorded": analysis.refused,
         "chain": chain.section if chain is not None else None,
         "pictures": pictures,
         "definitions": {
@@ -204,6 +205,9 @@ def _main(argv: list[str]) -> int:
         f"{st.bad_crc} bad CRC, {st.garbage_bytes} garbage bytes, {st.truncated} truncated; "
         f"repaired {st.repaired_times} record times"
     )
+    if analysis.refused:
+        print(f"refused by the ground station (marked in {tlog.name}.refused): "
+              f"{analysis.refused} frames, left out of the series")  # fmt: skip
     if analysis.signing is not None:
         sig = analysis.signing
         bad = sig["unsigned"] + sig["bad_signature"] + sig["replay"]

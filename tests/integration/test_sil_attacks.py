@@ -74,6 +74,8 @@ def test_the_attacks_change_nothing(tmp_path: Path, mosquitto: Any, signed: bool
     assert all(u["state"] != "lost" for u in report["uavs"])
     if signed:
         _every_frame_signed_but_the_attackers(tmp_path)
+    else:
+        _the_report_leaves_out_what_was_refused(tmp_path, spoofed_mode)
     wait_gone(base)
 
 
@@ -103,3 +105,21 @@ def _every_frame_signed_but_the_attackers(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     assert (f"{unsigned} bad ({unsigned} unsigned, 0 bad signature, 0 replayed)"
             in done.stdout), done.stdout  # fmt: skip
+
+
+def _the_report_leaves_out_what_was_refused(tmp_path: Path, spoofed_mode: str) -> None:
+    """Without a key the tlog cannot tell a spoof by its bytes: the ground station's marks
+    (mission.tlog.refused) do, and ``skyrelay report`` leaves those frames out."""
+    tlog = tmp_path / "out" / "mission.tlog"
+    marks = (tmp_path / "out" / "mission.tlog.refused").read_text().split()
+    assert len(marks) > 10
+    done = subprocess.run(
+        [sys.executable, "-m", "skyrelay", "report", str(tlog), "--out", str(tmp_path / "rep")],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    report = json.loads((tmp_path / "rep" / "report.json").read_text())
+    assert report["refused_when_recorded"] == len(marks)
+    victim = next(v for v in report["vehicles"] if v["sysid"] == VICTIM)
+    assert spoofed_mode not in {m["mode"] for m in victim["modes"]}
+    assert victim["home"] is None or abs(victim["home"]["lat_deg"] - SPOOF_LAT_DEG) > 1.0
