@@ -9,15 +9,18 @@ dynamics and autopilot stepping. A ground-station process (this file with ``--gc
 sends the setpoints and counts what arrives. The peer, measured in the same run, is bare
 pymavlink doing the same message mix for one vehicle-second: encode + sendto of 61
 messages and recvfrom + decode of 10 setpoints. Then the same fleet again with MAVLink 2
-signing (every vehicle signs all it sends and checks every setpoint, which the ground
-station signs): the cost of signing per vehicle-second, beside the unsigned run. Prints
-ratios, never asserts.
+signing (every vehicle signs all it sends and checks every setpoint): the cost of signing
+per vehicle-second, beside the unsigned run. The ground-station process signs its
+setpoints in both (a vehicle without a key takes a signed frame as any other): the
+instrument stays the same, and on this machine's two hyperthreads a busier peer alone
+would move the fleet's CPU time by a fifth. Prints ratios, never asserts.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import json
 import math
 import selectors
@@ -63,7 +66,7 @@ def _free_base(count: int) -> int:
 KEY = bytes(range(32))  # the signed run's key (a benchmark: nothing to protect)
 
 
-def gcs(count: int, base: int, seconds: float, warmup: float, signed: bool) -> None:
+def gcs(count: int, base: int, seconds: float, warmup: float) -> None:
     socks = []
     for i in range(count):
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -72,9 +75,10 @@ def gcs(count: int, base: int, seconds: float, warmup: float, signed: bool) -> N
         s.setblocking(False)
         socks.append(s)
     mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    if signed:  # pymavlink's own signing: each frame packed anew, its timestamp the next
-        mav.signing.secret_key, mav.signing.sign_outgoing = KEY, True
-        mav.signing.timestamp = timestamp_at(time.time())
+    # always signed (pymavlink's own signing: each frame packed anew, its timestamp the
+    # next), so that this process's load is the same for the unsigned and the signed fleet
+    mav.signing.secret_key, mav.signing.sign_outgoing = KEY, True
+    mav.signing.timestamp = timestamp_at(time.time())
     setpoints = [
         mavlink.MAVLink_set_position_target_global_int_message(
             0, i + 1, 1, 6, 0b110111111000, 473977420, 85455940, 20.0, 0, 0, 0, 0, 0, 0, 0, 0
@@ -214,8 +218,7 @@ def measure(
     base = _free_base(count)
     peer = subprocess.Popen(
         [sys.executable, str(Path(__file__).resolve()), "--gcs", "--count", str(count),
-         "--base-port", str(base), "--seconds", str(seconds), "--warmup", str(warmup),
-         *(["--signed"] if signed else [])],
+         "--base-port", str(base), "--seconds", str(seconds), "--warmup", str(warmup)],
         stdout=subprocess.PIPE,
     )  # fmt: skip
     try:
@@ -236,17 +239,17 @@ def main() -> int:
     ap.add_argument("--pairs", type=int, default=3, help="unsigned + signed runs (default 3)")
     ap.add_argument("--gcs", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--base-port", type=int, help=argparse.SUPPRESS)
-    ap.add_argument("--signed", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.gcs:
-        gcs(a.count, a.base_port, a.seconds, a.warmup, a.signed)
+        gcs(a.count, a.base_port, a.seconds, a.warmup)
         return 0
     bare_ms = bare_pymavlink_ms_per_vehicle_second()
-    # unsigned and signed runs alternate (this machine's noise is as large as the effect):
-    # the median of each is compared
+    # unsigned and signed runs alternate (this machine's noise is as large as the effect),
+    # in turn first: the median of each is compared
     runs: dict[bool, list[tuple[float, dict[str, float], dict[str, Any]]]] = {False: [], True: []}
-    for _ in range(a.pairs):
-        for signed in (False, True):
+    for pair in range(a.pairs):  # U S, S U, U S, ...: a drift over the run cancels out
+        for signed in (False, True) if pair % 2 == 0 else (True, False):
+            gc.collect()
             r, g = measure(a.count, a.seconds, a.warmup, signed=signed)
             runs[signed].append((r["cpu_s"] * 1000 / (a.count * r["wall_s"]), r, g))
     ms, run, got = sorted(runs[False], key=lambda x: x[0])[(a.pairs - 1) // 2]
@@ -271,7 +274,7 @@ def main() -> int:
           f"({100 * run['setpoints_in'] / sp_nominal:.1f} % of 10 Hz x {a.count})")  # fmt: skip
     print(f"  worst stream: {100 * worst:.1f} % of nominal (target >= 95 %)")
     arrived = sum(signed_got["counts"].values()) / max(1, sum(got["counts"].values()))
-    print(f"signed (median of {a.pairs}, alternating with unsigned: "
+    print(f"signed (median of {a.pairs}, alternating with unsigned, in run order: "
           f"{' '.join(f'{x[0]:.3f}' for x in runs[False])} | "
           f"{' '.join(f'{x[0]:.3f}' for x in runs[True])} ms)")  # fmt: skip
     print(f"signed: {signed_ms:.3f} ms CPU per vehicle-second, {100 * (signed_ms / ms - 1):+.1f} "

@@ -2,18 +2,17 @@
 signature of a finished frame, and the check of a received one (sans-I/O but for the
 key file).
 
-A received frame's signature is checked by pymavlink (``MAVLink.check_signature``). What
-is ours is the policy around it, as the MAVLink signing spec asks and as pymavlink's parser
-does not do it: a signature is checked *before* its timestamp is believed (pymavlink
-records a stream's timestamp even for a frame whose signature then fails, so one forged
-frame dated far ahead would lock the true sender out), and a rejection says why
-(unsigned, bad signature, replay).
-
-Signing is the one exception to "pymavlink's own": a vehicle signs every frame it sends,
-and pymavlink's ``sign_packet`` (``hashlib.new`` and a bytearray per frame) alone would
-cost a simulated vehicle a fifth more CPU (bench/fleet.py). :meth:`Signing.sign` computes
-the same bytes from a SHA-256 state already fed the key; tests hold it equal to
-``sign_packet`` byte for byte, and pymavlink verifies what it signs.
+The signature is the spec's construction (the first 6 bytes of SHA-256 over key, frame,
+link id and timestamp), computed from a SHA-256 state already fed the key: a simulated
+vehicle signs every frame it sends and checks every one it receives, and pymavlink's
+``sign_packet`` / ``check_signature`` (``hashlib.new``, a bytearray, a log call per frame)
+would cost it far more CPU than the hash itself (bench/fleet.py). Tests hold both
+directions to pymavlink's own, byte for byte and verdict for verdict, and MAVProxy's
+signing module talks to our vehicles. What pymavlink's parser does not do and this does:
+a signature is checked *before* its timestamp is believed (pymavlink records a stream's
+timestamp even for a frame whose signature then fails, so one forged frame dated far
+ahead would lock the true sender out), and a rejection says why (unsigned, bad
+signature, replay).
 
 Timestamps are in 10 µs units since 2015-01-01 UTC, from the owner's UNIX clock (the wall
 clock in real time, the run's epoch plus virtual time in lockstep), and never go backwards
@@ -23,6 +22,7 @@ for one signer: each frame gets max(clock, last + 1).
 from __future__ import annotations
 
 import hashlib
+import hmac
 import os
 import secrets
 import stat
@@ -31,8 +31,6 @@ from collections import Counter
 from collections.abc import Callable, Iterable
 from enum import StrEnum
 from pathlib import Path
-
-from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from skyrelay.errors import InputError
 
@@ -148,8 +146,6 @@ class Signing:
         self.allow_unsigned = frozenset(allow_unsigned)
         self._keyed = hashlib.sha256(key)  # copied for each frame: the key hashed once
         self._now = 0  # the timestamp of the owner's time, without a clock (at())
-        self._checker = dialect.MAVLink(None)
-        self._checker.signing.secret_key = key
         self._streams: dict[tuple[int, int, int], int] = {}
         self.newest = 0  # the newest timestamp sent or believed (the spec's "current")
         self.rejected: Counter[Rejection] = Counter()
@@ -176,8 +172,11 @@ class Signing:
         timestamp), as the spec (and pymavlink's ``sign_packet``) make it."""
         if frame[0] != MAGIC_V2 or not frame[2] & IFLAG_SIGNED:
             raise ValueError("only a MAVLink 2 frame flagged as signed can be signed")
-        if stamp is None:
-            stamp = self.reserve()
+        if stamp is None:  # reserve(), inlined: this runs for every frame a vehicle sends
+            clock = self._clock
+            now = self._now if clock is None else int((clock() - EPOCH_2015_UNIX_S) * TICKS_PER_S)
+            stamp = self.newest + 1
+            self.newest = stamp = stamp if stamp > now else now
         block = frame + _LINK_AND_STAMP.pack(self.link_id, stamp)[:7]
         digest = self._keyed.copy()
         digest.update(block)
@@ -201,11 +200,9 @@ class Signing:
     ) -> Rejection | None:
         if not is_signed(frame) or len(frame) < SIGNATURE_BYTES + 12:
             return None if msgid in self.allow_unsigned else Rejection.UNSIGNED
-        # pymavlink checks the hash; a scratch stream table makes it check nothing else
-        checker = self._checker.signing
-        checker.stream_timestamps.clear()
-        checker.timestamp = 0
-        if not self._checker.check_signature(bytearray(frame), sysid, compid):
+        digest = self._keyed.copy()
+        digest.update(memoryview(frame)[:-6])
+        if not hmac.compare_digest(digest.digest()[:6], bytes(frame[-6:])):
             return Rejection.BAD_SIGNATURE
         block = frame[-SIGNATURE_BYTES:]
         link_id = block[0]

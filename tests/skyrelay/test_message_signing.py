@@ -124,3 +124,17 @@ def test_skyrelay_keygen_and_a_bad_key_on_each_verb(tmp_path: Path) -> None:
         assert done.returncode == 2, (verb, done.stderr)
         assert "signing key k: mode 0640 lets others read it" in done.stderr, (verb, done.stderr)
         assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+
+
+@given(flip=st.integers(0, 56), bit=st.integers(0, 7))
+def test_a_flipped_bit_is_refused_by_us_and_by_pymavlink(flip: int, bit: int) -> None:
+    sender = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    sender.signing.secret_key, sender.signing.sign_outgoing = KEY, True
+    sender.signing.timestamp = timestamp_at(1.77e9)
+    frame = bytearray(mavlink.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0, 0, 0).pack(sender))
+    index = 10 + flip % (len(frame) - 10)  # past the header: the sender and id stay put
+    frame[index] ^= 1 << bit
+    theirs = mavlink.MAVLink(None)
+    theirs.signing.secret_key = KEY
+    assert not theirs.check_signature(bytearray(frame), 1, 1)  # the hash covers every byte
+    assert Signing(KEY).check(bytes(frame), 1, 1, 30) is Rejection.BAD_SIGNATURE
