@@ -409,8 +409,10 @@ def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:
         _summary(report, out, pictures, summary)
         for line in network_lines(report):
             print(line)
+    refused = (f", {summary.packets_refused} refused (marked in {summary.tlog_path.name}"
+               ".refused)" if summary.packets_refused else "")  # fmt: skip
     print(f"tlog:     {summary.tlog_path}  ({summary.packets_in} packets in, "
-          f"{summary.packets_out} out)")  # fmt: skip
+          f"{summary.packets_out} out{refused})")  # fmt: skip
     if outcome.status == "complete":
         print("mission complete: the chain reaches the destination")
     else:

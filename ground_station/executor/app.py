@@ -205,6 +205,7 @@ class RunSummary:
     tlog_error: str | None
     vehicles: tuple[FleetVehicle, ...]
     emulator: dict[str, Any] | None = None  # the network emulator's counters at the end
+    packets_refused: int = 0  # received, logged and marked, not believed (refused.py)
 
 
 class GcsApp:
@@ -270,7 +271,7 @@ class GcsApp:
         return RunSummary(
             outcome, tlog_path, sink.packets_in, sink.packets_out,
             None if sink.error is None else str(sink.error), tuple(vehicles),
-            emulator=await self._emulator_report(vehicles),
+            emulator=await self._emulator_report(vehicles), packets_refused=sink.packets_rejected,
         )  # fmt: skip
 
     async def _run(self, sink: TlogSink) -> tuple[Outcome, list[FleetVehicle]]:
