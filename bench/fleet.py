@@ -1,6 +1,6 @@
 """Fleet benchmark: CPU per vehicle-second at 1x, vehicles per core, delivered rates.
 
-    .venv/bin/python bench/fleet.py [--count 250] [--seconds 10] [--pairs 3]
+    .venv/bin/python bench/fleet.py [--count 250] [--seconds 6] [--pairs 5]
 
 The fleet runs in this process (real sockets, real asyncio loop) with the issue's load:
 six telemetry streams at 10 Hz (GLOBAL_POSITION_INT, LOCAL_POSITION_NED, ATTITUDE,
@@ -234,9 +234,9 @@ def measure(
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=250)
-    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--warmup", type=float, default=3.0)
-    ap.add_argument("--pairs", type=int, default=3, help="unsigned + signed runs (default 3)")
+    ap.add_argument("--pairs", type=int, default=5, help="unsigned + signed runs (default 5)")
     ap.add_argument("--gcs", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--base-port", type=int, help=argparse.SUPPRESS)
     a = ap.parse_args()
@@ -244,8 +244,8 @@ def main() -> int:
         gcs(a.count, a.base_port, a.seconds, a.warmup)
         return 0
     bare_ms = bare_pymavlink_ms_per_vehicle_second()
-    # unsigned and signed runs alternate (this machine's noise is as large as the effect),
-    # in turn first: the median of each is compared
+    # unsigned and signed runs alternate, in turn first (this machine's noise is as large
+    # as the effect): the median of the pairs' ratios is the figure
     runs: dict[bool, list[tuple[float, dict[str, float], dict[str, Any]]]] = {False: [], True: []}
     for pair in range(a.pairs):  # U S, S U, U S, ...: a drift over the run cancels out
         for signed in (False, True) if pair % 2 == 0 else (True, False):
@@ -274,11 +274,15 @@ def main() -> int:
           f"({100 * run['setpoints_in'] / sp_nominal:.1f} % of 10 Hz x {a.count})")  # fmt: skip
     print(f"  worst stream: {100 * worst:.1f} % of nominal (target >= 95 %)")
     arrived = sum(signed_got["counts"].values()) / max(1, sum(got["counts"].values()))
-    print(f"signed (median of {a.pairs}, alternating with unsigned, in run order: "
+    # each pair ran back to back, so its ratio shares the machine's state of the moment
+    ratios = sorted(s[0] / u[0] for u, s in zip(runs[False], runs[True], strict=True))
+    print(f"signed and unsigned runs, in run order: "
           f"{' '.join(f'{x[0]:.3f}' for x in runs[False])} | "
-          f"{' '.join(f'{x[0]:.3f}' for x in runs[True])} ms)")  # fmt: skip
-    print(f"signed: {signed_ms:.3f} ms CPU per vehicle-second, {100 * (signed_ms / ms - 1):+.1f} "
-          f"% against unsigned (target <= +15 %); {signed_run['setpoints_in']} setpoints in, "
+          f"{' '.join(f'{x[0]:.3f}' for x in runs[True])} ms; pair ratios "
+          f"{' '.join(f'{100 * (r - 1):+.0f}%' for r in ratios)}")  # fmt: skip
+    print(f"signed: {signed_ms:.3f} ms CPU per vehicle-second (median of {a.pairs}), "
+          f"{100 * (ratios[(a.pairs - 1) // 2] - 1):+.1f} % against unsigned, median of the "
+          f"pairs (target <= +15 %); {signed_run['setpoints_in']} setpoints in, "
           f"{signed_run['refused']} refused; {100 * arrived:.1f} % of the unsigned run's "
           "frames arrived")  # fmt: skip
     return 0
