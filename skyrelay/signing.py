@@ -118,9 +118,24 @@ def is_signed(frame: bytes | bytearray | memoryview) -> bool:
 _LINK_AND_STAMP = struct.Struct("<BQ")  # the first 7 bytes: link id, 48-bit timestamp
 
 
+class _Ledger:
+    """What one process knows of the streams it has believed: shared by its links (a frame
+    believed on one endpoint is a replay on every other, as ArduPilot keeps one table for
+    all its channels)."""
+
+    __slots__ = ("accepted", "newest", "rejected", "streams")
+
+    def __init__(self) -> None:
+        self.streams: dict[tuple[int, int, int], int] = {}
+        self.newest = 0  # the newest timestamp sent or believed (the spec's "current")
+        self.rejected: Counter[Rejection] = Counter()
+        self.accepted = 0
+
+
 class Signing:
-    """One key at one end of a link: signs what it sends under ``link_id``, checks what it
-    receives, and counts what it refused (``rejected``, by :class:`Rejection`).
+    r"""One key at one end of a link: signs what it sends under ``link_id``, checks what it
+    receives, and counts what it refused (``rejected``, by :class:`Rejection`). Other links
+    of the same process are :meth:`sibling`\ s: their own link id, one ledger of streams.
 
     ``unix_clock``: the process's UNIX time; None for an owner that tells the time with
     :meth:`at` instead (a vehicle, once per step, not once per frame). ``allow_unsigned``:
@@ -146,10 +161,34 @@ class Signing:
         self.allow_unsigned = frozenset(allow_unsigned)
         self._keyed = hashlib.sha256(key)  # copied for each frame: the key hashed once
         self._now = 0  # the timestamp of the owner's time, without a clock (at())
-        self._streams: dict[tuple[int, int, int], int] = {}
-        self.newest = 0  # the newest timestamp sent or believed (the spec's "current")
-        self.rejected: Counter[Rejection] = Counter()
-        self.accepted = 0
+        self._ledger = _Ledger()
+
+    def sibling(self, link_id: int) -> Signing:
+        """The same key and ledger (streams, newest, counts) for another link id."""
+        other = Signing(self.key, link_id=link_id, unix_clock=self._clock,
+                        allow_unsigned=self.allow_unsigned)  # fmt: skip
+        other._ledger = self._ledger
+        return other
+
+    @property
+    def newest(self) -> int:
+        return self._ledger.newest
+
+    @newest.setter
+    def newest(self, stamp: int) -> None:
+        self._ledger.newest = stamp
+
+    @property
+    def rejected(self) -> Counter[Rejection]:
+        return self._ledger.rejected
+
+    @property
+    def accepted(self) -> int:
+        return self._ledger.accepted
+
+    def _now_stamp(self) -> int:
+        clock = self._clock
+        return self._now if clock is None else int((clock() - EPOCH_2015_UNIX_S) * TICKS_PER_S)
 
     # -- sending ---------------------------------------------------------------------------
     def at(self, unix_s: float) -> None:
@@ -159,10 +198,10 @@ class Signing:
     def reserve(self) -> int:
         """The next timestamp, taken now for a frame signed later but sent first (the
         receiver believes a stream's timestamps only in increasing order)."""
-        clock = self._clock
-        now = self._now if clock is None else int((clock() - EPOCH_2015_UNIX_S) * TICKS_PER_S)
-        stamp = self.newest + 1
-        self.newest = stamp = stamp if stamp > now else now
+        now = self._now_stamp()
+        ledger = self._ledger
+        stamp = ledger.newest + 1
+        ledger.newest = stamp = stamp if stamp > now else now
         return stamp
 
     def sign(self, frame: bytes, stamp: int | None = None) -> bytes:
@@ -175,8 +214,9 @@ class Signing:
         if stamp is None:  # reserve(), inlined: this runs for every frame a vehicle sends
             clock = self._clock
             now = self._now if clock is None else int((clock() - EPOCH_2015_UNIX_S) * TICKS_PER_S)
-            stamp = self.newest + 1
-            self.newest = stamp = stamp if stamp > now else now
+            ledger = self._ledger
+            stamp = ledger.newest + 1
+            ledger.newest = stamp = stamp if stamp > now else now
         block = frame + _LINK_AND_STAMP.pack(self.link_id, stamp)[:7]
         digest = self._keyed.copy()
         digest.update(block)
@@ -190,9 +230,9 @@ class Signing:
         refusal is counted."""
         why = self._verdict(frame, sysid, compid, msgid)
         if why is None:
-            self.accepted += 1
+            self._ledger.accepted += 1
         else:
-            self.rejected[why] += 1
+            self._ledger.rejected[why] += 1
         return why
 
     def _verdict(
@@ -200,23 +240,33 @@ class Signing:
     ) -> Rejection | None:
         if not is_signed(frame) or len(frame) < SIGNATURE_BYTES + 12:
             return None if msgid in self.allow_unsigned else Rejection.UNSIGNED
-        digest = self._keyed.copy()
-        digest.update(memoryview(frame)[:-6])
-        if not hmac.compare_digest(digest.digest()[:6], bytes(frame[-6:])):
+        if not self.verifies(frame):
             return Rejection.BAD_SIGNATURE
         block = frame[-SIGNATURE_BYTES:]
         link_id = block[0]
         stamp = int.from_bytes(block[1:7], "little")
         stream = (link_id, sysid, compid)
-        last = self._streams.get(stream)
+        ledger = self._ledger
+        last = ledger.streams.get(stream)
         if last is not None:
             if stamp <= last:
                 return Rejection.REPLAY
-        elif stamp + REPLAY_WINDOW < self.newest:
+        elif stamp + REPLAY_WINDOW < max(ledger.newest, self._now_stamp()):
+            # a new stream must be recent by our own clock too: else a receiver that has
+            # just started (nothing sent or believed yet) would take any old recording
             return Rejection.REPLAY
-        self._streams[stream] = stamp
-        self.newest = max(self.newest, stamp)
+        ledger.streams[stream] = stamp
+        ledger.newest = max(ledger.newest, stamp)
         return None
+
+    def verifies(self, frame: bytes | bytearray) -> bool:
+        """Whether ``frame`` carries a signature made with this key (its hash only: no
+        replay rule, nothing counted)."""
+        if not is_signed(frame) or len(frame) < SIGNATURE_BYTES + 12:
+            return False
+        digest = self._keyed.copy()
+        digest.update(memoryview(frame)[:-6])
+        return hmac.compare_digest(digest.digest()[:6], bytes(frame[-6:]))
 
     def counts(self) -> dict[str, int]:
         """Accepted and rejected frames by reason, every reason present (for status)."""

@@ -83,6 +83,7 @@ class Encoder:
         """``payload`` framed under the next sequence number (or a ``reserve``d one)."""
         # MAVLink 2 drops trailing zero bytes of the payload, keeping at least one
         body = payload.rstrip(b"\x00") or b"\x00"
+        reserved = seq is not None
         if seq is None:
             seq = self.seq
             self.seq = (seq + 1) & 0xFF
@@ -92,7 +93,11 @@ class Encoder:
                            self.compid, mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16)  # fmt: skip
         crc = crc16(header + body + bytes((m.crc_extra,)))
         out = b"\xfd" + header + body + bytes((crc & 0xFF, crc >> 8))
-        return out if signing is None else signing.sign(out, self._stamps.pop(seq, None))
+        if signing is None:
+            return out
+        # only a reserved number has a stamp: a stale one (its frame never built) stays
+        # unused until the number is reserved again, which replaces it
+        return signing.sign(out, self._stamps.pop(seq, None) if reserved else None)
 
     def pack(self, m: MessageDef, *values: Any, seq: int | None = None) -> bytes:
         return self.frame(m, m.wire.pack(*values), seq)

@@ -8,6 +8,7 @@ home of every vehicle; ``make_vehicle`` builds one vehicle's autopilot and MAVLi
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,8 +144,9 @@ def build_world(cfg: FleetConfig) -> World:
 
 
 def make_vehicle(
-    cfg: FleetConfig, world: World, sysid: int, *, boot_unix_s: float | None = None
-) -> tuple[Autopilot, MavlinkFace]:
+    cfg: FleetConfig, world: World, sysid: int, *, boot_unix_s: float | None = None,
+    unix_clock: Callable[[], float] | None = None,
+) -> tuple[Autopilot, MavlinkFace]:  # fmt: skip
     x, y = world.homes_xy[sysid - 1]
     dyn = DynamicsParams(wind_e_mps=cfg.wind_en_mps[0], wind_n_mps=cfg.wind_en_mps[1])
     noise = GpsNoiseParams(cfg.gps_noise_m) if cfg.gps_noise_m > 0 else None
@@ -171,5 +173,6 @@ def make_vehicle(
         rates_hz=cfg.rates_hz,
         boot_unix_s=boot_unix_s,
         signing_key=cfg.signing_key,
+        unix_clock=unix_clock,
     )
     return ap, face

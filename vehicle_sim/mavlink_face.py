@@ -19,8 +19,12 @@ from __future__ import annotations
 import logging
 import math
 import struct
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as dialect
 
 from skyrelay.signing import Signing
 from vehicle_sim.autopilot import Autopilot
@@ -42,6 +46,7 @@ from vehicle_sim.streams import STREAM_NAMES, STREAMS, data_stream_ids, streams_
 from vehicle_sim.telemetry import Telemetry
 
 log = logging.getLogger(__name__)
+_MSG_NAMES = {mid: cls.msgname for mid, cls in dialect.mavlink_map.items()}
 
 COMMAND_ACK = message_def("COMMAND_ACK")
 PARAM_VALUE = message_def("PARAM_VALUE")
@@ -112,14 +117,19 @@ class MavlinkFace:
         rates_hz: dict[int, float] | None = None,
         boot_unix_s: float | None = None,
         signing_key: bytes | None = None,
+        unix_clock: Callable[[], float] | None = None,
     ) -> None:
         self.ap = ap
         self.enc = Encoder(ap.sysid, 1)
         self.tel = Telemetry(ap, self.enc, boot_unix_s=boot_unix_s)
         self._boot_unix_s = 0.0 if boot_unix_s is None else boot_unix_s
+        # the signing clock: the owner's UNIX time (the wall clock, or the lockstep world's),
+        # read once per tick() / receive(); without one, boot time + simulated time
+        self._unix_clock = unix_clock
         self._unsigned_ok = frozenset(msg_id(name) for name in ap.flavour.unsigned_allowed)
         self.signing: Signing | None = None
-        self.believed = 0  # frames of the last datagram that passed the signing check
+        self.believed = 0  # frames of the last datagram that proved the key (or all, without)
+        self.refused_by_msg: Counter[int] = Counter()  # message id -> frames refused
         if signing_key is not None:
             self._use_key(signing_key)
         self.stats = FaceStats()
@@ -188,7 +198,7 @@ class MavlinkFace:
     def tick(self, now_s: float, wall_s: float) -> list[bytes]:
         """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries)."""
         if self.signing is not None:
-            self.signing.at(self._boot_unix_s + now_s)
+            self.signing.at(self._unix_s(now_s))
         ap = self.ap
         out: list[bytes] = []
         if ap.changed or now_s >= self._next_heartbeat_s:
@@ -251,16 +261,20 @@ class MavlinkFace:
     def receive(self, data: bytes, now_s: float, wall_s: float) -> list[bytes]:
         """Handle one datagram; returns the frames to send back at once."""
         if self.signing is not None:
-            self.signing.at(self._boot_unix_s + now_s)
+            self.signing.at(self._unix_s(now_s))
         out: list[bytes] = []
         stats = self.stats
         self.believed = 0
         for frame in _parse(data, stats):
             signing = self.signing
-            if signing is not None and signing.check(frame.signed, frame.sysid, frame.compid,
-                                                     frame.msgid) is not None:  # fmt: skip
-                continue
-            self.believed += 1
+            if signing is not None:
+                if signing.check(frame.signed, frame.sysid, frame.compid, frame.msgid):
+                    self.refused_by_msg[frame.msgid] += 1
+                    continue
+                if frame.signed:  # proof of the key (an allowed unsigned frame is none)
+                    self.believed += 1
+            else:
+                self.believed += 1
             handler = self._handlers.get(frame.msgid)
             if handler is None:
                 if frame.msgid in IGNORED_IDS:
@@ -284,11 +298,15 @@ class MavlinkFace:
 
     # -- signing ------------------------------------------------------------------------
 
+    def _unix_s(self, now_s: float) -> float:
+        clock = self._unix_clock
+        return self._boot_unix_s + now_s if clock is None else clock()
+
     def _use_key(self, key: bytes, initial_timestamp: int = 0, now_s: float = 0.0) -> None:
         # no clock: tick() and receive() tell it the time, once per call (not per frame)
         signing = Signing(key, allow_unsigned=self._unsigned_ok)
         signing.newest = initial_timestamp
-        signing.at(self._boot_unix_s + now_s)
+        signing.at(self._unix_s(now_s))
         self.signing = self.enc.signing = signing
 
     def _setup_signing(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
@@ -308,11 +326,14 @@ class MavlinkFace:
                  "on" if self.signing else "off", frame.sysid, frame.compid)  # fmt: skip
         return []
 
-    def signing_status(self) -> dict[str, int | bool]:
+    def signing_status(self) -> dict[str, Any]:
         """Frames believed and refused by reason (the control port's ``signing``)."""
         if self.signing is None:
             return {"enabled": False}
-        return {"enabled": True, **self.signing.counts()}
+        by_msg = {
+            _MSG_NAMES.get(mid, str(mid)): n for mid, n in sorted(self.refused_by_msg.items())
+        }
+        return {"enabled": True, **self.signing.counts(), "refused_by_message": by_msg}
 
     def _ack(self, frame: Frame, command: int, result: int, seq: int | None = None) -> bytes:
         return self.enc.pack(COMMAND_ACK, command, result, 0, 0, frame.sysid, frame.compid,

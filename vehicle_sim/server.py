@@ -120,6 +120,7 @@ class Fleet:
     """N vehicles, their sockets and the tick loop."""
 
     def __init__(self, cfg: FleetConfig, world: World | None = None) -> None:
+        self._loop: LockstepLoop | None = None  # in lockstep: its clock is the world's
         self.cfg = cfg
         self.world = world or build_world(cfg)
         self.handles: dict[int, VehicleHandle] = {}
@@ -127,7 +128,8 @@ class Fleet:
         # SYSTEM_TIME's clock: UNIX time at simulated 0 (in lockstep the run's start time)
         boot_unix_s = time.time() if lockstep is None else lockstep.epoch_unix_s
         for sysid in range(1, cfg.count + 1):
-            ap, face = make_vehicle(cfg, self.world, sysid, boot_unix_s=boot_unix_s)
+            ap, face = make_vehicle(cfg, self.world, sysid, boot_unix_s=boot_unix_s,
+                                    unix_clock=self.unix_now)  # fmt: skip
             self.handles[sysid] = VehicleHandle(ap, face)
         self.links: list[VehicleLink] = []
         self.t0_wall = time.monotonic()
@@ -142,11 +144,17 @@ class Fleet:
         pairs = zip(obstacles.centers_m, obstacles.radii_m, strict=True)
         self._circles = [(float(c[0]), float(c[1]), float(r) + half) for c, r in pairs]
         self.lost_reason: str | None = None  # why the lockstep world stopped under us
-        self._loop: LockstepLoop | None = None  # in lockstep: its clock is the world's
 
     def _clock_stopped(self, reason: str) -> None:
         self.lost_reason = reason
         self.stop.set()
+
+    def unix_now(self) -> float:
+        """UNIX time for signing: the wall clock, or the lockstep world's epoch + its time
+        (the ground station's clocks, so that both ends judge a timestamp alike)."""
+        if self._loop is None or self.cfg.lockstep is None:
+            return time.time()
+        return self.cfg.lockstep.epoch_unix_s + self._loop.time()
 
     def wall_s(self) -> float:
         """Seconds of the fleet's pacing clock: wall seconds, or virtual ones in lockstep."""

@@ -47,6 +47,7 @@ from ground_station.links import (
     make_connection,
     wire,
 )
+from ground_station.links.codec import message_id
 from ground_station.mqtt import MqttPublisher, MqttSettings, TelemetryError
 from ground_station.preflight.gate import PreflightGate
 from ground_station.tlog.errors import TlogError
@@ -59,6 +60,8 @@ from skyrelay.lockstep import LockstepError, LockstepLoop, Participant
 from skyrelay.signing import Signing
 
 log = logging.getLogger(__name__)
+# believed unsigned with a key: a radio's own link reports (ArduPilot's accept_list)
+RADIO_IDS = frozenset({message_id("RADIO_STATUS"), message_id("RADIO")})
 MQTT_CONNECT_TIMEOUT_S = 5.0  # wall: the broker must answer once at the start
 MIN_COMMAND_TIMEOUT_S = 0.1  # wall: a COMMAND_ACK's round trip does not speed up
 MIN_CONFIRM_TIMEOUT_S = 0.25  # wall: a HEARTBEAT showing the new mode
@@ -173,9 +176,11 @@ class EndpointSink:
         if self._heard is not None and direction is PacketDirection.IN:
             self._heard.setdefault(wire.header_fields(raw)[1], []).append(offset)
 
-    def settle(self, flown: set[int]) -> None:
+    def settle(self, flown: set[int], gcs_sysid: int) -> None:
+        """Mark what was heard here of any system id but ``flown`` (and ours: echoes)."""
+        keep = {*flown, gcs_sysid, 0}
         heard, self._heard = self._heard or {}, None
-        refused = sorted(o for sysid, offsets in heard.items() if sysid not in flown
+        refused = sorted(o for sysid, offsets in heard.items() if sysid not in keep
                          for o in offsets)  # fmt: skip
         try:
             self.sink.marks.add_many(refused)
@@ -298,11 +303,14 @@ class GcsApp:
             unix_time = getattr(self.clock, "unix_time", None) or time.time
             conns = []
             sinks: list[EndpointSink] = []
+            # one ledger of streams for every endpoint (a frame believed on one is a replay
+            # on the others), a link id each; a radio's own reports may come unsigned
+            keyed = (
+                None if cfg.signing_key is None
+                else Signing(cfg.signing_key, unix_clock=unix_time, allow_unsigned=RADIO_IDS)
+            )  # fmt: skip
             for index, ep in enumerate(cfg.endpoints):
-                signing = (
-                    None if cfg.signing_key is None
-                    else Signing(cfg.signing_key, link_id=index % 256, unix_clock=unix_time)
-                )  # fmt: skip
+                signing = None if keyed is None else keyed.sibling(index % 256)
                 endpoint_sink = sink.endpoint()
                 sinks.append(endpoint_sink)
                 conn = make_connection(
@@ -401,7 +409,7 @@ class GcsApp:
         for index, conn in enumerate(conns):  # the fleet, each on its one endpoint
             flown = {d.sysid for d in found if d.endpoint_index == index}
             conn.keep_only(flown)
-            sinks[index].settle(flown)
+            sinks[index].settle(flown, LinkConfig().gcs_sysid)
         vehicles = []
         for d in found:
             conn = conns[d.endpoint_index]
@@ -425,10 +433,9 @@ class GcsApp:
 def _refused_hint(conns: Sequence[LinkConnection]) -> str:
     """Why a vehicle may not have been heard: frames refused for want of the key."""
     refused: Counter[str] = Counter()
-    for conn in conns:
-        signing = getattr(conn, "signing", None)  # both backends; test fakes have none
-        if signing is not None:
-            refused.update({r.value: n for r, n in signing.rejected.items()})
+    signing = getattr(conns[0], "signing", None) if conns else None  # one ledger for all
+    if signing is not None:
+        refused.update({r.value: n for r, n in signing.rejected.items()})
     if not refused:
         return ""
     what = ", ".join(f"{n} {why.replace('_', ' ')}" for why, n in sorted(refused.items()))

@@ -57,6 +57,8 @@ class PacketDirection(StrEnum):
 
 
 SUSPECT_REPORT_S = 60.0  # one on_suspect per address per this many seconds of the clock
+SUSPECT_REPORTS_PER_ID = 5  # and at most this many per system id in that time
+SUSPECTS_KEPT = 1024  # (sysid, address) pairs counted apart; beyond, by system id
 
 
 PacketSink = Callable[[PacketDirection, float, bytes], None]
@@ -102,7 +104,8 @@ class MavlinkConnection:
         self.signing = signing
         # frames claiming a pinned system id from elsewhere: (sysid, address) -> count
         self.suspects: dict[tuple[int, Address], int] = {}
-        self._suspect_reported: dict[Address, float] = {}
+        self._suspect_reported: dict[tuple[int, Address], float] = {}
+        self._reports_by_id: dict[int, list[float]] = {}
         self.on_suspect = on_suspect
         self._flown: frozenset[int] | None = None  # keep_only(): the system ids believed here
         self.others_refused = 0
@@ -253,15 +256,20 @@ class MavlinkConnection:
         if self._remote is not None:
             return [self._remote]
         if sysid is not None:
+            if self._flown is not None and sysid not in self._flown:
+                return []
             addr = self._channels[sysid].address if sysid in self._channels else None
             return [addr] if addr is not None else []
-        # to everyone: every vehicle's address, and no other (a stranger that sends us a
-        # packet, spoofed or not, gets no heartbeats and no broadcasts back)
+        # to everyone: every vehicle's address (once the fleet is known, the fleet's), and no
+        # other (a stranger that sends us a packet, spoofed or not, gets nothing back)
+        flown = self._flown
         return list(
             {
                 ch.address
-                for ch in self._channels.values()
-                if ch.address is not None and ch.tracker.is_vehicle
+                for sid, ch in self._channels.items()
+                if ch.address is not None
+                and ch.tracker.is_vehicle
+                and (flown is None or sid in flown)
             }
         )
 
@@ -337,12 +345,26 @@ class MavlinkConnection:
 
     def _suspect(self, sysid: int, addr: Address) -> None:
         key = (sysid, addr)
-        count = self.suspects[key] = self.suspects.get(key, 0) + 1
+        if key in self.suspects or len(self.suspects) < SUSPECTS_KEPT:
+            self.suspects[key] = self.suspects.get(key, 0) + 1
+        else:  # a sender rotating its port: counted by system id only, memory bounded
+            key = (sysid, ("*", 0))
+            self.suspects[key] = self.suspects.get(key, 0) + 1
+        count = self.suspects[key]
         now = self._clock()
-        last = self._suspect_reported.get(addr)
+        reported = self._suspect_reported
+        last = reported.get((sysid, addr))
         if last is not None and now - last < SUSPECT_REPORT_S:
             return
-        self._suspect_reported[addr] = now
+        recent = [t for t in self._reports_by_id.get(sysid, ()) if now - t < SUSPECT_REPORT_S]
+        if len(recent) >= SUSPECT_REPORTS_PER_ID:
+            return  # many addresses at once: a few reports a minute per id say it
+        self._reports_by_id[sysid] = [*recent, now]
+        if len(reported) >= SUSPECTS_KEPT:
+            self._suspect_reported = reported = {
+                k: t for k, t in reported.items() if now - t < SUSPECT_REPORT_S
+            }
+        reported[(sysid, addr)] = now
         pinned = self._channels[sysid].address or ("?", 0)
         self.logger.warning("%s: %s:%d claims to be system %d, pinned at %s:%d (%d frames "
                             "ignored)", self.endpoint, *addr, sysid, *pinned, count)  # fmt: skip

@@ -297,6 +297,11 @@ class TlogReader:
             offset += pos
 
     def __iter__(self) -> Iterator[TlogRecord]:
+        for _, rec in self.located():
+            yield rec
+
+    def located(self) -> Iterator[tuple[int, TlogRecord]]:
+        """Every record with its byte offset in the source (where refused.py's marks point)."""
         decode_all = self._decode_all
         wanted = self._wanted
         for chunk in self.chunks():
@@ -312,7 +317,7 @@ class TlogReader:
                 msg = None
                 if decode_all or msgid in wanted:
                     msg = self._decode(msgid, packet)
-                yield TlogRecord(ts, packet, msg)
+                yield chunk.offset + start, TlogRecord(ts, packet, msg)
 
     def messages(self, types: Iterable[str]) -> Iterator[TlogRecord]:
         """Only the records of ``types``, decoded; every other CRC is still checked."""

@@ -21,6 +21,7 @@ from typing import Protocol
 import numpy as np
 
 from ground_station.tlog.reader import DecodeSpec, TlogReader, TlogRecord, TlogStats
+from ground_station.tlog.refused import read_marks
 
 ReplaySource = str | os.PathLike[str] | bytes
 
@@ -119,6 +120,7 @@ class ReplaySummary:
     packets_sent: int = 0
     outside_window: int = 0
     other_sysids: int = 0
+    refused: int = 0  # marked refused by the ground station that recorded them
     log_elapsed_s: float = 0.0
     wall_s: float = 0.0
     stats: TlogStats = field(default_factory=TlogStats)
@@ -126,7 +128,8 @@ class ReplaySummary:
     @property
     def skipped(self) -> int:
         """Records not sent (time window, sysid filter) plus packets the reader dropped."""
-        return self.outside_window + self.other_sysids + self.stats.bad_crc + self.stats.truncated
+        return (self.outside_window + self.other_sysids + self.refused + self.stats.bad_crc
+                + self.stats.truncated)  # fmt: skip
 
 
 def select(
@@ -145,6 +148,21 @@ def select(
             summary.other_sysids += 1
             continue
         yield rec
+
+
+def _believed(
+    reader: TlogReader, marked: frozenset[int], summary: ReplaySummary
+) -> Iterator[TlogRecord]:
+    """The records but those the recording ground station refused (never re-sent: a
+    spoof replayed, or re-signed, would be believed where it was not)."""
+    if not marked:
+        yield from reader
+        return
+    for offset, rec in reader.located():
+        if offset in marked:
+            summary.refused += 1
+        else:
+            yield rec
 
 
 def _stats_of(reader: TlogReader) -> TlogStats:
@@ -183,7 +201,8 @@ async def replay(
     schedule = ReplaySchedule(speed, max_gap_s=max_gap_s)
     start = clock.now()
     n = 0
-    for rec in select(iter(reader), window, span.first_us, summary):
+    marked = read_marks(source) if isinstance(source, str | os.PathLike) else frozenset()
+    for rec in select(_believed(reader, marked, summary), window, span.first_us, summary):
         due = start + schedule.due_s(rec.timestamp_us)
         if due > clock.now():
             await clock.sleep_until(due)

@@ -162,7 +162,8 @@ def _summary_lines(s: ReplaySummary, speed: float, mqtt: MqttSink | None) -> lis
         f"replayed {s.packets_sent} packets in {s.wall_s:.1f} s "
         f"({s.log_elapsed_s:.1f} s of log time, {pace})",
         f"skipped {s.skipped}: {s.outside_window} outside the time window, "
-        f"{s.other_sysids} from other system ids, {st.bad_crc} bad CRC, "
+        f"{s.other_sysids} from other system ids, {s.refused} refused when recorded, "
+        f"{st.bad_crc} bad CRC, "
         f"{st.truncated} truncated; {st.garbage_bytes} garbage bytes passed over",
     ]
     if mqtt is not None:

@@ -26,7 +26,7 @@ from ground_station.mqtt import (
 )
 from ground_station.tlog.reader import TlogRecord
 from planner import GeoOrigin
-from skyrelay.signing import Signing
+from skyrelay.signing import Signing, is_signed
 
 log = logging.getLogger(__name__)
 
@@ -97,7 +97,12 @@ class UdpSink:
         return self._protocol.errors
 
     def __call__(self, rec: TlogRecord) -> None:
-        packet = rec.packet if self.signing is None else wire.resign(rec.packet, self.signing)
+        packet = rec.packet
+        signing = self.signing
+        if signing is not None and (not is_signed(packet) or signing.verifies(packet)):
+            # a frame signed with another key (refused when recorded) goes as it was: it
+            # must not come out of here believable
+            packet = wire.resign(packet, signing)
         if self._peer is None:
             self._transport.sendto(packet)
         else:

@@ -467,3 +467,53 @@ def test_replay_with_a_key_signs_every_packet_anew(
         assert sent[3:-15] == recorded[3:-2]  # the same header (but the flag) and payload
     assert v2 > 300
     assert checker.accepted == v2
+
+
+def test_what_the_ground_station_refused_is_never_replayed_nor_signed(tmp_path: Path) -> None:
+    """A tlog with a spoofed frame marked refused and a frame signed with another key:
+    replay leaves out the first; re-signing with our key never makes the second
+    believable (it goes as it was)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: PLC0415
+
+    from ground_station.links import wire  # noqa: PLC0415
+    from ground_station.tlog import TlogWriter  # noqa: PLC0415
+    from ground_station.tlog.refused import RefusedMarks  # noqa: PLC0415
+    from ground_station.tlog.sinks import UdpSink  # noqa: PLC0415
+
+    key, other = bytes(range(32)), bytes(range(1, 33))
+    hb = mavlink.MAVLink_heartbeat_message(2, 12, 0x81, 0, 4, 3)
+    plain = hb.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))
+    foreign_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    foreign_mav.signing.secret_key, foreign_mav.signing.sign_outgoing = other, True
+    foreign = hb.pack(foreign_mav)
+    spoof = hb.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))
+    tlog = tmp_path / "mission.tlog"
+    marks = RefusedMarks(tlog)
+    with TlogWriter(tlog) as writer:
+        t = 1_766_000_000_000_000
+        writer.write(plain, t)
+        marks.add(writer.bytes_written)
+        writer.write(spoof, t + 1000)
+        writer.write(foreign, t + 2000)
+    marks.close()
+    sent: list[TlogRecord] = []
+    summary = asyncio.run(replay(tlog, [sent.append], speed=math.inf, clock=VirtualClock()))
+    assert [r.packet for r in sent] == [plain, foreign]
+    assert summary.refused == 1
+
+    class Capture:
+        def __init__(self) -> None:
+            self.out: list[bytes] = []
+
+        def sendto(self, data: bytes, *addr: object) -> None:
+            self.out.append(data)
+
+    capture = Capture()
+    # a unit test of the sink's choice: a capturing transport in place of the socket
+    sink = UdpSink(None, capture, None, ("127.0.0.1", 1), Signing(key, unix_clock=time.time))  # type: ignore[arg-type]
+    for rec in sent:
+        sink(rec)
+    resigned, as_was = capture.out
+    assert Signing(key).verifies(resigned)
+    assert wire.parse(resigned, unsign=True) == wire.parse(plain)
+    assert as_was == foreign

@@ -8,6 +8,7 @@ lost, and the mission completes."""
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
 from collections import Counter
@@ -45,6 +46,8 @@ def test_the_attacks_change_nothing(tmp_path: Path, mosquitto: Any, signed: bool
     run = SilRun.start(str(SHORT_DEMO), "--out", str(tmp_path / "out"), "--base-port",
                        str(base), "--direct", "--mqtt", mosquitto.url, *key)  # fmt: skip
     try:
+        run.wait_line(r"airborne", RUN_S)  # the fleet is known and flying: now the attack
+        attacker.send_signal(signal.SIGUSR1)
         code = run.wait(RUN_S)
     finally:
         run.kill()

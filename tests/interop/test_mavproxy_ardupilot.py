@@ -111,8 +111,11 @@ def test_mavproxy_signing_module_with_the_same_key_flies_a_signed_vehicle(
         console.expect(r"Detected vehicle 1:1", 15)
         mark = len(console.lines)
         console.type("arm throttle")  # unsigned: the vehicle does not hear it
-        refused = lambda: fleet.status(1)["signing"]["unsigned"] >= 1  # noqa: E731
-        fleet.wait_for(refused, 10, "an unsigned ARM refused")
+
+        def arms_refused() -> int:
+            return int(fleet.status(1)["signing"]["refused_by_message"].get("COMMAND_LONG", 0))
+
+        fleet.wait_for(lambda: arms_refused() >= 1, 10, "the unsigned ARM refused")
         assert not fleet.status(1)["armed"]
         console.type("signing key " + passphrase)
         console.expect(r"Setup signing key", 10, mark)

@@ -7,6 +7,10 @@ From one UDP socket of its own, at 20 Hz of the wall clock until SIGTERM:
 * *fake fleet*: HEARTBEATs of six system ids that are no vehicle of the mission (and one
   of the real ``--sysid`` on the other vehicle's endpoint ``--fleet-port``), from before
   the fleet starts;
+
+and from SIGUSR1 on (the vehicles flying: an attacker who speaks before a vehicle is
+heard at all takes its place without a key, which is what signing is for):
+
 * *redirect*: HEARTBEATs claiming ``--sysid`` from component 2, to ``--victim-port``;
 * *spoof*: HEARTBEAT and GLOBAL_POSITION_INT claiming ``--sysid`` component 1, far away
   (latitude 10) and in a mode number no vehicle uses.
@@ -39,13 +43,18 @@ def main() -> None:
     p.add_argument("--sysid", type=int, required=True)
     p.add_argument("--out", type=Path, required=True)
     a = p.parse_args()
-    stop = False
+    stop = attack = False
 
     def on_term(*_: object) -> None:
         nonlocal stop
         stop = True
 
+    def on_usr1(*_: object) -> None:
+        nonlocal attack
+        attack = True
+
     signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGUSR1, on_usr1)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.setblocking(False)
@@ -62,12 +71,13 @@ def main() -> None:
         for mav in fakes:
             sock.sendto(hb.pack(mav), fleet)
         sock.sendto(hb.pack(as_autopilot), fleet)  # a real id on another vehicle's endpoint
-        sock.sendto(hb.pack(as_camera), victim)
-        ms = int((time.monotonic() - boot) * 1000)
-        pos = mavlink.MAVLink_global_position_int_message(
-            ms, round(SPOOF_LAT_DEG * 1e7), 0, 500_000, 100_000, 0, 0, 0, 0
-        )
-        sock.sendto(hb.pack(as_autopilot) + pos.pack(as_autopilot), victim)
+        if attack:
+            sock.sendto(hb.pack(as_camera), victim)
+            ms = int((time.monotonic() - boot) * 1000)
+            pos = mavlink.MAVLink_global_position_int_message(
+                ms, round(SPOOF_LAT_DEG * 1e7), 0, 500_000, 100_000, 0, 0, 0, 0
+            )
+            sock.sendto(hb.pack(as_autopilot) + pos.pack(as_autopilot), victim)
         deadline = time.monotonic() + 0.05
         while time.monotonic() < deadline:
             try:

@@ -269,3 +269,28 @@ def test_skyrelay_sim_with_a_key_counts_what_it_refuses_on_its_control_port(tmp_
         proc.wait(timeout=10)
         for s in (gcs, attacker, control):
             s.close()
+
+
+def test_an_unsigned_radio_report_is_no_proof_of_the_key() -> None:
+    face = signed_face(ARDUPILOT)
+    radio = mavlink.MAVLink_radio_status_message(200, 190, 100, 90, 80, 0, 0)
+    face.receive(Sender(None).encode(radio), 0.1, 0.1)
+    assert face.signing.accepted == 1  # believed, as ArduPilot does...
+    assert face.believed == 0  # ...but it does not make its sender a peer (server.py)
+    face.receive(Sender(KEY).encode(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)), 0.2, 0.2)
+    assert face.believed == 1
+
+
+def test_a_reserved_timestamp_of_a_failed_answer_never_dates_a_later_frame() -> None:
+    """A handler that raises after the ACK's sequence number (and timestamp) was reserved:
+    the frames after it still carry increasing timestamps."""
+    face = signed_face(PX4)
+    gcs = Sender(KEY)
+    face.receive(gcs.encode(_long(510, math.inf)), 0.1, 0.1)  # GET_MESSAGE_INTERVAL(inf)
+    assert face.stats.handler_errors == 1
+    rx = mavlink.MAVLink(None)
+    rx.signing.secret_key = KEY
+    frames = [f for k in range(1, 300) for f in face.tick(k * 0.05, 0.0)]
+    assert len(frames) > 256  # past the sequence number the failed answer reserved
+    assert all(rx.parse_buffer(f) for f in frames)
+    assert rx.signing.badsig_count == 0

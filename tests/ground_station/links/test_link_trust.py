@@ -150,19 +150,64 @@ def test_an_explicit_fleet_ignores_strangers_heard_first() -> None:
     async def body() -> None:
         port = free_udp_block(1)
         async with _conn(port) as conn:
-            fakes = [await _radio(s) for s in range(11, 17)]
+            fakes = [await _radio(s) for s in range(1, 7)]  # lower ids than the fleet's
             for f in fakes:
                 f.send(port, f.heartbeat())
             await conn.wait_vehicles(6, 5)
-            real = [await _radio(s) for s in (1, 2, 3)]
+            real = [await _radio(s) for s in (11, 12, 13)]
             for r in real:
                 r.send(port, r.heartbeat())
-            found = await discover([conn], 3, timeout_s=5.0, sysids=[1, 2, 3])
-            assert [d.sysid for d in found] == [1, 2, 3]
-            # without the list the strangers, heard first, would be the fleet
+            await conn.wait_vehicles(9, 5)
+            # without the list the strangers, heard first and lower, would be the fleet
             assert [d.sysid for d in await discover([conn], 3, timeout_s=1.0)] == [1, 2, 3]
-            assert [d.sysid for d in await discover([conn], 6, timeout_s=1.0)][-3:] == [
-                11, 12, 13]  # fmt: skip
+            found = await discover([conn], 3, timeout_s=5.0, sysids=[11, 12, 13])
+            assert [d.sysid for d in found] == [11, 12, 13]
+            conn.keep_only({11, 12, 13})
+            before = [f.kinds()["HEARTBEAT"] for f in fakes]
+            for f in fakes:  # they go on talking: nothing of theirs is believed any more
+                f.send(port, f.heartbeat(mode=5))
+            await asyncio.sleep(1.0)  # ten of our heartbeat periods
+            assert [f.kinds()["HEARTBEAT"] for f in fakes] == before, "strangers still hear us"
+            assert all(r.kinds()["HEARTBEAT"] >= 5 for r in real)
+            assert conn.others_refused == 6
+            assert conn.telemetry_of(1).custom_mode == 0
+
+    run_virtual(body())
+
+
+def test_a_fresh_ground_station_refuses_an_old_signed_recording() -> None:
+    """Nothing sent or believed yet: the clock alone says a minute-old stream is a replay."""
+
+    async def body() -> None:
+        port = free_udp_block(1)
+        signing = Signing(KEY, unix_clock=time.time)
+        async with _conn(port, signing=signing) as conn:
+            old = await _radio(5, KEY)
+            old.mav.signing.timestamp = timestamp_at(time.time() - 3600.0)  # recorded an hour ago
+            for _ in range(5):
+                old.send(port, old.heartbeat(), old.position(47.0))
+            await eventually(lambda: signing.rejected[Rejection.REPLAY] >= 10)
+            assert conn.vehicles() == []
+            assert signing.accepted == 0
+
+    run_virtual(body())
+
+
+def test_a_frame_believed_on_one_endpoint_is_a_replay_on_another() -> None:
+    async def body() -> None:
+        base = free_udp_block(2)
+        first = Signing(KEY, link_id=0, unix_clock=time.time)
+        async with _conn(base, signing=first) as a, _conn(base + 1, signing=first.sibling(1)):
+            vehicle = await _radio(5, KEY)
+            frame = vehicle.heartbeat().pack(vehicle.mav)
+            assert vehicle.transport is not None
+            vehicle.transport.sendto(frame, ("127.0.0.1", base))
+            await a.wait_vehicles(1, 5)
+            relay = await _radio(9)  # someone who captured it sends it to the other endpoint
+            assert relay.transport is not None
+            relay.transport.sendto(frame, ("127.0.0.1", base + 1))
+            await eventually(lambda: first.rejected[Rejection.REPLAY] == 1)
+            assert first.accepted == 1
 
     run_virtual(body())
 
