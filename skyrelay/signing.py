@@ -26,7 +26,6 @@ import hmac
 import os
 import secrets
 import stat
-import struct
 from collections import Counter
 from collections.abc import Callable, Iterable
 from enum import StrEnum
@@ -113,9 +112,6 @@ def read_key(path: str | os.PathLike[str]) -> bytes:
 
 def is_signed(frame: bytes | bytearray | memoryview) -> bool:
     return len(frame) > 2 and frame[0] == MAGIC_V2 and bool(frame[2] & IFLAG_SIGNED)
-
-
-_LINK_AND_STAMP = struct.Struct("<BQ")  # the first 7 bytes: link id, 48-bit timestamp
 
 
 class _Ledger:
@@ -217,7 +213,8 @@ class Signing:
             ledger = self._ledger
             stamp = ledger.newest + 1
             ledger.newest = stamp = stamp if stamp > now else now
-        block = frame + _LINK_AND_STAMP.pack(self.link_id, stamp)[:7]
+        # link id then the 48-bit timestamp, little-endian: one int, seven bytes
+        block = frame + (self.link_id | stamp << 8).to_bytes(7, "little")
         digest = self._keyed.copy()
         digest.update(block)
         return block + digest.digest()[:6]
