@@ -82,15 +82,25 @@ def test_report_killed_while_it_writes_never_leaves_a_truncated_report(tmp_path:
     previous = json.loads((out / "report.json").read_text())
     rnd = random.Random(11)
     kept = set()
-    # 10 moments, most late, where it writes (tests/integration/test_killed_runs.py kills
-    # report, sil and its ground station at 20 moments over their whole runs)
+    # 10 moments (tests/integration/test_killed_runs.py kills report, sil and its ground
+    # station at 20 moments over their whole runs): one in three anywhere in the run, the
+    # others after the folder is claimed (seen on disk, not guessed from the clock), where
+    # it writes, so that a loaded machine cannot move them all before the claim
     for i in range(10):
         (out / "report.json").write_text(json.dumps({**previous, "run": i}))  # the previous run's
         aside = _moved_aside(out)
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        # the moment (most late, where it writes), or the run's own end if that comes first
+        if i % 3 == 0:
+            moment_s = rnd.uniform(0.0, 1.1) * whole_s
+        else:
+            deadline = time.monotonic() + 120.0
+            while _moved_aside(out) == aside and proc.poll() is None:
+                assert time.monotonic() < deadline, "report never claimed its folder"
+                time.sleep(0.002)
+            moment_s = rnd.uniform(0.0, 0.5) * whole_s
+        # the moment, or the run's own end if that comes first
         with contextlib.suppress(subprocess.TimeoutExpired):
-            proc.wait(rnd.uniform(0.5, 1.1) * whole_s)
+            proc.wait(moment_s)
         proc.send_signal(signal.SIGKILL)  # a no-op on a process that has ended
         proc.wait(30)
         claimed = _moved_aside(out) > aside  # killed after it claimed the folder
@@ -109,7 +119,7 @@ def test_report_killed_while_it_writes_never_leaves_a_truncated_report(tmp_path:
     # every report ever written is whole, and every previous run's is kept, moved aside
     runs = [json.loads(p.read_text()).get("run") for p in out.rglob("report.json")]
     assert kept <= set(runs)
-    assert len(kept) >= 5  # most moments were after the claim
+    assert len(kept) >= 6  # every moment after a claim seen on disk
     code = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120)
     assert code.returncode == 0, code.stderr
     assert json.loads((out / "report.json").read_text())["tlog_name"] == tlog.name
