@@ -219,11 +219,12 @@ def _move_aside(
     if not isinstance(when, str) or not when:
         newest = max((p.stat().st_mtime for p in found), default=None)
         when = _stamp(newest) if newest is not None else _now()
-    base = when.replace(":", "-") + ("-interrupted" if why else "")
-    target = folder / PREVIOUS / base
+    stamp = when.replace(":", "-")
+    suffix = "-interrupted" if why else ""
+    target = folder / PREVIOUS / f"{stamp}{suffix}"
     n = 2
-    while target.exists():
-        target = folder / PREVIOUS / f"{base}-{n}"
+    while target.exists():  # two runs of one second: the number first, the kind stays last
+        target = folder / PREVIOUS / f"{stamp}-{n}{suffix}"
         n += 1
     target.mkdir(parents=True)
     for p in found:

@@ -156,3 +156,15 @@ def test_an_adopted_folder_is_neither_cleared_nor_unlocked(tmp_path: Path) -> No
     assert (tmp_path / LOCK_NAME).exists()
     assert (tmp_path / "fleet.log").exists()
     owner.release()
+
+
+def test_two_interrupted_runs_of_one_second_are_both_named_interrupted(tmp_path: Path) -> None:
+    names = []
+    for _ in range(2):
+        (tmp_path / "mission.tlog").write_bytes(b"\0" * 10)
+        _lock(tmp_path)  # the same started_utc, to the second
+        run = claim(tmp_path, "sil")
+        assert run.previous is not None
+        names.append(run.previous.moved_to.name)
+        run.release()
+    assert names == ["2026-12-20T10-00-00Z-interrupted", "2026-12-20T10-00-00Z-2-interrupted"]
