@@ -54,7 +54,14 @@ if TYPE_CHECKING:
         pulled_within,
     )
     from planner.link_model import LinkModel, Links, delivered, loss_probability
-    from planner.mission import Mission, MissionFile, load_mission, parse_mission_text
+    from planner.mission import (
+        Mission,
+        MissionFile,
+        build_mission,
+        load_mission,
+        parse_mission_text,
+        validate_mission_data,
+    )
     from planner.obstacles import Obstacles
     from planner.offline import SimulationResult, simulate
     from planner.params import (
@@ -63,6 +70,7 @@ if TYPE_CHECKING:
         PsoParams,
         RadioParams,
         SimulationParams,
+        TerrainSpec,
         UavParams,
     )
     from planner.pso import PsoResult
@@ -72,7 +80,7 @@ if TYPE_CHECKING:
     from planner.safety import ClearanceFilter
     from planner.sight import line_of_sight
     from planner.terrain import Terrain
-    from planner.terrain_io import load_terrain
+    from planner.terrain_io import BUILTIN_PREFIX, load_terrain, resolve_dem_path
 
 # name -> (module, attribute)
 _LAZY: dict[str, tuple[str, str]] = {
@@ -120,6 +128,8 @@ _LAZY: dict[str, tuple[str, str]] = {
     "MissionFile": ("planner.mission", "MissionFile"),
     "load_mission": ("planner.mission", "load_mission"),
     "parse_mission_text": ("planner.mission", "parse_mission_text"),
+    "build_mission": ("planner.mission", "build_mission"),
+    "validate_mission_data": ("planner.mission", "validate_mission_data"),
     "Obstacles": ("planner.obstacles", "Obstacles"),
     "SimulationResult": ("planner.offline", "SimulationResult"),
     "simulate": ("planner.offline", "simulate"),
@@ -129,6 +139,7 @@ _LAZY: dict[str, tuple[str, str]] = {
     "RadioParams": ("planner.params", "RadioParams"),
     "SimulationParams": ("planner.params", "SimulationParams"),
     "UavParams": ("planner.params", "UavParams"),
+    "TerrainSpec": ("planner.params", "TerrainSpec"),
     "PsoResult": ("planner.pso", "PsoResult"),
     "pso_search": ("planner.pso", "search"),
     "build_report": ("planner.report", "build_report"),
@@ -143,9 +154,12 @@ _LAZY: dict[str, tuple[str, str]] = {
     "line_of_sight": ("planner.sight", "line_of_sight"),
     "Terrain": ("planner.terrain", "Terrain"),
     "load_terrain": ("planner.terrain_io", "load_terrain"),
+    "resolve_dem_path": ("planner.terrain_io", "resolve_dem_path"),
+    "BUILTIN_PREFIX": ("planner.terrain_io", "BUILTIN_PREFIX"),
 }
 
 __all__ = [
+    "BUILTIN_PREFIX",
     "WATCHDOG_WINDOW_S",
     "BehaviorParams",
     "ClearanceFilter",
@@ -181,11 +195,13 @@ __all__ = [
     "Status",
     "Terrain",
     "TerrainError",
+    "TerrainSpec",
     "Topology",
     "UavParams",
     "Unreachable",
     "answer_search",
     "best_routes",
+    "build_mission",
     "build_report",
     "config_from_mission",
     "delivered",
@@ -206,12 +222,14 @@ __all__ = [
     "plan_clear_path",
     "pso_search",
     "pulled_within",
+    "resolve_dem_path",
     "run_search",
     "segment_distances",
     "simulate",
     "step",
     "step_or_search",
     "topology",
+    "validate_mission_data",
     "write_report",
 ]
 

@@ -150,6 +150,11 @@ def parse_mission_text(text: str, path: str = "<mission>") -> MissionFile:
         data: dict[str, Any] = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(path, None, f"not valid TOML: {exc}") from None
+    return validate_mission_data(data, path)
+
+
+def validate_mission_data(data: dict[str, Any], path: str = "<mission>") -> MissionFile:
+    """A mission file's parsed TOML -> validated MissionFile (MissionError naming the key)."""
     try:
         return MissionFile.model_validate(data)
     except ValidationError as exc:
@@ -177,22 +182,29 @@ def load_mission(path: str | Path, *, seed: int | None = None) -> Mission:
 
 
 def build_mission(
-    spec: MissionFile, shown: str, *, mission_dir: Path | None = None, seed: int | None = None
+    spec: MissionFile,
+    shown: str,
+    *,
+    mission_dir: Path | None = None,
+    seed: int | None = None,
+    terrain: Terrain | None = None,
 ) -> Mission:
-    """Load the terrain a MissionFile names and check what needs it."""
+    """Load the terrain a MissionFile names and check what needs it; ``terrain``: the
+    one ``spec.terrain`` names, already loaded (a sweep's runs share one)."""
     t = spec.terrain
     origin = GeoOrigin(t.origin.lat, t.origin.lon, t.origin.alt) if t.origin else None
-    try:
-        terrain = load_terrain(
-            t.dem,
-            mission_dir=mission_dir,
-            frame=t.frame,
-            grid_spacing_m=t.grid_spacing_m,
-            origin=origin,
-            clamp_negative=t.clamp_negative,
-        )
-    except TerrainError as exc:
-        raise MissionError(shown, "terrain.dem", str(exc)) from None
+    if terrain is None:
+        try:
+            terrain = load_terrain(
+                t.dem,
+                mission_dir=mission_dir,
+                frame=t.frame,
+                grid_spacing_m=t.grid_spacing_m,
+                origin=origin,
+                clamp_negative=t.clamp_negative,
+            )
+        except TerrainError as exc:
+            raise MissionError(shown, "terrain.dem", str(exc)) from None
     obstacles = Obstacles(
         np.array([o.center for o in spec.obstacles], dtype=np.float64).reshape(-1, 2),
         np.array([o.radius for o in spec.obstacles], dtype=np.float64),

@@ -20,6 +20,7 @@ VERBS: dict[str, tuple[str, str, str]] = {
     "netem": ("netem.cli", "main", "multihop radio emulator between gcs and fleet"),
     "replay": ("ground_station.tlog.replay_cli", "main", "re-send a tlog to UDP and/or MQTT"),
     "report": ("ground_station.tlog.report_cli", "main", "analyse a tlog"),
+    "sweep": ("skyrelay.sweep.cli", "main", "a study: many missions on Dask, one row each"),
     "keygen": ("skyrelay.keygen", "main", "write a MAVLink 2 signing key file"),
 }
 

@@ -285,10 +285,11 @@ def test_the_shared_clock_package_imports_none_of_the_others() -> None:
     """skyrelay's clock, lockstep, errors and outputs are what every process shares: the
     fleet, the emulator and the ground station import them, so they may import none of
     those (nor the planner), or the layers would knot. The umbrella's verbs (cli, sil,
-    cli_args) are the one part of skyrelay that wires the others together."""
+    cli_args, and the sweep verb's package) are the one part of skyrelay that wires the
+    others together."""
     umbrella = {"skyrelay.cli", "skyrelay.sil", "skyrelay.cli_args", "skyrelay.__main__"}
     for module, path in MODULES.items():
-        if _top(module) != "skyrelay" or module in umbrella:
+        if _top(module) != "skyrelay" or module in umbrella or module.startswith("skyrelay.sweep"):
             continue
         for named, line in _named(path):
             assert _top(named) not in {"planner", "vehicle_sim", "ground_station", "netem"}, (

@@ -21,6 +21,7 @@ def _cases(tmp: Path) -> list[tuple[str, list[str], int, str]]:
     (tmp / "bad.toml").write_text("x = 1\n")
     (tmp / "a_file").write_text("")
     bad, file_ = str(tmp / "bad.toml"), str(tmp / "a_file")
+    (tmp / "study.toml").write_text(f'[study]\nname = "s"\nmission = "{DEMO}"\n')
     return [
         # --out that cannot be created, or is a file
         ("gcs", [DEMO, "--out", UNWRITABLE, "--vehicle", VEHICLE], 3, f"--out {UNWRITABLE}"),
@@ -84,13 +85,19 @@ def _cases(tmp: Path) -> list[tuple[str, list[str], int, str]]:
             f"{bad}: terrain",
         ),
         ("plan", [bad], 2, f"{bad}: terrain"),
+        # skyrelay sweep: a study file, its folder, its options
+        ("sweep", [str(tmp / "study.toml"), "--out", UNWRITABLE], 3, f"--out {UNWRITABLE}"),
+        ("sweep", [str(tmp / "study.toml"), "--out", file_], 2, "not a folder"),
+        ("sweep", [bad], 2, f"{bad}: study: required key is missing"),
+        ("sweep", [str(tmp / "study.toml"), "--workers", "0"], 2, "--workers"),
+        ("sweep", ["--summarise", str(tmp)], 2, "no sweep there"),
     ]
 
 
-CASE_IDS = [f"{i:02d}" for i in range(23)]
+CASE_IDS = [f"{i:02d}" for i in range(28)]
 
 
-@pytest.mark.parametrize("index", range(23), ids=CASE_IDS)
+@pytest.mark.parametrize("index", range(len(CASE_IDS)), ids=CASE_IDS)
 def test_one_line_and_the_right_code(index: int, tmp_path: Path) -> None:
     cases = _cases(tmp_path)
     assert len(cases) == len(CASE_IDS)
