@@ -29,9 +29,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from planner.mission import load_mission  # noqa: E402
-from skyrelay.sweep.engine import dask_client, run_all  # noqa: E402
+from skyrelay.sweep.engine import WarmUp, dask_client, run_all  # noqa: E402
 from skyrelay.sweep.expand import build_run_mission, expand  # noqa: E402
-from skyrelay.sweep.runner import metrics  # noqa: E402
+from skyrelay.sweep.runner import metrics, warm_up  # noqa: E402
 from skyrelay.sweep.study import load_study  # noqa: E402
 from skyrelay.sweep.table import ResultsTable, columns  # noqa: E402
 
@@ -53,7 +53,7 @@ def main() -> None:
         template, runs = expand(study)
         terrain = load_mission(study.mission_path).terrain
 
-        metrics(build_run_mission(template, runs[0], terrain))  # compile/load the kernel
+        warm_up(template)  # what each worker does when it joins
         t0 = time.perf_counter()
         for run in runs:
             metrics(build_run_mission(template, run, terrain))
@@ -66,7 +66,7 @@ def main() -> None:
             t_start = time.perf_counter()
             with dask_client(None, workers) as client:
                 client.wait_for_workers(workers)
-                client.run(lambda: __import__("planner.pso_kernel"))  # warm every worker
+                client.register_plugin(WarmUp(template))
                 ready = time.perf_counter()
                 table = ResultsTable(Path(tmp) / f"w{workers}", columns(study))
                 (Path(tmp) / f"w{workers}").mkdir()

@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+import dask
 from distributed import Client, LocalCluster, as_completed
 from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -26,6 +27,16 @@ from skyrelay.sweep.runner import ERROR, run_one, warm_up
 from skyrelay.sweep.table import ResultsTable
 
 PARQUET_EVERY_S = 5.0  # the Parquet copy follows the CSV journal this often
+# A worker's statistical profiler samples its task thread's stack every 10 ms and its
+# monitors poll psutil several times a second; each takes the GIL from a run that is all
+# Python: measured 20-40 % slower per run (bench/sweep.py). Nobody reads the profiles of
+# a sweep, so they are off and the monitors slowed (LocalCluster; WarmUp stops the
+# profiler on the workers of any cluster).
+QUIET_WORKERS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +67,7 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
             yield client
         return
     with (
+        dask.config.set(QUIET_WORKERS),
         LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
@@ -81,8 +93,7 @@ def run_all(
     todo = [r for r in runs if r.run_id not in table.rows]
     if not todo:
         return 0
-    with contextlib.suppress(ValueError):  # a plugin of that name is already registered
-        client.register_plugin(_WarmUp(template), name="skyrelay-warm-up")
+    client.register_plugin(WarmUp(template), name=WarmUp.name)
     shared = client.scatter(template, broadcast=True)
     by_key: dict[str, RunSpec] = {}
     futures = []
@@ -114,13 +125,22 @@ def run_all(
     return added
 
 
-class _WarmUp(WorkerPlugin):
+class WarmUp(WorkerPlugin):
     """A worker plugin: each worker loads the DEM and the PSO kernel when it starts, not
     in its first run (distributed calls ``setup`` on every worker, also on one that
     joins later)."""
+
+    name = "skyrelay-warm-up"
+    idempotent = True  # registered again (a second study on the cluster): not run again
 
     def __init__(self, template: Template) -> None:
         self.template = template
 
     def setup(self, worker: Any) -> None:
-        warm_up(self.template)
+        for name in ("profile", "profile-cycle"):  # see QUIET_WORKERS
+            callback = worker.periodic_callbacks.pop(name, None)
+            if callback is not None:
+                callback.stop()
+        # a worker that cannot load what the runs need says so in each run's row instead
+        with contextlib.suppress(Exception):
+            warm_up(self.template)

@@ -24,8 +24,11 @@ from planner import (
     PlannerError,
     Terrain,
     TerrainSpec,
+    build_mission,
     build_report,
+    config_from_mission,
     load_terrain,
+    run_search,
     simulate,
     validate_mission_data,
 )
@@ -95,10 +98,13 @@ def metrics(mission: Mission) -> dict[str, Any]:
 
 
 def warm_up(template: Template) -> None:
-    """Load what the template's runs share (its DEM) before the first run needs it; the
-    compiled PSO kernel loads from numba's on-disk cache in the first run, once per
-    process."""
-    _terrain(template, validate_mission_data(template.mission_data).terrain)
+    """Load what the template's runs share before the first run needs it: its DEM, and the
+    compiled PSO kernel (numba loads it from its on-disk cache on the first search: one
+    search from the base, whose answer is dropped)."""
+    spec = validate_mission_data(template.mission_data, template.mission_source)
+    terrain = _terrain(template, spec.terrain)
+    cfg = config_from_mission(build_mission(spec, template.mission_source, terrain=terrain))
+    run_search(cfg, cfg.uav_ids[0], 1, cfg.base_m, cfg.base_m)
 
 
 def _terrain(template: Template, spec: TerrainSpec) -> Terrain:

@@ -45,7 +45,7 @@ def wilson(successes: int, n: int) -> tuple[float, float, float]:
     denom = 1 + Z95**2 / n
     centre = (p + Z95**2 / (2 * n)) / denom
     half = Z95 * math.sqrt(p * (1 - p) / n + Z95**2 / (4 * n * n)) / denom
-    return p, max(0.0, centre - half), min(1.0, centre + half)
+    return p, min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))
 
 
 def mean_interval(values: list[float]) -> tuple[float, float, float]:
@@ -93,6 +93,7 @@ def study_meta(study: Any, cols: list[Any]) -> dict[str, Any]:
 
 def write_summary(meta: dict[str, Any], rows: list[dict[str, Any]], out: Path) -> list[str]:
     """summary.md, study.json and the plots in ``out``; lines to print about them."""
+    out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / STUDY_NAME, json.dumps(meta, indent=1) + "\n")
     return _write(meta, rows, out)
 
@@ -147,6 +148,16 @@ def _write(meta: dict[str, Any], rows: list[dict[str, Any]], out: Path) -> list[
             )
         lines.append("")
         pictures += _plots(key, axis["numeric"], gs, rows, out)
+    reasons: defaultdict[str, int] = defaultdict(int)
+    for row in rows:
+        if row["status"] == "failed":
+            reasons[_reason_kind(row.get("reason") or "")] += 1
+        elif row["status"] == "error":
+            reasons["raised: " + (row.get("error") or "").split(":", 1)[0]] += 1
+    if reasons:
+        lines += ["## Why runs did not reach the area", "", "| runs | reason |", "| ---: | --- |"]
+        lines += [f"| {n} | {why} |" for why, n in sorted(reasons.items(), key=lambda kv: -kv[1])]
+        lines.append("")
     if pictures:
         lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in pictures] + [""]
     write_atomic(out / SUMMARY_NAME, "\n".join(lines))
@@ -199,10 +210,16 @@ def _errorbars(
         return
     xs = [x for x, _ in known]
     ys = [v[0] * scale for _, v in known]
-    lo = [(v[0] - v[1]) * scale for _, v in known]
-    hi = [(v[2] - v[0]) * scale for _, v in known]
+    lo = [max(0.0, v[0] - v[1]) * scale for _, v in known]  # rounding at a rate of 0 or 1
+    hi = [max(0.0, v[2] - v[0]) * scale for _, v in known]
     ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=4)
     ax.grid(alpha=0.3)
+
+
+def _reason_kind(reason: str) -> str:
+    """A failure's reason without its numbers (one row per kind of failure)."""
+    head = reason.split(":", 1)[0].strip()
+    return head or "(no reason given)"
 
 
 def _quartiles(values: list[float]) -> tuple[float, float, float]:
