@@ -2,10 +2,11 @@
 
 For each scenario it runs the real command (a fresh process through the ``skyrelay``
 dispatcher, so interpreter start-up, imports, DEM loading, the PSO kernel's cache, the
-simulation, the report and both pictures are all in) for a few seeds and prints the
-median, then splits one run in process into simulation and writing, and prints how much
-faster than real time the simulated deployment is, and the paper controller's
-simulation time beside the safe one's (the peer measured in the same run).
+simulation, the report and both pictures are all in; then again with ``--no-pictures``)
+for a few seeds and prints the medians, then splits one run in process into simulation
+and writing, and prints how much faster than real time the simulated deployment is, and
+the paper controller's simulation time beside the safe one's (the peer measured in the
+same run).
 
     .venv/bin/python bench/plan.py [--seeds 3]
 """
@@ -33,12 +34,12 @@ from planner.report import write_report  # noqa: E402
 SCENARIOS = ("paper_scenario1", "paper_scenario2")
 
 
-def cli_wall_s(mission: Path, seed: int, out: Path) -> float:
+def cli_wall_s(mission: Path, seed: int, out: Path, *extra: str) -> float:
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     start = time.perf_counter()
     proc = subprocess.run(
         [sys.executable, "-m", "skyrelay.cli", "plan", str(mission), "--out", str(out),
-         "--seed", str(seed)],
+         "--seed", str(seed), *extra],
         capture_output=True, text=True, env=env, check=False, stdin=subprocess.DEVNULL,
     )  # fmt: skip
     wall = time.perf_counter() - start
@@ -54,8 +55,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in SCENARIOS:
             path = REPO / "missions" / f"{name}.toml"
-            walls = [
-                cli_wall_s(path, s, Path(tmp) / f"{name}-{s}") for s in range(1, args.seeds + 1)
+            seeds = range(1, args.seeds + 1)
+            walls = [cli_wall_s(path, s, Path(tmp) / f"{name}-{s}") for s in seeds]
+            bare = [
+                cli_wall_s(path, s, Path(tmp) / f"{name}-{s}-np", "--no-pictures") for s in seeds
             ]
             mission = load_mission(path, seed=1)
             t0 = time.perf_counter()
@@ -73,7 +76,8 @@ def main() -> None:
             sim_s, write_s, paper_s = t1 - t0, t2 - t1, t4 - t3
             print(
                 f"{name}: skyrelay plan median {statistics.median(walls):.2f} s wall "
-                f"(seeds 1..{args.seeds}: {', '.join(f'{w:.2f}' for w in walls)}); in process: "
+                f"(seeds 1..{args.seeds}: {', '.join(f'{w:.2f}' for w in walls)}), "
+                f"--no-pictures {statistics.median(bare):.2f} s; in process: "
                 f"simulation {sim_s:.2f} s + report/pictures {write_s:.2f} s; "
                 f"{result.state.time_s:.0f} s of deployment simulated "
                 f"{result.state.time_s / sim_s:.0f}x faster than real time; "

@@ -1,9 +1,10 @@
-"""``skyrelay plan MISSION [--out DIR] [--seed N]``: the offline mission, end to end.
+"""``skyrelay plan MISSION [--out DIR] [--seed N] [--no-pictures]``: the offline mission.
 
 Loads the mission, flies it with the kinematic simulator (PSO placement, behaviour
 controller, the deployment state machine), writes report.json, report.md, top_view.png
-and convergence.png into ``--out`` (default ``out/<mission name>``) and prints where they
-are with a short summary. A progress bar shows on a terminal and stays quiet otherwise.
+and convergence.png (the pictures not with ``--no-pictures``, which then never imports
+matplotlib) into ``--out`` (default ``out/<mission name>``) and prints where they are with
+a short summary. A progress bar shows on a terminal and stays quiet otherwise.
 
 Exit codes (DESIGN.md): 0 the chain reaches the destination, 1 it cannot (the reason is
 printed: fleet too small, no feasible point, a trapped UAV, out of time), 2 bad input
@@ -25,7 +26,6 @@ from planner.deployment_types import DeploymentState, Phase
 from planner.errors import PlannerError
 from planner.mission import Mission, load_mission
 from planner.offline import simulate
-from planner.plots import write_plots
 from planner.report import write_report
 from skyrelay.cli_args import seed
 from skyrelay.errors import run_verb
@@ -46,6 +46,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument(
         "--seed", type=seed, default=None, help="overrides the mission's [mission] seed"
+    )
+    parser.add_argument(
+        "--no-pictures",
+        dest="pictures",
+        action="store_false",
+        help="write report.json and report.md only (no matplotlib: faster)",
     )
     return parser
 
@@ -93,7 +99,7 @@ def _main(argv: list[str]) -> int:
     folder = claim_out(out, "plan", PROG)  # before the minutes of planning, not after them
     try:
         with interrupt_on_sigterm():
-            return _plan(mission, out)
+            return _plan(mission, out, pictures=args.pictures)
     except KeyboardInterrupt:
         folder.mark_interrupted("interrupted (SIGINT/SIGTERM)", mission=mission.name)
         print(f"{PROG}: interrupted", file=sys.stderr)
@@ -102,7 +108,7 @@ def _main(argv: list[str]) -> int:
         folder.release()
 
 
-def _plan(mission: Mission, out: Path) -> int:
+def _plan(mission: Mission, out: Path, *, pictures: bool) -> int:
     progress = _Progress(mission)
     try:
         result = simulate(mission, progress=progress)
@@ -113,11 +119,15 @@ def _plan(mission: Mission, out: Path) -> int:
     progress.close()
     try:
         report = write_report(result, out)
-        pictures = write_plots(result, report, out)
+        drawn: list[Path] = []
+        if pictures:
+            from planner.plots import write_plots  # noqa: PLC0415  # matplotlib: only for pictures
+
+            drawn = write_plots(result, report, out)
     except OSError as exc:
         print(f"{PROG}: cannot write the results to {out}: {exc.strerror or exc}", file=sys.stderr)
         return 3
-    _summary(report, out, pictures)
+    _summary(report, out, drawn)
     return 0 if report["reached_target"] else 1
 
 
@@ -126,7 +136,8 @@ def _summary(report: dict[str, Any], out: Path, pictures: list[Path]) -> None:
     mean = t["mean_link_length_m"]
     clear = c["min_obstacle_clearance_m"]
     print(f"report:   {out / 'report.json'}  ({out / 'report.md'})")
-    print(f"pictures: {'  '.join(str(p) for p in pictures)}")
+    if pictures:
+        print(f"pictures: {'  '.join(str(p) for p in pictures)}")
     nodes = sum(1 for u in report["uavs"] if u["state"] == Phase.OCCUPIED.value)
     chain = (
         f"{nodes - 1} relays + 1 UAV at the destination"

@@ -13,7 +13,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
-from skyrelay.clock import parse_speedup
 from skyrelay.errors import InputError
 
 if TYPE_CHECKING:
@@ -61,6 +60,9 @@ def seed(text: str) -> int:
 
 def speedup(text: str) -> float:
     """An argparse ``type`` for a wall-clock ``--speedup`` (skyrelay.clock's one check)."""
+    # the clock module pulls in asyncio (and ssl): not for the verbs that take no speedup
+    from skyrelay.clock import parse_speedup  # noqa: PLC0415
+
     try:
         value = parse_speedup(text, allow_max=False)
     except ValueError as exc:

@@ -115,3 +115,29 @@ def test_the_demo_mission_completes_with_at_least_three_relays(tmp_path: Path) -
     assert len(relays) >= 3
     assert report["constraints"]["all_links_within_range"]
     assert report["constraints"]["min_obstacle_clearance_m"] > 0.0
+
+
+def test_no_pictures_writes_the_same_report_without_matplotlib(tmp_path: Path) -> None:
+    with_pictures = plan(str(SCENARIO), "--out", str(tmp_path / "a"), "--seed", "3")
+    assert with_pictures.returncode == 0, with_pictures.stderr
+    # in one process, to see what it imported: the verb, then a look at sys.modules
+    probe = (
+        "import sys; from skyrelay.cli import main; "
+        f"rc = main(['plan', {str(SCENARIO)!r}, '--out', {str(tmp_path / 'b')!r}, "
+        "'--seed', '3', '--no-pictures']); "
+        "print('matplotlib' in sys.modules); sys.exit(rc)"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
+    bare = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=240,
+        cwd=REPO_ROOT, env=env, check=False, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert bare.returncode == 0, bare.stderr
+    assert bare.stdout.strip().splitlines()[-1] == "False"
+    assert "pictures:" not in bare.stdout
+    assert sorted(p.name for p in (tmp_path / "b").iterdir() if not p.name.startswith(".")) == [
+        "report.json",
+        "report.md",
+    ]
+    a = (tmp_path / "a" / "report.json").read_bytes()
+    assert a == (tmp_path / "b" / "report.json").read_bytes()
