@@ -102,13 +102,14 @@ def clock_ratio(vehicles: dict[int, VehicleSeries]) -> float:
 
 def _on_grid(
     v: VehicleSeries, origin: GeoOrigin, grid: FloatArray, ratio: float
-) -> tuple[FloatArray, npt.NDArray[np.bool_], float | None]:
+) -> tuple[FloatArray, npt.NDArray[np.bool_], npt.NDArray[np.bool_], float | None]:
     """(len(grid), 4) x, y, z, speed on the grid (NaN when stale); settled flags (away
-    from the launch point); when it set off from there (None: never)."""
+    from the launch point); flying flags (fresh, airborne and armed); when it set off from
+    the launch point (None: never)."""
     pos = v.positions()
     out = np.full((len(grid), 4), np.nan)
     if len(pos) < 2:
-        return out, np.zeros(len(grid), bool), None
+        return out, np.zeros(len(grid), bool), np.zeros(len(grid), bool), None
     order = np.argsort(pos[:, 0], kind="stable")
     pos = pos[order]
     # on the log's clock, as its states; a disarmed vehicle still falling relays nobody
@@ -122,7 +123,7 @@ def _on_grid(
         out[:, col] = np.where(fresh, np.interp(grid, t, series), np.nan)
     flying = fresh & (air[idx] > 0)
     if not flying.any():
-        return out, np.zeros(len(grid), bool), None
+        return out, np.zeros(len(grid), bool), flying, None
     launch = out[int(np.argmax(flying)), :2]
     away = np.hypot(out[:, 0] - launch[0], out[:, 1] - launch[1]) > LAUNCH_RADIUS_M
     departed = None
@@ -140,7 +141,7 @@ def _on_grid(
         need = END_SETTLE_S if stop > last_fresh else SETTLE_S
         if grid[stop - 1] - grid[start] + GRID_S >= need - 1e-9:
             settled[start:stop] = True
-    return out, settled, departed
+    return out, settled, flying, departed
 
 
 def _grid(vehicles: dict[int, VehicleSeries], ratio: float, end_s: float) -> FloatArray:
@@ -205,9 +206,12 @@ def rebuild_chain(
     grid = _grid(vehicles, ratio, end_s)
     tracks: dict[int, FloatArray] = {}
     settled: dict[int, npt.NDArray[np.bool_]] = {}
+    flying: dict[int, npt.NDArray[np.bool_]] = {}
     departed: dict[int, float | None] = {}
     for sysid, v in vehicles.items():
-        tracks[sysid], settled[sysid], departed[sysid] = _on_grid(v, origin, grid, ratio)
+        tracks[sysid], settled[sysid], flying[sysid], departed[sysid] = _on_grid(
+            v, origin, grid, ratio
+        )
     bx, by, bz = (float(c) for c in mission.base_m)
     base = NetworkNode("base", bx, by, bz)
     tx, ty, tz = (float(c) for c in mission.target_m)
@@ -231,6 +235,7 @@ def rebuild_chain(
     series_t, series_max, series_ok = [], [], []
     last_key: tuple[Any, ...] | None = None
     open_break: dict[str, Any] | None = None
+    previous: list[NetworkNode] = [base]
     longest: list[NetworkNode] = [base]
     complete: list[NetworkNode] | None = None
     complete_at: float | None = None
@@ -258,9 +263,24 @@ def rebuild_chain(
                 }
             )
             last_key = key
-        # no UAV holding still (those beyond a break fly their failsafes) keeps a break open
-        is_broken = not connected if len(chain) > 1 else open_break is not None
-        if is_broken and open_break is None:
+        # no UAV holding still (those beyond a break fly their failsafes) keeps a break open;
+        # and a relay of the chain that vanished (silent, or no longer flying) breaks it
+        # even when the UAVs beyond it set off in the same moment (their failsafes, as the
+        # ground station lost them through it), leaving the base alone
+        # (the log's own end, when nobody is heard any more, is not one)
+        heard = any(bool(np.isfinite(tracks[s][k, 0])) for s in tracks)
+        vanished = [
+            n for n in previous[1:] if heard and n.sysid is not None and not flying[n.sysid][k]
+        ]
+        is_broken = not connected if len(chain) > 1 else open_break is not None or bool(vanished)
+        if is_broken and open_break is None and len(chain) == 1:
+            gone = vanished[0]
+            open_break = {
+                "start_s": num(t),
+                "worst_link": [previous[previous.index(gone) - 1].id, gone.id],
+                "worst_length_m": None,
+            }
+        elif is_broken and open_break is None:
             worst = max(links, key=lambda link: link["length_m"])
             open_break = {
                 "start_s": num(t),
@@ -270,6 +290,7 @@ def rebuild_chain(
         elif not is_broken and open_break is not None:
             broken.append({**open_break, "end_s": num(t)})
             open_break = None
+        previous = chain
     if open_break is not None:
         broken.append({**open_break, "end_s": num(grid[-1])})
     final = complete if complete is not None else longest

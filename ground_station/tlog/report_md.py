@@ -143,11 +143,15 @@ def _chain_lines(c: dict[str, Any]) -> list[str]:
         f"- All links within range: {c['constraints']['all_links_within_range']}; reaches the "
         f"target: {c['reaches_target']} (last node {_v(c['last_node_to_target_m'], ' m')} away)",
         f"- Chain broken: {len(c['broken'])} time(s)"
-        + "".join(
-            f"; {b['start_s']}–{b['end_s']} s ({b['worst_link'][0]}→{b['worst_link'][1]} "
-            f"{b['worst_length_m']} m)"
-            for b in c["broken"][:10]
-        ),
+        + "".join(f"; {b['start_s']}–{b['end_s']} s ({_break_cause(b)})" for b in c["broken"][:10]),
         "",
     ]
     return lines
+
+
+def _break_cause(b: dict[str, Any]) -> str:
+    """The hop that broke: too long, or its far end gone (silent, or no longer flying)."""
+    a, z = b["worst_link"]
+    if b["worst_length_m"] is None:
+        return f"{z} gone"
+    return f"{a}→{z} {b['worst_length_m']} m"

@@ -210,10 +210,16 @@ def test_packet_loss_and_duplicates_from_sequence_numbers(tmp_path: Path) -> Non
 
 
 def _fleet_over(
-    mission: Mission, path: Path, *, drift: tuple[float, float] | None
+    mission: Mission,
+    path: Path,
+    *,
+    drift: tuple[float, float] | None,
+    lost: tuple[float, float] | None = None,
 ) -> dict[str, Any]:
     """Four UAVs fly from the base to 1/5, 2/5, 3/5, 4/5 of the way to the target and
-    hover; with ``drift`` = (start, end), UAV 2 leaves its post and comes back."""
+    hover; with ``drift`` = (start, end), UAV 2 leaves its post and comes back; with
+    ``lost`` = (silent, scatter), UAV 1 falls silent at the first time and the others fly
+    off sideways from the second (their failsafes)."""
     assert mission.origin is not None
     base, target = np.asarray(mission.base_m), np.asarray(mission.target_m)
     z = 1000.0  # 9 m above the base station, 84 m above the target point
@@ -237,6 +243,11 @@ def _fleet_over(
                 xy = post + side * (1 - abs(t - drift[0] - half) / half)
                 moving = True
             v_en = (post - base[:2]) / leg * speed if moving else np.zeros(2)
+            if lost and s == 1 and t >= lost[0]:
+                continue  # its radio is gone: nothing more of it in the log
+            if lost and s > 1 and t >= lost[1]:
+                v_en = side / np.linalg.norm(side) * speed
+                xy = post + v_en * (t - lost[1])
             lat, lon, _ = mission_to_geodetic(xy[0], xy[1], z, mission.origin)
             if k % 10 == 0:
                 log.heartbeat(t, s, armed=t >= t_go - 2)
@@ -291,6 +302,26 @@ def test_chain_rebuilt_from_mission_and_positions(tmp_path: Path) -> None:
     md = (tmp_path / "out" / "report.md").read_text()
     assert "## Relay chain" in md
     assert "Chain broken: 1 time(s)" in md
+
+
+def test_a_relay_gone_silent_breaks_the_chain_even_as_the_others_fly_off(
+    tmp_path: Path,
+) -> None:
+    """The first relay's radio dies; the UAVs beyond it set off on their failsafes just as
+    its last position goes stale (STALE_S later), leaving the base alone: still a break
+    (found in CI: the break's start was missed, and only its end was seen)."""
+    mission = load_mission(REPO / "missions" / "demo.toml")
+    _fleet_over(mission, tmp_path / "fleet.tlog", drift=None, lost=(150.0, 155.0))
+    r = _report(
+        tmp_path / "fleet.tlog", tmp_path / "out", "--mission", str(REPO / "missions/demo.toml")
+    )
+    (broken,) = r["chain"]["broken"]
+    assert broken["start_s"] == pytest.approx(155.0, abs=0.6)
+    assert broken["end_s"] >= 240.0  # never mended: open to the end of the log
+    assert broken["worst_link"] == ["base", "uav1"]
+    assert broken["worst_length_m"] is None
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "(uav1 gone)" in md
 
 
 def test_chain_without_a_mission_origin_anchors_home_at_the_base(tmp_path: Path) -> None:
