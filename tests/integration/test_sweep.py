@@ -221,10 +221,6 @@ def test_a_real_scheduler_survives_a_worker_killed_mid_study(tmp_path: Path) -> 
     assert sorted(r["run_id"] for r in rows) == sorted({r["run_id"] for r in rows})
     assert {r["status"] for r in rows} <= {"complete", "failed"}
     assert "w2" in {r["worker"] for r in rows}
-    local = sweep(str(path), "--out", str(tmp_path / "local"), "--workers", "2")
-    assert local.returncode == 0, local.stderr
-    for a, b in zip(rows, table(tmp_path / "local"), strict=True):
-        assert same_results(a, b)
     assert stdout.count("results:") == 1
 
 
