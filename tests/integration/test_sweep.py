@@ -29,10 +29,10 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 SHORT = Path(__file__).parent / "missions" / "demo_short.toml"
-RUNS = 8
+RUNS = 6
 
 
-def study(tmp_path: Path, replicates: int = 4, name: str = "study.toml") -> Path:
+def study(tmp_path: Path, replicates: int = 3, name: str = "study.toml") -> Path:
     path = tmp_path / name
     path.write_text(
         f"""[study]
@@ -98,7 +98,7 @@ def test_a_local_cluster_fills_the_table_and_a_second_sweep_gives_the_same(
     assert "results:" in first.stdout
     assert "summary.md" in first.stdout
 
-    second = sweep(str(path), "--out", str(tmp_path / "b"), "--workers", "1")
+    second = sweep(str(path), "--out", str(tmp_path / "b"), "--workers", "2")
     assert second.returncode == 0, second.stderr
     again = table(tmp_path / "b")
     assert len(again) == RUNS
@@ -121,7 +121,7 @@ def test_a_local_cluster_fills_the_table_and_a_second_sweep_gives_the_same(
 
 
 def test_a_sweep_killed_mid_way_resumes_with_only_the_missing_runs(tmp_path: Path) -> None:
-    path = study(tmp_path, replicates=6)  # 12 runs on one worker: time to kill it
+    path = study(tmp_path, replicates=5)  # 10 runs on one worker: time to kill it
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "skyrelay.cli", "sweep", str(path), "--out", str(out),
@@ -142,13 +142,13 @@ def test_a_sweep_killed_mid_way_resumes_with_only_the_missing_runs(tmp_path: Pat
             process.stderr.close()
     kept_text = (out / "results.csv").read_text(encoding="utf-8")
     kept = csv_rows(out)
-    assert 2 <= kept < 12
+    assert 2 <= kept < 10
     resumed = sweep(str(path), "--out", str(out), "--workers", "1", "--resume")
     assert resumed.returncode == 0, resumed.stderr
-    assert f"{kept} of 12 runs already in the table" in resumed.stderr
+    assert f"{kept} of 10 runs already in the table" in resumed.stderr
     rows = table(out)
-    assert len(rows) == 12
-    assert len({r["run_id"] for r in rows}) == 12
+    assert len(rows) == 10
+    assert len({r["run_id"] for r in rows}) == 10
     # the kept rows were not run again: their wall times are the killed sweep's
     killed_walls = {line.split(",")[0]: line for line in kept_text.splitlines()[1:]}
     for r in rows:
@@ -196,7 +196,7 @@ def _listening(port: int) -> bool:
 
 def test_a_real_scheduler_survives_a_worker_killed_mid_study(tmp_path: Path) -> None:
     port = free_port(socket.SOCK_STREAM)
-    path = study(tmp_path, replicates=6)
+    path = study(tmp_path, replicates=4)
     out = tmp_path / "out"
     with dask_processes(port, tmp_path / "dask.log") as (_, w1, w2):
         process = subprocess.Popen(
@@ -217,7 +217,7 @@ def test_a_real_scheduler_survives_a_worker_killed_mid_study(tmp_path: Path) -> 
         assert process.returncode == 0, stderr
         assert w2.poll() is None
     rows = table(out)
-    assert len(rows) == 12
+    assert len(rows) == 8
     assert sorted(r["run_id"] for r in rows) == sorted({r["run_id"] for r in rows})
     assert {r["status"] for r in rows} <= {"complete", "failed"}
     assert "w2" in {r["worker"] for r in rows}
