@@ -5,9 +5,9 @@ Writes ``results.csv`` (the journal, a row per finished run as it arrives),
 ``results.parquet``, ``summary.md`` and the plots into ``--out`` (default
 ``out/sweeps/<study name>``). Exit codes: 0 every run has its row and none raised, 1 some
 runs raised (their rows say why) or the sweep was interrupted (what finished is kept;
-``--resume`` runs the rest), 2 bad input (the study file's ``FILE: KEY: REASON``, a table
-of another study in ``--out``), 3 a runtime fault (no scheduler answers, ``--out`` cannot
-be written).
+``--resume`` runs the rest, and the runs that raised again), 2 bad input (the study file's
+``FILE: KEY: REASON``, a table of another study in ``--out``), 3 a runtime fault (no
+scheduler answers or it went away mid-sweep, ``--out`` cannot be written).
 """
 
 from __future__ import annotations
@@ -129,13 +129,16 @@ def _sweep(
     table.open(resume=args.resume)
     wanted = {r.run_id for r in runs}
     stale = [rid for rid in table.rows if rid not in wanted]
-    for rid in stale:  # runs the study no longer has (an axis value removed)
+    # a run that raised may not raise again (a lost worker, a full disk): run it again
+    retried = [rid for rid, row in table.rows.items() if row["status"] == "error"]
+    for rid in {*stale, *retried}:  # stale: runs the study no longer has (a value removed)
         del table.rows[rid]
     kept = len(table.rows)
     if args.resume:
+        said = [f"{len(stale)} no longer in the study dropped"] if stale else []
+        said += [f"{len(retried)} that raised run again"] if retried else []
         print(f"{PROG}: {out}: {kept} of {len(runs)} runs already in the table"
-              + (f" ({len(stale)} no longer in the study dropped)" if stale else ""),
-              file=sys.stderr)  # fmt: skip
+              + (f" ({'; '.join(said)})" if said else ""), file=sys.stderr)  # fmt: skip
     workers = args.workers or os.cpu_count() or 1
     bar = tqdm(total=len(runs), initial=kept, unit="run", desc=study.name, disable=None)
     interrupted = False

@@ -51,6 +51,10 @@ class SchedulerUnreachableError(RuntimeFaultError):
     """The --scheduler address does not answer."""
 
 
+class SchedulerLostError(RuntimeFaultError):
+    """The scheduler went away mid-sweep (its tasks were cancelled)."""
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
     """A distributed Client: to ``scheduler``, or to a LocalCluster of ``workers``
@@ -106,6 +110,11 @@ def run_all(
     try:
         for future in as_completed(futures):
             run = by_key[future.key]
+            if future.cancelled():  # the scheduler is gone (or restarted) with our tasks
+                raise SchedulerLostError(
+                    f"the scheduler went away: {len(table.rows)} of {len(runs)} runs in the "
+                    "table; --resume runs the rest"
+                )
             if future.status == "finished":
                 row = future.result()
             else:  # the task raised outside run_one's guard, or killed its workers

@@ -9,6 +9,8 @@ row per run, each run exactly once, the same values when run again.
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import os
 import signal
 import socket
@@ -140,20 +142,31 @@ def test_a_sweep_killed_mid_way_resumes_with_only_the_missing_runs(tmp_path: Pat
         process.wait(10)
         if process.stderr:
             process.stderr.close()
-    kept_text = (out / "results.csv").read_text(encoding="utf-8")
     kept = csv_rows(out)
     assert 2 <= kept < 10
+    # one of the kept runs had raised (a lost worker, say): --resume runs it again
+    records = list(csv.reader(io.StringIO((out / "results.csv").read_text(encoding="utf-8"))))
+    header, *body = records
+    status, error = header.index("status"), header.index("error")
+    body[0][status], body[0][error] = "error", "KilledWorker: lost"
+    retried = body[0][0]
+    with (out / "results.csv").open("w", encoding="utf-8", newline="") as handle:
+        csv.writer(handle, lineterminator="\n").writerows([header, *body])
     resumed = sweep(str(path), "--out", str(out), "--workers", "1", "--resume")
     assert resumed.returncode == 0, resumed.stderr
-    assert f"{kept} of 10 runs already in the table" in resumed.stderr
+    assert f"{kept - 1} of 10 runs already in the table (1 that raised run again)" in (
+        resumed.stderr
+    )
     rows = table(out)
     assert len(rows) == 10
     assert len({r["run_id"] for r in rows}) == 10
-    # the kept rows were not run again: their wall times are the killed sweep's
-    killed_walls = {line.split(",")[0]: line for line in kept_text.splitlines()[1:]}
+    assert {r["status"] for r in rows} <= {"complete", "failed"}
+    # the other kept rows were not run again: their wall times are the killed sweep's
+    walls = {rec[0]: rec[header.index("wall_s")] for rec in body[1:]}
     for r in rows:
-        if r["run_id"] in killed_walls:
-            assert repr(r["wall_s"]) in killed_walls[r["run_id"]]
+        if r["run_id"] in walls:
+            assert repr(r["wall_s"]) == walls[r["run_id"]]
+    assert retried not in walls
 
 
 @contextlib.contextmanager
@@ -222,6 +235,36 @@ def test_a_real_scheduler_survives_a_worker_killed_mid_study(tmp_path: Path) -> 
     assert {r["status"] for r in rows} <= {"complete", "failed"}
     assert "w2" in {r["worker"] for r in rows}
     assert stdout.count("results:") == 1
+
+
+def test_a_scheduler_gone_mid_study_is_exit_3_and_the_table_keeps_what_finished(
+    tmp_path: Path,
+) -> None:
+    port = free_port(socket.SOCK_STREAM)
+    path = study(tmp_path, replicates=4)
+    out = tmp_path / "out"
+    with dask_processes(port, tmp_path / "dask.log") as (scheduler, *_):
+        process = subprocess.Popen(
+            [sys.executable, "-m", "skyrelay.cli", "sweep", str(path), "--out", str(out),
+             "--scheduler", f"tcp://127.0.0.1:{port}"],
+            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        try:
+            wait_for(lambda: csv_rows(out) >= 1 or process.poll() is not None, 180, "a row")
+            assert process.poll() is None, "the sweep ended before its scheduler could go"
+            scheduler.send_signal(signal.SIGKILL)
+            _, stderr = process.communicate(timeout=60)
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.communicate()
+    assert process.returncode == 3, stderr
+    kept = csv_rows(out)
+    assert stderr.strip().splitlines()[-1] == (
+        f"skyrelay sweep: the scheduler went away: {kept} of 8 runs in the table; "
+        "--resume runs the rest"
+    )
+    assert len(table(out)) == kept  # the Parquet copy holds the same rows
 
 
 def test_bad_studies_and_options_are_one_line_and_exit_2(tmp_path: Path) -> None:
