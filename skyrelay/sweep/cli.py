@@ -13,6 +13,7 @@ scheduler answers or it went away mid-sweep, ``--out`` cannot be written).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import fcntl
 import os
 import sys
@@ -118,7 +119,7 @@ def _sweep(
 ) -> int:
     from skyrelay.sweep.engine import dask_client, run_all  # noqa: PLC0415  # imports dask
     from skyrelay.sweep.summary import study_meta, write_summary  # noqa: PLC0415
-    from skyrelay.sweep.table import CSV_NAME, ResultsTable, columns  # noqa: PLC0415
+    from skyrelay.sweep.table import CSV_NAME, ResultsTable, columns, read_csv  # noqa: PLC0415
 
     if (out / CSV_NAME).exists() and not args.resume:
         raise SweepFolderError(
@@ -126,31 +127,36 @@ def _sweep(
             "choose another --out"
         )
     table = ResultsTable(out, columns(study))
-    table.open(resume=args.resume)
+    found = read_csv(table.csv_path, table.cols) if args.resume and table.csv_path.exists() else {}
     wanted = {r.run_id for r in runs}
-    stale = [rid for rid in table.rows if rid not in wanted]
+    stale = {rid for rid in found if rid not in wanted}  # a value the study no longer has
     # a run that raised may not raise again (a lost worker, a full disk): run it again
-    retried = [rid for rid, row in table.rows.items() if row["status"] == "error"]
-    for rid in {*stale, *retried}:  # stale: runs the study no longer has (a value removed)
-        del table.rows[rid]
-    kept = len(table.rows)
+    retried = {rid for rid, row in found.items() if row["status"] == "error"}
+    kept = len(found) - len(stale | retried)
     if args.resume:
         said = [f"{len(stale)} no longer in the study dropped"] if stale else []
         said += [f"{len(retried)} that raised run again"] if retried else []
         print(f"{PROG}: {out}: {kept} of {len(runs)} runs already in the table"
               + (f" ({'; '.join(said)})" if said else ""), file=sys.stderr)  # fmt: skip
     workers = args.workers or os.cpu_count() or 1
-    bar = tqdm(total=len(runs), initial=kept, unit="run", desc=study.name, disable=None)
     interrupted = False
-    try:
-        if kept < len(runs):
-            with dask_client(args.scheduler, workers) as client:
+    with contextlib.ExitStack() as stack:
+        # the cluster first: a scheduler that does not answer leaves no table behind
+        client = (
+            stack.enter_context(dask_client(args.scheduler, workers)) if kept < len(runs) else None
+        )
+        table.open(resume=args.resume)
+        for rid in stale | retried:
+            table.rows.pop(rid, None)
+        bar = tqdm(total=len(runs), initial=kept, unit="run", desc=study.name, disable=None)
+        try:
+            if client is not None:
                 run_all(client, template, runs, table, on_row=lambda row: bar.update(1))
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
-        table.close()
+        except KeyboardInterrupt:
+            interrupted = True
+        finally:
+            bar.close()
+            table.close()
     rows = table.sorted_rows()
     errors = sum(1 for r in rows if r["status"] == "error")
     lines = write_summary(study_meta(study, table.cols), rows, out)

@@ -21,7 +21,7 @@ import dask
 from distributed import Client, LocalCluster, as_completed
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from skyrelay.errors import RuntimeFaultError
+from skyrelay.errors import InputError, RuntimeFaultError
 from skyrelay.sweep.expand import RunSpec, Template
 from skyrelay.sweep.runner import ERROR, run_one, warm_up
 from skyrelay.sweep.table import ResultsTable
@@ -51,6 +51,10 @@ class SchedulerUnreachableError(RuntimeFaultError):
     """The --scheduler address does not answer."""
 
 
+class SchedulerAddressError(InputError):
+    """The --scheduler value is not an address."""
+
+
 class SchedulerLostError(RuntimeFaultError):
     """The scheduler went away mid-sweep (its tasks were cancelled)."""
 
@@ -63,6 +67,10 @@ def dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
     if scheduler is not None:
         try:
             client = Client(scheduler, timeout="10s")
+        except ValueError as exc:  # distributed's words for an address it cannot parse
+            raise SchedulerAddressError(
+                f"--scheduler {scheduler}: not a scheduler address, e.g. tcp://HOST:8786 ({exc})"
+            ) from None
         except (OSError, TimeoutError) as exc:
             raise SchedulerUnreachableError(
                 f"--scheduler {scheduler}: no scheduler answers ({exc})"

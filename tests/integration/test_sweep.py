@@ -284,3 +284,8 @@ def test_bad_studies_and_options_are_one_line_and_exit_2(tmp_path: Path) -> None
     unreachable = sweep(str(study(tmp_path)), "--out", str(tmp_path / "u"), "--scheduler", nobody)
     assert unreachable.returncode == 3, unreachable.stderr
     assert "no scheduler answers" in unreachable.stderr
+    assert not (tmp_path / "u" / "results.csv").exists()  # nothing to --resume: try again
+    malformed = sweep(str(study(tmp_path)), "--out", str(tmp_path / "u"), "--scheduler", "foo")
+    assert malformed.returncode == 2, malformed.stderr
+    assert malformed.stderr.startswith("skyrelay sweep: --scheduler foo: not a scheduler address")
+    assert malformed.stderr.count("\n") == 1
