@@ -168,6 +168,7 @@ class MqttPublisher:
     # -- lifetime ---------------------------------------------------------------------
 
     async def __aenter__(self) -> Self:
+        _tolerate_closed_socket_race(asyncio.get_running_loop(), self._log)
         self._task = asyncio.create_task(self._run(), name=f"mqtt {self.settings.url}")
         return self
 
@@ -342,3 +343,30 @@ def _retrieve_disconnect_error(client: aiomqtt.Client) -> None:
     future = getattr(client, "_disconnected", None)
     if isinstance(future, asyncio.Future) and future.done() and not future.cancelled():
         future.exception()
+
+
+def _tolerate_closed_socket_race(loop: asyncio.AbstractEventLoop, log: logging.Logger) -> None:
+    """aiomqtt asks the loop, from paho's thread, to watch a socket by its descriptor
+    (``call_soon_threadsafe(loop.add_writer, sock.fileno(), ...)``); when the broker goes
+    away in between, the socket is closed before the loop gets to it and asyncio logs the
+    failed ``add_writer`` as "Exception in callback" with a traceback (seen in CI on a
+    broker restart). Nothing is lost: the session fails and the publisher reconnects. That
+    one case becomes a line of our log; every other exception goes where it went."""
+    previous = loop.get_exception_handler()
+    if getattr(previous, "skyrelay_mqtt", False):
+        return  # already installed (a second publisher on the same loop)
+
+    def handler(loop_: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
+        callback = getattr(context.get("handle"), "_callback", None)
+        exc = context.get("exception")
+        watching = callback is not None and callback in (loop_.add_writer, loop_.add_reader)
+        if watching and isinstance(exc, OSError | ValueError):
+            log.info("MQTT socket closed before the loop could watch it (%s); reconnecting", exc)
+            return
+        if previous is not None:
+            previous(loop_, context)
+        else:
+            loop_.default_exception_handler(context)
+
+    handler.skyrelay_mqtt = True  # type: ignore[attr-defined]
+    loop.set_exception_handler(handler)

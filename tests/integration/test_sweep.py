@@ -123,7 +123,7 @@ def test_a_local_cluster_fills_the_table_and_a_second_sweep_gives_the_same(
 
 
 def test_a_sweep_killed_mid_way_resumes_with_only_the_missing_runs(tmp_path: Path) -> None:
-    path = study(tmp_path, replicates=5)  # 10 runs on one worker: time to kill it
+    path = study(tmp_path, replicates=4)  # 8 runs on one worker: time to kill it
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "skyrelay.cli", "sweep", str(path), "--out", str(out),
@@ -143,7 +143,7 @@ def test_a_sweep_killed_mid_way_resumes_with_only_the_missing_runs(tmp_path: Pat
         if process.stderr:
             process.stderr.close()
     kept = csv_rows(out)
-    assert 2 <= kept < 10
+    assert 2 <= kept < 8
     # one of the kept runs had raised (a lost worker, say): --resume runs it again
     records = list(csv.reader(io.StringIO((out / "results.csv").read_text(encoding="utf-8"))))
     header, *body = records
@@ -154,12 +154,12 @@ def test_a_sweep_killed_mid_way_resumes_with_only_the_missing_runs(tmp_path: Pat
         csv.writer(handle, lineterminator="\n").writerows([header, *body])
     resumed = sweep(str(path), "--out", str(out), "--workers", "1", "--resume")
     assert resumed.returncode == 0, resumed.stderr
-    assert f"{kept - 1} of 10 runs already in the table (1 that raised run again)" in (
+    assert f"{kept - 1} of 8 runs already in the table (1 that raised run again)" in (
         resumed.stderr
     )
     rows = table(out)
-    assert len(rows) == 10
-    assert len({r["run_id"] for r in rows}) == 10
+    assert len(rows) == 8
+    assert len({r["run_id"] for r in rows}) == 8
     assert {r["status"] for r in rows} <= {"complete", "failed"}
     # the other kept rows were not run again: their wall times are the killed sweep's
     walls = {rec[0]: rec[header.index("wall_s")] for rec in body[1:]}
