@@ -32,7 +32,7 @@ from planner import (
     simulate,
     validate_mission_data,
 )
-from skyrelay.sweep.expand import RunSpec, Template, build_run_mission, mission_file
+from skyrelay.sweep.expand import RunSpec, Template, mission_file
 
 # run status: the chain reached the area / it did not / the run raised
 COMPLETE, FAILED, ERROR = "complete", "failed", "error"
@@ -46,9 +46,9 @@ def run_one(template: Template, run: RunSpec) -> dict[str, Any]:
     row: dict[str, Any] = {"run_id": run.run_id, "index": run.index, "seed": run.seed,
                            **run.params}  # fmt: skip
     try:
-        mission = build_run_mission(
-            template, run, _terrain(template, mission_file(template, run).terrain)
-        )
+        spec = mission_file(template, run)  # validated once, then built on the cached DEM
+        terrain = _terrain(template, spec.terrain)
+        mission = build_mission(spec, template.mission_source, seed=run.seed, terrain=terrain)
         row.update(metrics(mission))
         row["status"] = COMPLETE if row["reached_target"] else FAILED
         row["error"] = ""

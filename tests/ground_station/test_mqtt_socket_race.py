@@ -27,7 +27,9 @@ def test_a_socket_closed_before_add_writer_is_a_line_not_a_traceback(
         a.close()  # what paho does when the broker goes away
         loop.call_soon(loop.add_writer, fd, lambda: None)  # what aiomqtt queued before that
         loop.call_soon(lambda: 1 / 0)  # any other failure: still the loop's business
-        await asyncio.sleep(0.05)
+        ran = loop.create_future()  # callbacks run in order: after this one, the two above
+        loop.call_soon(ran.set_result, None)
+        await ran
         b.close()
         return others
 

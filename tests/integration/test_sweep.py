@@ -207,27 +207,35 @@ def _listening(port: int) -> bool:
         return False
 
 
+def sweep_then_kill(
+    path: Path, out: Path, port: int, victim: subprocess.Popen[bytes]
+) -> tuple[int, str, str]:
+    """``skyrelay sweep`` on the scheduler at ``port``; once its first row is on disk,
+    ``victim`` (a worker or the scheduler) is SIGKILLed; the sweep's code and output."""
+    process = subprocess.Popen(
+        [sys.executable, "-m", "skyrelay.cli", "sweep", str(path), "--out", str(out),
+         "--scheduler", f"tcp://127.0.0.1:{port}"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for(lambda: csv_rows(out) >= 1 or process.poll() is not None, 180, "a row")
+        assert process.poll() is None, "the sweep ended before the kill"
+        victim.send_signal(signal.SIGKILL)
+        victim.wait(10)
+        stdout, stderr = process.communicate(timeout=240)
+    finally:
+        if process.poll() is None:
+            process.kill()
+            process.communicate()
+    return process.returncode, stdout, stderr
+
+
 def test_a_real_scheduler_survives_a_worker_killed_mid_study(tmp_path: Path) -> None:
     port = free_port(socket.SOCK_STREAM)
-    path = study(tmp_path, replicates=4)
     out = tmp_path / "out"
     with dask_processes(port, tmp_path / "dask.log") as (_, w1, w2):
-        process = subprocess.Popen(
-            [sys.executable, "-m", "skyrelay.cli", "sweep", str(path), "--out", str(out),
-             "--scheduler", f"tcp://127.0.0.1:{port}"],
-            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        try:
-            wait_for(lambda: csv_rows(out) >= 1 or process.poll() is not None, 180, "a row")
-            assert process.poll() is None, "the sweep ended before a worker could be killed"
-            w1.send_signal(signal.SIGKILL)
-            w1.wait(10)
-            stdout, stderr = process.communicate(timeout=240)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.communicate()
-        assert process.returncode == 0, stderr
+        code, stdout, stderr = sweep_then_kill(study(tmp_path, replicates=4), out, port, w1)
+        assert code == 0, stderr
         assert w2.poll() is None
     rows = table(out)
     assert len(rows) == 8
@@ -241,24 +249,10 @@ def test_a_scheduler_gone_mid_study_is_exit_3_and_the_table_keeps_what_finished(
     tmp_path: Path,
 ) -> None:
     port = free_port(socket.SOCK_STREAM)
-    path = study(tmp_path, replicates=4)
     out = tmp_path / "out"
     with dask_processes(port, tmp_path / "dask.log") as (scheduler, *_):
-        process = subprocess.Popen(
-            [sys.executable, "-m", "skyrelay.cli", "sweep", str(path), "--out", str(out),
-             "--scheduler", f"tcp://127.0.0.1:{port}"],
-            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        try:
-            wait_for(lambda: csv_rows(out) >= 1 or process.poll() is not None, 180, "a row")
-            assert process.poll() is None, "the sweep ended before its scheduler could go"
-            scheduler.send_signal(signal.SIGKILL)
-            _, stderr = process.communicate(timeout=60)
-        finally:
-            if process.poll() is None:
-                process.kill()
-                process.communicate()
-    assert process.returncode == 3, stderr
+        code, _, stderr = sweep_then_kill(study(tmp_path, replicates=4), out, port, scheduler)
+    assert code == 3, stderr
     kept = csv_rows(out)
     assert stderr.strip().splitlines()[-1] == (
         f"skyrelay sweep: the scheduler went away: {kept} of 8 runs in the table; "

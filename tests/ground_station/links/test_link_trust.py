@@ -166,7 +166,7 @@ def test_an_explicit_fleet_ignores_strangers_heard_first() -> None:
             before = [f.kinds()["HEARTBEAT"] for f in fakes]
             for f in fakes:  # they go on talking: nothing of theirs is believed any more
                 f.send(port, f.heartbeat(mode=5))
-            await asyncio.sleep(1.0)  # ten of our heartbeat periods
+            await asyncio.sleep(1.0)  # virtual time (run_virtual): ten heartbeat periods
             assert [f.kinds()["HEARTBEAT"] for f in fakes] == before, "strangers still hear us"
             assert all(r.kinds()["HEARTBEAT"] >= 5 for r in real)
             assert conn.others_refused == 6
