@@ -38,22 +38,31 @@ import math
 import numpy as np
 import numpy.typing as npt
 
+from planner import flight_kernel as kernel
 from planner.params import BehaviorParams
 
 FloatArray = npt.NDArray[np.float64]
 
-_UP = np.array([0.0, 0.0, 1.0])
-_UP.setflags(write=False)
+# The equations are computed in planner.flight_kernel (compiled: the step runs them for
+# every flying UAV at every step); these are their typed, documented entry points.
+
+
+def _f64(a: npt.ArrayLike) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def gains(params: BehaviorParams) -> FloatArray:
+    """The kernel's gain vector: [a_m2g, b_m2g, a_ath, b_ath, a_adr, b_adr]."""
+    return np.array(
+        [params.a_m2g, params.b_m2g, params.a_ath, params.b_ath, params.a_adr, params.b_adr]
+    )
 
 
 def move_to_goal(position_m: FloatArray, goal_m: FloatArray, params: BehaviorParams) -> FloatArray:
     """``f_m2g V_m2g``: towards the goal, slowing down linearly inside ``b_m2g``."""
-    delta = goal_m - position_m
-    d = math.sqrt(float(delta @ delta))
-    if d == 0.0:
-        return np.zeros(3)
-    f = params.a_m2g if d >= params.b_m2g else params.a_m2g * d / params.b_m2g
-    result: FloatArray = delta * (f / d)
+    result: FloatArray = kernel.move_to_goal(
+        _f64(position_m), _f64(goal_m), params.a_m2g, params.b_m2g
+    )
     return result
 
 
@@ -66,57 +75,29 @@ def avoid_obstacles(
     size_m: float,
     params: BehaviorParams,
 ) -> FloatArray:
-    """``sum_k f_ath V_ath``: the tangential push of every obstacle within ``b_ath`` of its wall.
-
-    ``centers_m`` is (n, 2), ``radii_m`` (n,); vectorised over the obstacles.
-    """
-    if len(radii_m) == 0:
-        return np.zeros(3)
-    dx = centers_m[:, 0] - position_m[0]
-    dy = centers_m[:, 1] - position_m[1]
-    dist = np.hypot(dx, dy)
-    gap = dist - radii_m - size_m
-    near = gap < params.b_ath
-    if not near.any():
-        return np.zeros(3)
-    dx, dy, dist, gap = dx[near], dy[near], dist[near], gap[near]
-    cos_psi, sin_psi = math.cos(heading_rad), math.sin(heading_rad)
-    # at the centre itself the direction is undefined: take the heading (finite, and
-    # it still turns the UAV sideways)
-    at_centre = dist == 0.0
-    safe = np.where(at_centre, 1.0, dist)
-    ux = np.where(at_centre, cos_psi, dx / safe)
-    uy = np.where(at_centre, sin_psi, dy / safe)
-    rho = ux * sin_psi - uy * cos_psi
-    sense = np.where(rho < 0.0, -1.0, 1.0)  # sgn(rho), head-on (0) turns left
-    f = params.a_ath * (1.0 - gap / params.b_ath)
-    # Rot_z(+pi/2 s) u = s (-u_y, u_x)
-    vx = float(np.sum(f * sense * -uy))
-    vy = float(np.sum(f * sense * ux))
-    return np.array([vx, vy, 0.0])
+    """``sum_k f_ath V_ath``: the tangential push of every obstacle within ``b_ath`` of its
+    wall; ``centers_m`` is (n, 2), ``radii_m`` (n,). At an obstacle's centre the direction
+    is the heading's (finite, and it still turns the UAV sideways)."""
+    result: FloatArray = kernel.avoid_obstacles(
+        _f64(position_m),
+        float(heading_rad),
+        _f64(centers_m).reshape(-1, 2),
+        _f64(radii_m).reshape(-1),
+        float(size_m),
+        params.a_ath,
+        params.b_ath,
+    )
+    return result
 
 
 def avoid_uavs(
     position_m: FloatArray, others_m: FloatArray, size_m: float, params: BehaviorParams
 ) -> FloatArray:
-    """``sum_j f_adr V_adr``: away from every other UAV within ``b_adr`` (3-D).
-
-    ``others_m`` is (n, 3).
-    """
-    if len(others_m) == 0:
-        return np.zeros(3)
-    delta = position_m[None, :] - others_m
-    dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-    gap = dist - 2.0 * size_m
-    near = gap < params.b_adr
-    if not near.any():
-        return np.zeros(3)
-    delta, dist, gap = delta[near], dist[near], gap[near]
-    coincident = dist == 0.0
-    # two UAVs at the same point: separate vertically (any finite choice would do)
-    units = np.where(coincident[:, None], _UP, delta / np.where(coincident, 1.0, dist)[:, None])
-    f = params.a_adr * (1.0 - gap / params.b_adr)
-    result: FloatArray = (f[:, None] * units).sum(axis=0)
+    """``sum_j f_adr V_adr``: away from every other UAV within ``b_adr`` (3-D); two UAVs at
+    the same point separate vertically. ``others_m`` is (n, 3)."""
+    result: FloatArray = kernel.avoid_uavs(
+        _f64(position_m), _f64(others_m).reshape(-1, 3), float(size_m), params.a_adr, params.b_adr
+    )
     return result
 
 
@@ -150,16 +131,15 @@ def paper_velocity(
     params: BehaviorParams,
 ) -> FloatArray:
     """Eq. 10: the sum of the three behaviours, clamped to the speed limit."""
-    v = (
-        move_to_goal(position_m, goal_m, params)
-        + avoid_obstacles(
-            position_m,
-            heading_rad,
-            centers_m=centers_m,
-            radii_m=radii_m,
-            size_m=size_m,
-            params=params,
-        )
-        + avoid_uavs(position_m, others_m, size_m, params)
+    result: FloatArray = kernel.paper_velocity(
+        _f64(position_m),
+        float(heading_rad),
+        _f64(goal_m),
+        _f64(centers_m).reshape(-1, 2),
+        _f64(radii_m).reshape(-1),
+        _f64(others_m).reshape(-1, 3),
+        float(size_m),
+        gains(params),
+        float(max_speed_mps),
     )
-    return clamp_speed(v, max_speed_mps)
+    return result

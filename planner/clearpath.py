@@ -22,7 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse.csgraph import dijkstra
+
+from planner import flight_kernel as kernel
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -33,15 +34,12 @@ _TOL = 1e-6
 
 def segment_distances(a: FloatArray, b: FloatArray, centers: FloatArray) -> FloatArray:
     """Horizontal distance from each centre (k, 2) to each segment a[i]-b[i] (m, 2) -> (m, k)."""
-    ab = b - a
-    length2 = np.einsum("ij,ij->i", ab, ab)
-    ac = centers[None, :, :] - a[:, None, :]
-    t = np.einsum("ikj,ij->ik", ac, ab) / np.where(length2 > 0, length2, 1.0)[:, None]
-    t = np.clip(t, 0.0, 1.0)
-    closest = a[:, None, :] + t[..., None] * ab[:, None, :]
-    diff = centers[None, :, :] - closest
-    distances: FloatArray = np.hypot(diff[..., 0], diff[..., 1])
+    distances: FloatArray = kernel.segment_distances(_rows(a), _rows(b), _rows(centers))
     return distances
+
+
+def _rows(a: npt.ArrayLike) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
 
 
 def is_clear(a: FloatArray, b: FloatArray, centers: FloatArray, required: FloatArray) -> bool:
@@ -136,8 +134,7 @@ def _plan(
     graph = np.full((n, n), np.inf)
     graph[i[ok], j[ok]] = lengths[ok]
     graph[j[ok], i[ok]] = lengths[ok]
-    graph[~np.isfinite(graph)] = 0.0  # csgraph: 0 = no edge
-    cost, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    cost, pred = kernel.shortest_paths(graph, 0)
     if not math.isfinite(cost[1]):
         return None
     order = [1]
@@ -180,40 +177,25 @@ class Route:
 
     def point_at(self, s_m: float) -> FloatArray:
         """The point at arc length ``s_m`` (clamped to the route)."""
-        cum = self.cumulative_m
-        if s_m <= 0.0 or len(cum) == 1:
-            first: FloatArray = self.points_m[0].copy()
-            return first
-        if s_m >= cum[-1]:
-            last: FloatArray = self.points_m[-1].copy()
-            return last
-        k = int(np.searchsorted(cum, s_m, side="right")) - 1
-        t = (s_m - cum[k]) / (cum[k + 1] - cum[k])
-        p: FloatArray = self.points_m[k] + t * (self.points_m[k + 1] - self.points_m[k])
+        p: FloatArray = kernel.point_at(self.points_m, self.cumulative_m, float(s_m))
         return p
 
     def advance(self, position_m: FloatArray, s_m: float, window_m: float) -> float:
         """Progress along the route: the closest point to ``position_m`` at or after ``s_m``,
         no further than ``window_m`` beyond it (so that a route passing near itself is not
         short-cut), never going back."""
-        cum = self.cumulative_m
-        if len(cum) == 1:
-            return 0.0
-        lo = max(int(np.searchsorted(cum, s_m, side="right")) - 1, 0)
-        hi = min(int(np.searchsorted(cum, s_m + window_m, side="right")), len(cum) - 1)
-        lo = min(lo, hi - 1)
-        a = self.points_m[lo:hi]
-        ab = self.points_m[lo + 1 : hi + 1] - a
-        length2 = np.einsum("ij,ij->i", ab, ab)
-        t = np.einsum("ij,ij->i", position_m[None, :] - a, ab) / np.where(length2 > 0, length2, 1.0)
-        t = np.clip(t, 0.0, 1.0)
-        closest = a + t[:, None] * ab
-        gaps = np.linalg.norm(closest - position_m[None, :], axis=1)
-        k = int(np.argmin(gaps))
-        s = float(cum[lo + k] + t[k] * math.sqrt(float(length2[k])))
-        return min(max(s, s_m), s_m + window_m)
+        s: float = kernel.advance(
+            self.points_m, self.cumulative_m, _point(position_m), float(s_m), float(window_m)
+        )
+        return s
 
     def remaining_m(self, position_m: FloatArray, s_m: float) -> float:
         """Distance still to go: back to the route, then along it to the end."""
-        off = self.point_at(s_m) - position_m
-        return self.length_m - s_m + math.sqrt(float(off @ off))
+        left: float = kernel.remaining(
+            self.points_m, self.cumulative_m, _point(position_m), float(s_m)
+        )
+        return left
+
+
+def _point(a: npt.ArrayLike) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(3)

@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
 
 import numpy as np
 
@@ -77,7 +76,9 @@ from planner.deployment_types import (
     Task,
     UavState,
     Watchdog,
+    evolve,
     frozen_point,
+    same_point,
 )
 from planner.flight import commands_for, remaining_m, update_progress
 from planner.repair import lose, return_to_node
@@ -165,23 +166,23 @@ def _observe(ctx: StepContext, observations: Sequence[Observation]) -> None:
         if u is None:
             continue
         if u.phase is Phase.LOST:  # still heard, or its last known position: a hazard
-            if not np.array_equal(obs.position_m, u.position_m):
-                ctx.uavs[u.uav_id] = replace(u, position_m=obs.position_m)
+            if not same_point(obs.position_m, u.position_m):
+                ctx.uavs[u.uav_id] = evolve(u, position_m=obs.position_m)
             continue
         if not obs.available:
-            lose(ctx, replace(u, position_m=obs.position_m), _dispatch_one, flying=obs.flying)
+            lose(ctx, evolve(u, position_m=obs.position_m), _dispatch_one, flying=obs.flying)
             continue
         if not obs.contact:  # cut off: its last known state stays as it is
             if u.contact:
-                ctx.uavs[u.uav_id] = replace(u, contact=False)
+                ctx.uavs[u.uav_id] = evolve(u, contact=False)
             continue
         heading = u.heading_rad
         vx, vy = float(obs.velocity_mps[0]), float(obs.velocity_mps[1])
         if vx * vx + vy * vy > 1e-12:
             heading = math.atan2(vy, vx)
         regained = not u.contact
-        if heading != u.heading_rad or regained or not np.array_equal(obs.position_m, u.position_m):
-            u = replace(u, position_m=obs.position_m, heading_rad=heading, contact=True)
+        if heading != u.heading_rad or regained or not same_point(obs.position_m, u.position_m):
+            u = evolve(u, position_m=obs.position_m, heading_rad=heading, contact=True)
             ctx.uavs[u.uav_id] = u
         if regained and u.phase is Phase.OCCUPIED and u.node_m is not None:
             # its failsafe may have flown it off while nobody could reach it
@@ -195,7 +196,7 @@ def _dispatch(ctx: StepContext) -> None:
     if ctx.status is not Status.RUNNING:
         return
     building = any(u.flying and u.task is Task.EXTEND for u in ctx.uavs.values())
-    done = bool(ctx.nodes) and np.array_equal(ctx.nodes[-1], ctx.cfg.target_m)
+    done = bool(ctx.nodes) and same_point(ctx.nodes[-1], ctx.cfg.target_m)
     if not building and not done:
         _dispatch_one(ctx, Task.EXTEND, len(ctx.nodes) + 1)
 
@@ -242,7 +243,7 @@ def _start_transit(ctx: StepContext, u: UavState) -> None:
             points.append(leg[-1] + end_lift)
         route = Route.through(points)
     goal = route.end_m if route is not None else vias[-1]
-    ctx.uavs[u.uav_id] = replace(
+    ctx.uavs[u.uav_id] = evolve(
         u, leg=Leg.TRANSIT, goal_m=goal, route=route, route_s=0.0, vias=vias, via_index=0
     )
 
@@ -251,7 +252,7 @@ def _advance(ctx: StepContext, u: UavState) -> None:
     """One flying UAV: progress, watchdog, arrivals and the decisions they trigger."""
     cfg = ctx.cfg
     if not u.contact:  # nothing is known of it now: no decision, and no watchdog either
-        ctx.uavs[u.uav_id] = replace(u, watchdog=replace(u.watchdog, since_s=ctx.t))
+        ctx.uavs[u.uav_id] = evolve(u, watchdog=evolve(u.watchdog, since_s=ctx.t))
         return
     u = update_progress(cfg, u)
     ctx.uavs[u.uav_id] = u
@@ -289,13 +290,13 @@ def _decide_next(ctx: StepContext, u: UavState, origin: FloatArray) -> None:
     cfg = ctx.cfg
     R_C, R_S = cfg.uav.comm_range, cfg.uav.sense_range
     previous = ctx.node(u.chain_index - 1)
-    u = replace(u, search_origin_m=origin)
+    u = evolve(u, search_origin_m=origin)
     ctx.uavs[u.uav_id] = u
     to_target = float(np.linalg.norm(cfg.target_m - origin))
     link_to_target = float(np.linalg.norm(cfg.target_m - previous))
     if to_target <= R_S and link_to_target <= R_C:
         _fly_to(ctx, u, cfg.target_m, Leg.DESTINATION)
-        ctx.uavs[u.uav_id] = replace(
+        ctx.uavs[u.uav_id] = evolve(
             ctx.uavs[u.uav_id], temporary_goals=(*u.temporary_goals, cfg.target_m)
         )
         return
@@ -313,7 +314,7 @@ def _decide_next(ctx: StepContext, u: UavState, origin: FloatArray) -> None:
         _settle_or_fail(ctx, u, origin, link, f"no feasible point from {_fmt(origin)}")
         return
     u = ctx.uavs[u.uav_id]
-    ctx.uavs[u.uav_id] = replace(u, temporary_goals=(*u.temporary_goals, best))
+    ctx.uavs[u.uav_id] = evolve(u, temporary_goals=(*u.temporary_goals, best))
     _fly_to(ctx, ctx.uavs[u.uav_id], best, Leg.EXPLORE)
 
 
@@ -334,7 +335,7 @@ def _search(
     answer = ctx.answers.get((u.uav_id, k))
     if answer is None:
         raise SearchNeeded(SearchRequest(u.uav_id, k, origin, previous))
-    ctx.uavs[u.uav_id] = replace(u, searches=k)
+    ctx.uavs[u.uav_id] = evolve(u, searches=k)
     best, kind, data = answer
     ctx.emit(kind, u.uav_id, **data)
     return best
@@ -356,7 +357,7 @@ def _fly_to(ctx: StepContext, u: UavState, goal: FloatArray, leg: Leg) -> None:
         if other.phase is Phase.OCCUPIED and other.uav_id != u.uav_id:
             d = float(np.linalg.norm(goal - other.position_m))
             tol = max(tol, cfg.deployment.waypoint_tolerance + reach - d)
-    ctx.uavs[u.uav_id] = replace(
+    ctx.uavs[u.uav_id] = evolve(
         u,
         leg=leg,
         goal_m=goal,
@@ -416,7 +417,7 @@ def _watch(ctx: StepContext, u: UavState) -> None:
     left = remaining_m(u)
     w = u.watchdog
     if left < w.best_m - WATCHDOG_PROGRESS_M:
-        ctx.uavs[u.uav_id] = replace(u, watchdog=Watchdog(left, ctx.t, w.trips))
+        ctx.uavs[u.uav_id] = evolve(u, watchdog=Watchdog(left, ctx.t, w.trips))
         return
     if ctx.t - w.since_s <= WATCHDOG_WINDOW_S:
         return
@@ -429,7 +430,7 @@ def _watch(ctx: StepContext, u: UavState) -> None:
         position_m=_tup(u.position_m),
         remaining_m=left,
     )
-    u = replace(u, watchdog=Watchdog(left, ctx.t, trips), watchdog_trips=u.watchdog_trips + 1)
+    u = evolve(u, watchdog=Watchdog(left, ctx.t, trips), watchdog_trips=u.watchdog_trips + 1)
     ctx.uavs[u.uav_id] = u
     if trips <= MAX_TRIPS_PER_LEG:
         _recover(ctx, u)
@@ -437,7 +438,7 @@ def _watch(ctx: StepContext, u: UavState) -> None:
     here = frozen_point(u.position_m)
     if u.leg is Leg.EXPLORE and u.abandoned == 0:
         # give the point up once: search again from where the UAV is (a clear position)
-        u = replace(u, abandoned=1, watchdog=Watchdog(since_s=ctx.t))
+        u = evolve(u, abandoned=1, watchdog=Watchdog(since_s=ctx.t))
         ctx.uavs[u.uav_id] = u
         _decide_next(ctx, u, here)
         return
@@ -464,7 +465,7 @@ def _recover(ctx: StepContext, u: UavState) -> None:
         path = plan_clear_path(u.position_m, u.goal_m, cfg.obstacles.centers_m, cfg.plan_radii_m)
     if path is None:
         path = np.stack([u.position_m, u.goal_m])
-    ctx.uavs[u.uav_id] = replace(
+    ctx.uavs[u.uav_id] = evolve(
         u, route=Route.through(path), route_s=0.0, vias=(u.goal_m,), via_index=0
     )
 

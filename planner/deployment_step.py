@@ -8,7 +8,6 @@ complete; ``clear_leg`` is a node-to-node leg around the obstacles.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import replace
 
 import numpy as np
 
@@ -24,6 +23,8 @@ from planner.deployment_types import (
     SearchRequest,
     Status,
     UavState,
+    evolve,
+    same_point,
 )
 
 
@@ -65,7 +66,7 @@ class StepContext:
     def set_phase(self, u: UavState, phase: Phase, **changes: object) -> UavState:
         if phase is not u.phase:
             self.emit(EventKind.PHASE, u.uav_id, **{"from": u.phase.value, "to": phase.value})
-        new = replace(u, phase=phase, **changes)  # type: ignore[arg-type]  # replace() checks the keys at run time
+        new = evolve(u, phase=phase, **changes)
         self.uavs[u.uav_id] = new
         return new
 
@@ -75,7 +76,7 @@ class StepContext:
             self.emit(EventKind.MISSION_FAILED, uav_id, reason=reason)
 
     def freeze(self, state: DeploymentState) -> DeploymentState:
-        return replace(
+        return evolve(
             state,
             time_s=self.t,
             uavs=tuple(self.uavs[i] for i in self.cfg.uav_ids),
@@ -95,7 +96,7 @@ def update_status(ctx: StepContext, uav_id: int | None) -> None:
         return
     ready = (
         bool(ctx.nodes)
-        and np.array_equal(ctx.nodes[-1], ctx.cfg.target_m)
+        and same_point(ctx.nodes[-1], ctx.cfg.target_m)
         and all(
             o is not None and ctx.uavs[o].phase is Phase.OCCUPIED and ctx.uavs[o].contact
             for o in ctx.owner

@@ -15,9 +15,9 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -32,18 +32,63 @@ FloatArray = npt.NDArray[np.float64]
 SearchFn = Callable[[Any, np.random.Generator], Any]  # (SearchProblem, rng) -> PsoResult
 
 
+_F64 = np.dtype(np.float64)
+
+
 def frozen_point(value: npt.ArrayLike, name: str = "point") -> FloatArray:
     """A read-only (3,) float array; raises ValueError naming ``name`` otherwise."""
-    if isinstance(value, np.ndarray) and value.dtype == np.float64 and not value.flags.writeable:
-        point = value.reshape(-1)  # already one of ours (the common case): no copy
+    # this runs for every vehicle at every step: the checks are the cheapest ones numpy has
+    if (
+        type(value) is np.ndarray
+        and value.dtype is _F64
+        and value.shape == (3,)
+        and not value.flags.writeable
+    ):
+        point = value  # already one of ours (the common case): no copy
     else:
         point = np.array(value, dtype=np.float64).reshape(-1)
         point.setflags(write=False)
-    if point.shape != (3,) or not (
-        math.isfinite(point[0]) and math.isfinite(point[1]) and math.isfinite(point[2])
-    ):
+        if point.shape != (3,):
+            raise ValueError(f"{name} must be a finite [x, y, z] triple, got {value!r}")
+    x, y, z = point.tolist()
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
         raise ValueError(f"{name} must be a finite [x, y, z] triple, got {value!r}")
     return point
+
+
+def same_point(a: FloatArray, b: FloatArray) -> bool:
+    """``np.array_equal`` for two (3,) points, at a fraction of its cost (every step)."""
+    return a is b or a.tolist() == b.tolist()
+
+
+def evolve(obj: _D, **changes: Any) -> _D:
+    """``dataclasses.replace`` for the step's frozen state classes (no ``__post_init__``, every
+    field in ``__init__``), without its per-call introspection: a third of its cost, and
+    the step replaces a few UAV states per vehicle per step."""
+    make = _EVOLVERS.get(type(obj))
+    if make is None:
+        make = _EVOLVERS[type(obj)] = _evolver(type(obj))
+    return make(obj, changes)  # type: ignore[no-any-return]
+
+
+_D = TypeVar("_D")
+_EVOLVERS: dict[type, Callable[[Any, dict[str, Any]], Any]] = {}
+
+
+def _evolver(cls: type) -> Callable[[Any, dict[str, Any]], Any]:
+    names = tuple(f.name for f in fields(cls))
+    known = frozenset(names)
+
+    def make(obj: Any, changes: dict[str, Any]) -> Any:
+        if not known.issuperset(changes):
+            unknown = ", ".join(sorted(set(changes) - known))
+            raise TypeError(f"{cls.__name__} has no field {unknown}")
+        new: Any = object.__new__(cls)
+        for name in names:
+            object.__setattr__(new, name, changes[name] if name in changes else getattr(obj, name))
+        return new
+
+    return make
 
 
 class Phase(enum.StrEnum):
@@ -241,7 +286,7 @@ class DeploymentState:
         by_id = {u.uav_id: u for u in self.uavs}
         return bool(
             self.nodes_m
-            and np.array_equal(self.nodes_m[-1], self.config.target_m)
+            and same_point(self.nodes_m[-1], self.config.target_m)
             and all(
                 owner is not None and by_id[owner].phase is Phase.OCCUPIED and by_id[owner].contact
                 for owner in self.node_owner

@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from planner.behaviours import clamp_speed, move_to_goal, paper_velocity
+from planner import flight_kernel as kernel
+from planner.behaviours import gains
 from planner.deployment_types import (
     Command,
     DeploymentConfig,
@@ -22,12 +23,14 @@ from planner.deployment_types import (
     FloatArray,
     Phase,
     UavState,
+    evolve,
 )
 from planner.repair import airborne as above_ground
 
 _ZERO = np.zeros(3)
 _ZERO.setflags(write=False)
 _EMPTY_OTHERS = np.zeros((0, 3))
+_NO_FILTER = np.zeros(0)  # the paper controller: no clearance filter
 
 
 def lookahead_m(cfg: DeploymentConfig) -> float:
@@ -51,9 +54,7 @@ def update_progress(cfg: DeploymentConfig, u: UavState) -> UavState:
 
 
 def _with(u: UavState, **changes: object) -> UavState:
-    from dataclasses import replace  # noqa: PLC0415
-
-    return replace(u, **changes)  # type: ignore[arg-type]  # replace() checks the keys at run time
+    return evolve(u, **changes)
 
 
 def steering_point(cfg: DeploymentConfig, u: UavState) -> FloatArray:
@@ -91,36 +92,41 @@ def commands_for(state: DeploymentState) -> tuple[Command, ...]:
         if u.phase in (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)
         or (u.phase is Phase.LOST and u.hazard and above_ground(cfg, u.position_m))
     ]
-    positions = np.array([u.position_m for u in airborne]) if airborne else _EMPTY_OTHERS
+    positions: FloatArray | None = None  # of the airborne, once a flying UAV needs them
     commands: list[Command] = []
+    b = cfg.behavior
     for u in state.uavs:
         if u.phase is Phase.LOST:
             continue
         if not u.flying:
             station = u.goal_m if u.goal_m is not None else u.position_m
-            v = clamp_speed(move_to_goal(u.position_m, station, cfg.behavior), cfg.uav.max_speed)
+            v = kernel.hold(u.position_m, station, b.a_m2g, b.b_m2g, cfg.uav.max_speed)
+            v.setflags(write=False)
             commands.append(Command(u.uav_id, v, station, True))
             continue
+        if positions is None:
+            positions = np.array([o.position_m for o in airborne]) if airborne else _EMPTY_OTHERS
         others = positions[[o.uav_id != u.uav_id for o in airborne]] if airborne else positions
-        commands.append(Command(u.uav_id, fly(cfg, u, others), steering_point(cfg, u), False))
+        v = fly(cfg, u, others)
+        v.setflags(write=False)
+        commands.append(Command(u.uav_id, v, steering_point(cfg, u), False))
     return tuple(commands)
 
 
 def fly(cfg: DeploymentConfig, u: UavState, others_m: FloatArray) -> FloatArray:
     """The velocity command of a flying UAV (clamped; filtered with the safe controller)."""
-    goal = steering_point(cfg, u)
     obstacles = cfg.obstacles
-    v = paper_velocity(
+    v: FloatArray = kernel.fly(
         u.position_m,
         u.heading_rad,
-        goal,
-        centers_m=obstacles.centers_m,
-        radii_m=obstacles.radii_m,
-        others_m=others_m,
-        size_m=cfg.uav.size,
-        max_speed_mps=cfg.uav.max_speed,
-        params=cfg.behavior,
+        steering_point(cfg, u),
+        obstacles.centers_m,
+        obstacles.radii_m,
+        cfg.walls_m,
+        others_m,
+        cfg.uav.size,
+        gains(cfg.behavior),
+        cfg.uav.max_speed,
+        cfg.clearance.limits if cfg.safe else _NO_FILTER,
     )
-    if cfg.safe:
-        v = cfg.clearance.apply(v, u.position_m, obstacles.centers_m, cfg.walls_m, others_m)
-    return clamp_speed(v, cfg.uav.max_speed)
+    return v

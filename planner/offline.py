@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from itertools import combinations
 
 import numpy as np
 
@@ -76,8 +77,10 @@ def simulate(
 
     state = initial_state(config)
     ids = config.uav_ids
-    positions = {i: config.base_m.copy() for i in ids}
-    velocities = {i: np.zeros(3) for i in ids}
+    still = np.zeros(3)
+    still.setflags(write=False)
+    positions = dict.fromkeys(ids, config.base_m)  # read-only arrays, replaced at each step
+    velocities = dict.fromkeys(ids, still)
     paths: dict[int, list[FloatArray]] = {}
     clearance: dict[int, float] = {}
     min_sep = math.inf
@@ -85,8 +88,13 @@ def simulate(
     was_flying: dict[int, bool] = dict.fromkeys(ids, False)
     dt_now = 0.0
     n = 0
+    observed: dict[int, Observation] = {}
     while True:
-        obs = [Observation(i, positions[i], velocities[i]) for i in ids]
+        for i in ids:  # a vehicle that did not move is seen as before (no new value)
+            seen = observed.get(i)
+            if seen is None or seen.position_m is not positions[i] or velocities[i] is not still:
+                observed[i] = Observation(i, positions[i], velocities[i])
+        obs = [observed[i] for i in ids]
         state, commands, new_events = step(state, obs, dt_now)
         events.extend(new_events)
         dt_now = dt
@@ -103,12 +111,15 @@ def simulate(
             break
         moving, starts, ends = [], [], []
         for cmd in commands:
+            if not cmd.velocity_mps.any():
+                velocities[cmd.uav_id] = still  # and it stays where it is, exactly
+                continue
             start = positions[cmd.uav_id]
             end = start + cmd.velocity_mps * dt
-            if cmd.velocity_mps.any():
-                moving.append(cmd.uav_id)
-                starts.append(start[:2])
-                ends.append(end[:2])
+            end.setflags(write=False)  # as the step keeps it: an Observation takes it as is
+            moving.append(cmd.uav_id)
+            starts.append(start[:2])
+            ends.append(end[:2])
             positions[cmd.uav_id] = end
             velocities[cmd.uav_id] = cmd.velocity_mps
         if moving and len(walls):
@@ -138,13 +149,9 @@ def simulate(
 
 def _min_separation(state: DeploymentState, positions: dict[int, FloatArray]) -> float:
     airborne = [
-        positions[u.uav_id]
+        positions[u.uav_id].tolist()
         for u in state.uavs
         if u.phase in (Phase.ASSIGNED, Phase.EXPLORE, Phase.OCCUPIED)
     ]
-    if len(airborne) < 2:
-        return math.inf
-    p = np.array(airborne)
-    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
-    d[np.diag_indices(len(p))] = np.inf
-    return float(d.min())
+    # a handful of UAVs: plain floats beat numpy's per-call cost
+    return min((math.dist(a, b) for a, b in combinations(airborne, 2)), default=math.inf)

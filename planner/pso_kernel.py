@@ -13,7 +13,7 @@ them), so both backends give the same result for one seed (costs agree to roundi
 
 Compiled lazily on first call and cached on disk (``cache=True``: once per install);
 ``planner.pso`` imports this module only when the compiled backend is used, so
-importing ``planner`` does not import numba.
+importing ``planner.pso`` does not import numba.
 
 Kernel inputs (``pack``): ``heights`` (rows, cols) and ``grid`` = [x0, y0, dx, dy] for the
 terrain; ``points`` (3, 3) = [P_i, P_{i-1}, E]; ``obstacles`` (k, 3) = [cx, cy, R + offset];

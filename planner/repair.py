@@ -27,7 +27,6 @@ separation from that position (:mod:`planner.flight`).
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 
 import numpy as np
 
@@ -43,6 +42,7 @@ from planner.deployment_types import (
     Task,
     UavState,
     Watchdog,
+    evolve,
     frozen_point,
 )
 from planner.geo import pulled_within
@@ -160,7 +160,7 @@ def offset_node(ctx: StepContext, index: int, lost: UavState) -> None:
     if not lost.hazard:
         return  # it cannot be there any more (it disarmed, or lies on the ground)
     new, hazard = replacement_node(cfg, node, previous, nxt, lost.position_m)
-    ctx.uavs[lost.uav_id] = replace(lost, hazard=hazard)
+    ctx.uavs[lost.uav_id] = evolve(lost, hazard=hazard)
     if new is node:
         return
     ctx.nodes[index - 1] = new
@@ -181,6 +181,6 @@ def return_to_node(ctx: StepContext, u: UavState, away_m: float) -> None:
     if ctx.cfg.safe:
         route = Route.through(clear_leg(ctx.cfg, u.position_m, node))
     goal = route.end_m if route is not None else node
-    ctx.uavs[u.uav_id] = replace(
+    ctx.uavs[u.uav_id] = evolve(
         u, leg=Leg.TRANSIT, goal_m=goal, route=route, route_s=0.0, vias=(node,), via_index=0
     )

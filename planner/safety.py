@@ -26,16 +26,23 @@ changes nothing abruptly.
 
 from __future__ import annotations
 
-import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
+from planner import flight_kernel as kernel
+
 FloatArray = npt.NDArray[np.float64]
 
-_EPS = 1e-9
+
+def _rows(a: npt.ArrayLike, width: int) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, width)
+
+
+def _vec(a: npt.ArrayLike) -> FloatArray:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
 
 
 @dataclass(frozen=True, slots=True)
@@ -46,6 +53,8 @@ class ClearanceFilter:
     time_constant_s: float
     max_speed_mps: float
     separation_m: float
+    # the kernel's view of the above: [min_gap, tau, horizon, separation, max_speed]
+    limits: FloatArray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not (self.min_gap_m >= 0 and math.isfinite(self.min_gap_m)):
@@ -56,6 +65,17 @@ class ClearanceFilter:
             raise ValueError(f"max_speed_mps must be > 0, got {self.max_speed_mps}")
         if not self.separation_m >= 0:
             raise ValueError(f"separation_m must be >= 0, got {self.separation_m}")
+        limits = np.array(
+            [
+                self.min_gap_m,
+                self.time_constant_s,
+                self.horizon_m,
+                self.separation_m,
+                self.max_speed_mps,
+            ]
+        )
+        limits.setflags(write=False)
+        object.__setattr__(self, "limits", limits)
 
     @property
     def horizon_m(self) -> float:
@@ -69,34 +89,20 @@ class ClearanceFilter:
         walls_m: FloatArray,
         others_m: FloatArray,
     ) -> tuple[FloatArray, FloatArray]:
-        """Active half-spaces ``normals @ V >= bounds``: obstacles (walls = R + D) and UAVs."""
-        normals: list[FloatArray] = []
-        bounds: list[float] = []
-        horizon = self.horizon_m
-        if len(walls_m):
-            dx = position_m[0] - centers_m[:, 0]
-            dy = position_m[1] - centers_m[:, 1]
-            dist = np.hypot(dx, dy)
-            gap = dist - walls_m - self.min_gap_m
-            for k in np.flatnonzero(gap < horizon):
-                d = float(dist[k])
-                if d < _EPS:
-                    continue  # at the centre no direction is outward; nothing to keep
-                normals.append(np.array([dx[k] / d, dy[k] / d, 0.0]))
-                bounds.append(-float(gap[k]) / self.time_constant_s)
-        if len(others_m):
-            delta = position_m[None, :] - others_m
-            dist = np.sqrt(np.einsum("ij,ij->i", delta, delta))
-            gap = dist - self.separation_m
-            for j in np.flatnonzero(gap < horizon):
-                d = float(dist[j])
-                if d < _EPS:
-                    continue
-                normals.append(delta[j] / d)
-                bounds.append(-float(gap[j]) / self.time_constant_s)
-        if not normals:
-            return np.zeros((0, 3)), np.zeros(0)
-        return np.array(normals), np.array(bounds)
+        """Active half-spaces ``normals @ V >= bounds``: obstacles (walls = R + D), then UAVs.
+        A constraint whose centre the UAV is at (within 1e-9 m) has no outward direction
+        and is left out."""
+        normals, bounds = kernel.constraints(
+            _vec(position_m),
+            _rows(centers_m, 2),
+            _vec(walls_m),
+            _rows(others_m, 3),
+            self.min_gap_m,
+            self.time_constant_s,
+            self.horizon_m,
+            self.separation_m,
+        )
+        return normals, bounds
 
     def apply(
         self,
@@ -107,12 +113,15 @@ class ClearanceFilter:
         others_m: FloatArray,
     ) -> FloatArray:
         """The filtered command: the projection of ``desired_mps`` onto (1), speed-clamped."""
-        normals, bounds = self.constraints(position_m, centers_m, walls_m, others_m)
-        v = project(desired_mps, normals, bounds) if len(bounds) else desired_mps
-        speed = math.sqrt(float(v @ v))
-        if speed > self.max_speed_mps:
-            v = v * (self.max_speed_mps / speed)
-        return v
+        result: FloatArray = kernel.filter_velocity(
+            _vec(desired_mps),
+            _vec(position_m),
+            _rows(centers_m, 2),
+            _vec(walls_m),
+            _rows(others_m, 3),
+            self.limits,
+        )
+        return result
 
 
 def project(desired: FloatArray, normals: FloatArray, bounds: FloatArray) -> FloatArray:
@@ -124,25 +133,5 @@ def project(desired: FloatArray, normals: FloatArray, bounds: FloatArray) -> Flo
     are skipped. If nothing qualifies (an empty set: the UAV is already inside a margin
     and two constraints point against each other) the least-violating candidate is taken.
     """
-    slack = normals @ desired - bounds
-    if np.all(slack >= -_EPS):
-        return desired
-    n = len(bounds)
-    best: FloatArray | None = None
-    best_violation = math.inf
-    fallback: FloatArray = desired
-    for size in (1, 2, 3):
-        for active in itertools.combinations(range(n), size):
-            idx = list(active)
-            N = normals[idx]
-            gram = N @ N.T
-            if abs(np.linalg.det(gram)) < 1e-10:
-                continue
-            lam = np.linalg.solve(gram, bounds[idx] - N @ desired)
-            v = desired + N.T @ lam
-            violation = float(np.max(bounds - normals @ v, initial=0.0))
-            if lam.min() >= -_EPS and violation <= 1e-7:
-                return v
-            if violation < best_violation:
-                best, best_violation = v, violation
-    return best if best is not None else fallback
+    result: FloatArray = kernel.project(_vec(desired), _rows(normals, 3), _vec(bounds))
+    return result
