@@ -4,7 +4,8 @@ For each scenario it runs the real command (a fresh process through the ``skyrel
 dispatcher, so interpreter start-up, imports, DEM loading, the PSO kernel's cache, the
 simulation, the report and both pictures are all in; then again with ``--no-pictures``)
 for a few seeds and prints the medians, then splits one run in process into simulation
-and writing, and prints how much faster than real time the simulated deployment is, and
+(the process's first, which loads the compiled kernels, then the fastest of three) and
+writing, and prints how much faster than real time the simulated deployment is, and
 the paper controller's simulation time beside the safe one's (the peer measured in the
 same run).
 
@@ -14,12 +15,14 @@ same run).
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -27,7 +30,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from planner.mission import load_mission  # noqa: E402
-from planner.offline import simulate  # noqa: E402
+from planner.offline import SimulationResult, simulate  # noqa: E402
 from planner.plots import write_plots  # noqa: E402
 from planner.report import write_report  # noqa: E402
 
@@ -62,28 +65,41 @@ def main() -> None:
             ]
             mission = load_mission(path, seed=1)
             t0 = time.perf_counter()
-            result = simulate(mission)
+            simulate(mission)  # the process's first: numba loads the kernels from its cache
+            first_s = time.perf_counter() - t0
+            sim_s, result = _fastest(lambda m=mission: simulate(m))
             t1 = time.perf_counter()
             report = write_report(result, Path(tmp) / "inproc")
             write_plots(result, report, Path(tmp) / "inproc")
-            t2 = time.perf_counter()
+            write_s = time.perf_counter() - t1
             paper = replace(
                 mission, behavior=mission.behavior.model_copy(update={"controller": "paper"})
             )
-            t3 = time.perf_counter()
-            simulate(paper)
-            t4 = time.perf_counter()
-            sim_s, write_s, paper_s = t1 - t0, t2 - t1, t4 - t3
+            paper_s, _ = _fastest(lambda m=paper: simulate(m))
             print(
                 f"{name}: skyrelay plan median {statistics.median(walls):.2f} s wall "
                 f"(seeds 1..{args.seeds}: {', '.join(f'{w:.2f}' for w in walls)}), "
                 f"--no-pictures {statistics.median(bare):.2f} s; in process: "
-                f"simulation {sim_s:.2f} s + report/pictures {write_s:.2f} s; "
+                f"simulation {sim_s:.2f} s (the process's first {first_s:.2f} s) + "
+                f"report/pictures {write_s:.2f} s; "
                 f"{result.state.time_s:.0f} s of deployment simulated "
                 f"{result.state.time_s / sim_s:.0f}x faster than real time; "
                 f"{result.steps} steps, {1e6 * sim_s / result.steps:.0f} us/step; "
                 f"paper controller simulation {paper_s:.2f} s (safe/paper {sim_s / paper_s:.2f})"
             )
+
+
+def _fastest(
+    run: Callable[[], SimulationResult], repeats: int = 3
+) -> tuple[float, SimulationResult]:
+    """The fastest of a few runs (the machine is shared: the minimum is the least noisy)."""
+    best, result = math.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        result = run()
+        best = min(best, time.perf_counter() - t0)
+    assert result is not None
+    return best, result
 
 
 if __name__ == "__main__":

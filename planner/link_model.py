@@ -30,7 +30,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.special import ndtr
 
 from planner.obstacles import Obstacles
 from planner.params import RadioParams
@@ -79,8 +78,18 @@ def loss_probability(
         margin_db = radio.edge_margin_db + 10.0 * radio.path_loss_exponent * np.log10(
             comm_range_m / d
         )
-    p: FloatArray = np.where(beyond, 1.0, ndtr(-margin_db / radio.fading_sigma_db))
+    p: FloatArray = np.where(beyond, 1.0, _normal_cdf(-margin_db / radio.fading_sigma_db))
     return p
+
+
+# Phi(x) = erfc(-x / sqrt 2) / 2, from the standard library: scipy.special's ndtr is the
+# same function for 0.1 s more start-up of every ``skyrelay plan`` (a few hops to rate)
+_erfc = np.vectorize(math.erfc, otypes=[np.float64])
+
+
+def _normal_cdf(x: FloatArray) -> FloatArray:
+    phi: FloatArray = 0.5 * _erfc(-np.asarray(x, dtype=np.float64) / math.sqrt(2.0))
+    return phi
 
 
 @dataclass(frozen=True, slots=True, eq=False)

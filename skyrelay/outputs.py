@@ -27,8 +27,13 @@ def write_atomic(path: Path, data: bytes | str) -> None:
 
 def save_figure(fig: _Figure, path: Path, **savefig: Any) -> None:
     """``fig.savefig`` to ``path`` atomically (the format from the suffix)."""
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    if fmt == "png":
+        # zlib level 1: a quarter of level 6's time for a file 16 % larger (a 960 px
+        # hillshade: 0.1 s against 0.37 s, most of what a plan's pictures cost to write)
+        savefig.setdefault("pil_kwargs", {"compress_level": 1})
     with _replacing(path) as handle:
-        fig.savefig(handle, format=path.suffix.lstrip(".") or "png", **savefig)
+        fig.savefig(handle, format=fmt, **savefig)
 
 
 @contextlib.contextmanager
