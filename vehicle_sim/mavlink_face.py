@@ -195,10 +195,12 @@ class MavlinkFace:
             self.next_due_s.pop(msgid, None)
         self._next_any_s = now_s
 
-    def tick(self, now_s: float, wall_s: float) -> list[bytes]:
-        """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries)."""
+    def tick(self, now_s: float, wall_s: float, unix_s: float | None = None) -> list[bytes]:
+        """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries);
+        ``unix_s``: the signing clock's time, when the fleet read it once for all its
+        vehicles' step (the clock costs more than a signature otherwise)."""
         if self.signing is not None:
-            self.signing.at(self._unix_s(now_s))
+            self.signing.at(self._unix_s(now_s) if unix_s is None else unix_s)
         ap = self.ap
         out: list[bytes] = []
         if ap.changed or now_s >= self._next_heartbeat_s:

@@ -234,6 +234,7 @@ class Fleet:
         check = len(world.obstacles) > 0 or len(self.links) > 1
         before = [(lk.v.ap.state.x_m, lk.v.ap.state.y_m, lk.v.ap.state.z_m) for lk in self.links
                   ] if check else None  # fmt: skip
+        unix_s = self.unix_now()  # the signing clock, read once for the fleet's step
         for link in self.links:
             ap, face = link.v.ap, link.v.face
             span = t_sim - link.t_s
@@ -248,7 +249,7 @@ class Fleet:
                 if gust > 0:
                     ap.gust = (float(self.rng.normal(0, gust)), float(self.rng.normal(0, gust)))
                 ap.step(dt, t)
-                frames.extend(face.tick(t, wall_s))
+                frames.extend(face.tick(t, wall_s, unix_s))
             link.t_s = t
             if frames:
                 link.send(frames)
