@@ -6,20 +6,23 @@ run of this script:
 
 - the peer: every run's mission built and flown in this process, one after the other
   (``skyrelay.sweep.runner.metrics``, what a worker does, without Dask);
-- a LocalCluster of 1 worker, then of 2 workers, each started and warmed first (the
-  start-up is printed apart: a study pays it once), every run submitted, the time to the
-  last row measured.
+- a LocalCluster of 1 worker, then of 2 workers, each started and warmed first (a study
+  pays that once: not counted), every run submitted, the time to the last row measured;
+
+in a few rounds, each round's ratios taken from its own three measurements, and the
+medians of the rounds printed (this machine's speed drifts by 1.5x within minutes).
 
 Targets (issue 16): 2 workers at least 1.8x one worker; the sweep on one worker at most
 10 % slower per run than the peer. On a 2-core machine the 2-worker figure also shares
 its cores with this client.
 
-    .venv/bin/python bench/sweep.py [--runs 12] [--mission missions/paper_scenario1.toml]
+    .venv/bin/python bench/sweep.py [--runs 12] [--rounds 3] [--mission MISSION]
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import tempfile
 import time
@@ -30,15 +33,16 @@ sys.path.insert(0, str(REPO))
 
 from planner.mission import load_mission  # noqa: E402
 from skyrelay.sweep.engine import WarmUp, dask_client, run_all  # noqa: E402
-from skyrelay.sweep.expand import build_run_mission, expand  # noqa: E402
+from skyrelay.sweep.expand import RunSpec, Template, build_run_mission, expand  # noqa: E402
 from skyrelay.sweep.runner import metrics, warm_up  # noqa: E402
-from skyrelay.sweep.study import load_study  # noqa: E402
+from skyrelay.sweep.study import Study, load_study  # noqa: E402
 from skyrelay.sweep.table import ResultsTable, columns  # noqa: E402
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=12, help="runs in the study (even)")
+    parser.add_argument("--rounds", type=int, default=3, help="peer, 1 and 2 workers, in turn")
     parser.add_argument("--mission", type=Path, default=REPO / "missions" / "paper_scenario1.toml")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -54,36 +58,48 @@ def main() -> None:
         terrain = load_mission(study.mission_path).terrain
 
         warm_up(template)  # what each worker does when it joins
-        t0 = time.perf_counter()
-        for run in runs:
-            metrics(build_run_mission(template, run, terrain))
-        direct_s = time.perf_counter() - t0
-        print(f"peer (planner in a loop, this process): {len(runs)} runs in {direct_s:.2f} s, "
-              f"{len(runs) / direct_s:.2f} runs/s")  # fmt: skip
+        overheads, speedups = [], []
+        for r in range(1, args.rounds + 1):
+            # one round: the peer, then each cluster, back to back, so that its ratios share
+            # the machine's state of the moment (its speed drifts by 1.5x within minutes)
+            t0 = time.perf_counter()
+            for run in runs:
+                metrics(build_run_mission(template, run, terrain))
+            direct_s = time.perf_counter() - t0
+            sweep_s = {
+                w: _sweep_s(study, template, runs, w, Path(tmp) / f"r{r}w{w}") for w in (1, 2)
+            }
+            overheads.append(sweep_s[1] / direct_s - 1)
+            speedups.append(sweep_s[1] / sweep_s[2])
+            print(f"round {r}: peer (planner in a loop, this process) {len(runs)} runs in "
+                  f"{direct_s:.2f} s, {len(runs) / direct_s:.2f} runs/s; sweep on 1 worker "
+                  f"{sweep_s[1]:.2f} s ({overheads[-1]:+.1%} per run), on 2 workers "
+                  f"{sweep_s[2]:.2f} s ({speedups[-1]:.2f}x)")  # fmt: skip
+        print(
+            f"per-run overhead of the sweep on 1 worker vs the peer: median "
+            f"{statistics.median(overheads):+.1%} over {args.rounds} rounds (target <= +10 %)"
+        )
+        print(f"2 workers / 1 worker: median {statistics.median(speedups):.2f}x "
+              f"(target >= 1.8x)")  # fmt: skip
 
-        rates: dict[int, float] = {}
-        for workers in (1, 2):
-            t_start = time.perf_counter()
-            with dask_client(None, workers) as client:
-                client.wait_for_workers(workers)
-                client.register_plugin(WarmUp(template))
-                ready = time.perf_counter()
-                table = ResultsTable(Path(tmp) / f"w{workers}", columns(study))
-                (Path(tmp) / f"w{workers}").mkdir()
-                table.open(resume=False)
-                t1 = time.perf_counter()
-                added = run_all(client, template, runs, table)
-                sweep_s = time.perf_counter() - t1
-                table.close()
-            assert added == len(runs), added
-            rates[workers] = len(runs) / sweep_s
-            overhead = sweep_s / direct_s - 1 if workers == 1 else None
-            print(f"sweep, {workers} worker{'s' if workers > 1 else ''}: {len(runs)} runs in "
-                  f"{sweep_s:.2f} s, {rates[workers]:.2f} runs/s (cluster start-up "
-                  f"{ready - t_start:.1f} s, not counted)"
-                  + (f"; per-run overhead vs the peer {100 * overhead:+.1f} % (target <= 10 %)"
-                     if overhead is not None else ""))  # fmt: skip
-        print(f"2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.8x)")
+
+def _sweep_s(
+    study: Study, template: Template, runs: list[RunSpec], workers: int, out: Path
+) -> float:
+    """Seconds from the first submission to the last row on a fresh LocalCluster of
+    ``workers`` (started and warmed first: a study pays that once)."""
+    with dask_client(None, workers) as client:
+        client.wait_for_workers(workers)
+        client.register_plugin(WarmUp(template))
+        out.mkdir()
+        table = ResultsTable(out, columns(study))
+        table.open(resume=False)
+        t0 = time.perf_counter()
+        added = run_all(client, template, runs, table)
+        elapsed = time.perf_counter() - t0
+        table.close()
+    assert added == len(runs), added
+    return elapsed
 
 
 if __name__ == "__main__":

@@ -27,13 +27,18 @@ from skyrelay.sweep.runner import ERROR, run_one, warm_up
 from skyrelay.sweep.table import ResultsTable
 
 PARQUET_EVERY_S = 5.0  # the Parquet copy follows the CSV journal this often
-# A worker's statistical profiler samples its task thread's stack every 10 ms and its
-# monitors poll psutil several times a second; each takes the GIL from a run that is all
-# Python: measured 20-40 % slower per run (bench/sweep.py). Nobody reads the profiles of
-# a sweep, so they are off and the monitors slowed (LocalCluster; WarmUp stops the
-# profiler on the workers of any cluster).
+# A worker's statistical profiler samples its task thread's stack every 10 ms, its event
+# loop wakes every 20 ms to time itself ("tick") and its monitors poll psutil several
+# times a second; each wake-up takes the GIL from a run that is all Python (a thread
+# waking every 10-50 ms beside a run slowed it by a fifth to a quarter here, a noisy
+# measurement). Nobody reads the
+# profiles of a sweep, so they are off, the tick once a second and the monitors slowed
+# (LocalCluster; WarmUp does the same on the workers of any cluster).
+TICK_INTERVAL_MS = 1000
 QUIET_WORKERS = {
     "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": f"{TICK_INTERVAL_MS}ms",
+    "distributed.admin.tick.limit": "10s",  # an unresponsive-loop warning: > the interval
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "1s",
 }
@@ -158,6 +163,9 @@ class WarmUp(WorkerPlugin):
             callback = worker.periodic_callbacks.pop(name, None)
             if callback is not None:
                 callback.stop()
+        tick = worker.periodic_callbacks.get("tick")
+        if tick is not None and tick.callback_time < TICK_INTERVAL_MS:
+            tick.callback_time = TICK_INTERVAL_MS  # from its next run on
         # a worker that cannot load what the runs need says so in each run's row instead
         with contextlib.suppress(Exception):
             warm_up(self.template)
