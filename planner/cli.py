@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from planner.deployment_types import DeploymentState, Phase
 from planner.errors import PlannerError
@@ -64,9 +63,9 @@ class _Progress:
         self.base = base
         self.length = float(np.linalg.norm(target - base))
         self.unit = (target - base) / self.length
-        self.bar = tqdm(
-            total=round(self.length), unit="m", desc=mission.name, disable=None, leave=False
-        )
+        from tqdm import tqdm  # noqa: PLC0415  # only where a bar is drawn: a terminal
+
+        self.bar = tqdm(total=round(self.length), unit="m", desc=mission.name, leave=False)
         self.done = 0
 
     def __call__(self, state: DeploymentState) -> None:
@@ -109,14 +108,17 @@ def _main(argv: list[str]) -> int:
 
 
 def _plan(mission: Mission, out: Path, *, pictures: bool) -> int:
-    progress = _Progress(mission)
+    # a bar only on a terminal (what tqdm's disable=None decides, without importing it)
+    progress = _Progress(mission) if sys.stderr.isatty() else None
     try:
-        result = simulate(mission, progress=progress)
+        try:
+            result = simulate(mission, progress=progress)
+        finally:
+            if progress is not None:
+                progress.close()  # the bar cleared before anything is printed
     except PlannerError as exc:
-        progress.close()
         print(f"{PROG}: {exc}", file=sys.stderr)
         return 3
-    progress.close()
     try:
         report = write_report(result, out)
         drawn: list[Path] = []
