@@ -24,6 +24,7 @@ import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,7 +68,7 @@ def main() -> None:
             t0 = time.perf_counter()
             simulate(mission)  # the process's first: numba loads the kernels from its cache
             first_s = time.perf_counter() - t0
-            sim_s, result = _fastest(lambda m=mission: simulate(m))
+            sim_s, result = _fastest(partial(simulate, mission))
             t1 = time.perf_counter()
             report = write_report(result, Path(tmp) / "inproc")
             write_plots(result, report, Path(tmp) / "inproc")
@@ -75,7 +76,7 @@ def main() -> None:
             paper = replace(
                 mission, behavior=mission.behavior.model_copy(update={"controller": "paper"})
             )
-            paper_s, _ = _fastest(lambda m=paper: simulate(m))
+            paper_s, _ = _fastest(partial(simulate, paper))
             print(
                 f"{name}: skyrelay plan median {statistics.median(walls):.2f} s wall "
                 f"(seeds 1..{args.seeds}: {', '.join(f'{w:.2f}' for w in walls)}), "
