@@ -210,6 +210,38 @@ def free_ports(count: int, avoid: frozenset[int] | set[int] = frozenset()) -> in
     raise SilError("no block of free UDP ports found on 127.0.0.1")
 
 
+class PortHold:
+    """Ports chosen free, kept bound here until the child that binds them is started.
+
+    Between the choice and that child's start lie seconds (the fleet's start-up, the clock
+    join) in which another process choosing free ports the same way would find them free
+    and take them: seen as "Address already in use" from the ground station of one run
+    beside another. Held, they look taken to everyone until the moment they are handed
+    over; what is left is the child's own start-up."""
+
+    def __init__(self) -> None:
+        self._held: dict[int, socket.socket] = {}
+
+    def take(self, ports: range | list[int]) -> None:
+        for port in ports:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.bind(("127.0.0.1", port))
+            except OSError:  # already someone's (a port given on the command line): not ours
+                sock.close()
+                continue
+            self._held[port] = sock
+
+    def release(self, ports: range | list[int]) -> None:
+        for port in ports:
+            sock = self._held.pop(port, None)
+            if sock is not None:
+                sock.close()
+
+    def close(self) -> None:
+        self.release(list(self._held))
+
+
 def fleet_status(control_port: int, timeout_s: float = 0.3) -> dict[str, Any] | None:
     """The fleet's status reply, or None if it does not answer (yet)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
@@ -300,16 +332,21 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
     base = args.base_port if args.base_port is not None else free_ports(count)
     if base + count - 1 > 65535:
         raise BadInputError(f"--base-port: ports {base}..{base + count - 1} do not fit")
+    hold = PortHold()  # every port of the run, until its child starts (closed below)
+    hold.take(range(base, base + count))
     used = set(range(base, base + count))
     control = args.control_port
     if control is None:
         control = free_ports(1, avoid=used)
+    hold.take([control])
     used.add(control)
     # with the emulator the ground station listens on a block of its own, the far side
     net = None if args.direct else Network(gcs_base=free_ports(count, avoid=used))
     if net is not None:
         used |= set(range(net.gcs_base, net.gcs_base + count))
+        hold.take(range(net.gcs_base, net.gcs_base + count))
         net.control = free_ports(1, avoid=used)
+        hold.take([net.control])
         net.log = out / "netem.log"
         net.log.write_bytes(b"")
     fleet_log = out / "fleet.log"
@@ -370,6 +407,7 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
     try:
         return _supervise(
             sup,
+            hold=hold,
             fleet_cmd=fleet_cmd,
             gcs_cmd=gcs_cmd,
             gcs_env=gcs_env,
@@ -382,6 +420,7 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
             pace=_describe(speedup, args.realtime),
         )
     finally:
+        hold.close()
         sup.stop_all()
         for s, handler in previous.items():
             signal.signal(s, handler)
@@ -390,6 +429,7 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
 def _supervise(
     sup: Supervisor,
     *,
+    hold: PortHold,
     fleet_cmd: list[str],
     gcs_cmd: list[str],
     gcs_env: dict[str, str] | None,
@@ -402,11 +442,14 @@ def _supervise(
     pace: str,
 ) -> int:
     lockstep = not args.realtime
+    emulator_ports = [] if net is None else [*range(base, base + count), net.control]
     if net is not None and not lockstep:  # first: the fleet's first packets find the radio
+        hold.release(emulator_ports)
         sup.netem = spawn("network emulator", net.cmd, log=net.log)
         _wait_ready(sup, sup.netem, net.control, net.log)
         if sup.interrupts:
             return 1
+    hold.release([control])
     fleet = sup.fleet = spawn("fleet", fleet_cmd, log=fleet_log)
     reply = _wait_ready(sup, fleet, control, fleet_log)
     if sup.interrupts or reply is None:
@@ -416,6 +459,7 @@ def _supervise(
         clock = reply.get("lockstep") or {}
         joins = ["--lockstep", f"127.0.0.1:{clock.get('port')}"]
         if net is not None:  # starting beside the ground station (the clock waits for both)
+            hold.release(emulator_ports)
             sup.netem = spawn("network emulator", net.cmd + joins, log=net.log)
     print(f"{PROG}: fleet of {count} {args.flavor} vehicles on UDP 127.0.0.1:{base}.."
           f"{base + count - 1}, {pace} (fault injection: UDP 127.0.0.1:{control}, "
@@ -427,6 +471,7 @@ def _supervise(
     else:
         print(f"{PROG}: --direct: no network emulator, every vehicle in reach",
               file=sys.stderr, flush=True)  # fmt: skip
+    hold.close()  # the ground station's block: the last of the run's ports
     gcs = sup.gcs = spawn("ground station", gcs_cmd + joins, log=None, env=gcs_env)
     if lockstep and net is not None and sup.netem is not None:
         _wait_ready(sup, sup.netem, net.control, net.log)
