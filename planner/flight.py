@@ -27,8 +27,6 @@ from planner.deployment_types import (
 )
 from planner.repair import airborne as above_ground
 
-_ZERO = np.zeros(3)
-_ZERO.setflags(write=False)
 _EMPTY_OTHERS = np.zeros((0, 3))
 _NO_FILTER = np.zeros(0)  # the paper controller: no clearance filter
 
