@@ -15,16 +15,19 @@ WORKDIR /opt/skyrelay
 # Dependencies first, from the project file alone, so that a source change rebuilds only
 # the last layers. The stub packages let pip resolve and build the project's metadata.
 COPY pyproject.toml README.md ./
-RUN mkdir -p planner vehicle_sim ground_station \
+RUN mkdir -p planner vehicle_sim ground_station netem skyrelay \
     && touch planner/__init__.py vehicle_sim/__init__.py ground_station/__init__.py \
+             netem/__init__.py skyrelay/__init__.py \
     && pip install . \
     && pip uninstall --yes skyrelay \
-    && rm -rf planner vehicle_sim ground_station build ./*.egg-info
+    && rm -rf planner vehicle_sim ground_station netem skyrelay build ./*.egg-info
 
 # The package itself (not editable), the missions and the deploy helpers.
 COPY planner ./planner
 COPY vehicle_sim ./vehicle_sim
 COPY ground_station ./ground_station
+COPY netem ./netem
+COPY skyrelay ./skyrelay
 RUN pip install --no-deps . && rm -rf build ./*.egg-info
 COPY missions ./missions
 COPY deploy ./deploy

@@ -40,8 +40,10 @@ import socket
 import subprocess
 import sys
 import time
+import tomllib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from fnmatch import fnmatch
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
@@ -395,6 +397,27 @@ def test_interpolation_follows_compose() -> None:
     assert interpolate("${SET:+on}|${UNSET:+on}", env) == "on|"
     with pytest.raises(AssertionError, match="required variable UNSET"):
         interpolate("${UNSET:?give it}", env)
+
+
+def test_the_image_holds_every_package_the_project_installs() -> None:
+    # the image installs the project from the packages it copies: one left out is a
+    # "No module named" at the container's first command (skyrelay/ and netem/ were)
+    include = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "packages"
+    ]["find"]["include"]
+    packages = sorted(
+        d.name
+        for d in REPO.iterdir()
+        if (d / "__init__.py").is_file() and any(fnmatch(d.name, pattern) for pattern in include)
+    )
+    assert {"planner", "skyrelay", "netem"} <= set(packages), packages
+    text = DOCKERFILE.read_text().replace("\\\n", " ")
+    stubs = re.search(r"^RUN mkdir -p ([^&]+)&&", text, re.MULTILINE)
+    assert stubs is not None, "the Dockerfile's dependency layer (mkdir -p stub packages) is gone"
+    for name in packages:
+        assert re.search(rf"^COPY {name} \./{name}$", text, re.MULTILINE), f"no COPY {name}"
+        assert name in stubs[1].split(), f"{name} is not stubbed in the dependency layer"
+        assert f"{name}/__init__.py" in text, f"{name} has no stub __init__.py"
 
 
 def healthcheck(*args: str) -> subprocess.CompletedProcess[str]:
