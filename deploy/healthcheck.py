@@ -81,7 +81,9 @@ def check_tcp(port: int) -> str:
 def check_import() -> str:
     try:
         import ground_station  # noqa: F401, PLC0415
+        import netem  # noqa: F401, PLC0415
         import planner  # noqa: F401, PLC0415
+        import skyrelay.cli  # noqa: F401, PLC0415  # the image's command
         import vehicle_sim  # noqa: F401, PLC0415
     except Exception as exc:  # any import failure means a broken image
         raise UnhealthyError(f"the skyrelay packages do not import: {exc}") from None
