@@ -414,7 +414,9 @@ def test_the_image_holds_every_package_the_project_installs() -> None:
     text = DOCKERFILE.read_text().replace("\\\n", " ")
     stubs = re.search(r"^RUN mkdir -p ([^&]+)&&", text, re.MULTILINE)
     assert stubs is not None, "the Dockerfile's dependency layer (mkdir -p stub packages) is gone"
+    context = (REPO / ".dockerignore").read_text().splitlines()  # "**", then what is let in
     for name in packages:
+        assert f"!{name}/" in context, f".dockerignore keeps {name}/ out of the build context"
         assert re.search(rf"^COPY {name} \./{name}$", text, re.MULTILINE), f"no COPY {name}"
         assert name in stubs[1].split(), f"{name} is not stubbed in the dependency layer"
         assert f"{name}/__init__.py" in text, f"{name} has no stub __init__.py"
