@@ -47,10 +47,6 @@ FloatArray = npt.NDArray[np.float64]
 # every flying UAV at every step); these are their typed, documented entry points.
 
 
-def _f64(a: npt.ArrayLike) -> FloatArray:
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
 def gains(params: BehaviorParams) -> FloatArray:
     """The kernel's gain vector: [a_m2g, b_m2g, a_ath, b_ath, a_adr, b_adr]."""
     return np.array(
@@ -61,7 +57,10 @@ def gains(params: BehaviorParams) -> FloatArray:
 def move_to_goal(position_m: FloatArray, goal_m: FloatArray, params: BehaviorParams) -> FloatArray:
     """``f_m2g V_m2g``: towards the goal, slowing down linearly inside ``b_m2g``."""
     result: FloatArray = kernel.move_to_goal(
-        _f64(position_m), _f64(goal_m), params.a_m2g, params.b_m2g
+        kernel.vector(position_m, "position_m", 3),
+        kernel.vector(goal_m, "goal_m", 3),
+        params.a_m2g,
+        params.b_m2g,
     )
     return result
 
@@ -78,11 +77,12 @@ def avoid_obstacles(
     """``sum_k f_ath V_ath``: the tangential push of every obstacle within ``b_ath`` of its
     wall; ``centers_m`` is (n, 2), ``radii_m`` (n,). At an obstacle's centre the direction
     is the heading's (finite, and it still turns the UAV sideways)."""
+    centers = kernel.rows(centers_m, 2, "centers_m")
     result: FloatArray = kernel.avoid_obstacles(
-        _f64(position_m),
+        kernel.vector(position_m, "position_m", 3),
         float(heading_rad),
-        _f64(centers_m).reshape(-1, 2),
-        _f64(radii_m).reshape(-1),
+        centers,
+        kernel.vector(radii_m, "radii_m", len(centers)),
         float(size_m),
         params.a_ath,
         params.b_ath,
@@ -96,7 +96,11 @@ def avoid_uavs(
     """``sum_j f_adr V_adr``: away from every other UAV within ``b_adr`` (3-D); two UAVs at
     the same point separate vertically. ``others_m`` is (n, 3)."""
     result: FloatArray = kernel.avoid_uavs(
-        _f64(position_m), _f64(others_m).reshape(-1, 3), float(size_m), params.a_adr, params.b_adr
+        kernel.vector(position_m, "position_m", 3),
+        kernel.rows(others_m, 3, "others_m"),
+        float(size_m),
+        params.a_adr,
+        params.b_adr,
     )
     return result
 
@@ -131,13 +135,14 @@ def paper_velocity(
     params: BehaviorParams,
 ) -> FloatArray:
     """Eq. 10: the sum of the three behaviours, clamped to the speed limit."""
+    centers = kernel.rows(centers_m, 2, "centers_m")
     result: FloatArray = kernel.paper_velocity(
-        _f64(position_m),
+        kernel.vector(position_m, "position_m", 3),
         float(heading_rad),
-        _f64(goal_m),
-        _f64(centers_m).reshape(-1, 2),
-        _f64(radii_m).reshape(-1),
-        _f64(others_m).reshape(-1, 3),
+        kernel.vector(goal_m, "goal_m", 3),
+        centers,
+        kernel.vector(radii_m, "radii_m", len(centers)),
+        kernel.rows(others_m, 3, "others_m"),
         float(size_m),
         gains(params),
         float(max_speed_mps),

@@ -34,12 +34,13 @@ _TOL = 1e-6
 
 def segment_distances(a: FloatArray, b: FloatArray, centers: FloatArray) -> FloatArray:
     """Horizontal distance from each centre (k, 2) to each segment a[i]-b[i] (m, 2) -> (m, k)."""
-    distances: FloatArray = kernel.segment_distances(_rows(a), _rows(b), _rows(centers))
+    starts = kernel.rows(a, 2, "segment starts")
+    ends = kernel.rows(b, 2, "segment ends")
+    if len(starts) != len(ends):
+        raise ValueError(f"{len(starts)} segment starts for {len(ends)} ends")
+    centres = kernel.rows(centers, 2, "centers")
+    distances: FloatArray = kernel.segment_distances(starts, ends, centres)
     return distances
-
-
-def _rows(a: npt.ArrayLike) -> FloatArray:
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
 
 
 def is_clear(a: FloatArray, b: FloatArray, centers: FloatArray, required: FloatArray) -> bool:
@@ -184,18 +185,16 @@ class Route:
         """Progress along the route: the closest point to ``position_m`` at or after ``s_m``,
         no further than ``window_m`` beyond it (so that a route passing near itself is not
         short-cut), never going back."""
+        if not (s_m >= 0.0 and window_m >= 0.0):
+            raise ValueError(f"progress and window must be >= 0, got {s_m}, {window_m}")
+        here = kernel.vector(position_m, "position_m", 3)
         s: float = kernel.advance(
-            self.points_m, self.cumulative_m, _point(position_m), float(s_m), float(window_m)
+            self.points_m, self.cumulative_m, here, float(s_m), float(window_m)
         )
         return s
 
     def remaining_m(self, position_m: FloatArray, s_m: float) -> float:
         """Distance still to go: back to the route, then along it to the end."""
-        left: float = kernel.remaining(
-            self.points_m, self.cumulative_m, _point(position_m), float(s_m)
-        )
+        here = kernel.vector(position_m, "position_m", 3)
+        left: float = kernel.remaining(self.points_m, self.cumulative_m, here, float(s_m))
         return left
-
-
-def _point(a: npt.ArrayLike) -> FloatArray:
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(3)

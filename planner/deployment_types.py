@@ -76,6 +76,9 @@ _EVOLVERS: dict[type, Callable[[Any, dict[str, Any]], Any]] = {}
 
 
 def _evolver(cls: type) -> Callable[[Any, dict[str, Any]], Any]:
+    if hasattr(cls, "__post_init__") or not all(f.init for f in fields(cls)):
+        # it would skip the checks or the derived fields: dataclasses.replace is for those
+        raise TypeError(f"evolve() is for plain state classes; {cls.__name__} has a __post_init__")
     names = tuple(f.name for f in fields(cls))
     known = frozenset(names)
 

@@ -37,6 +37,28 @@ _helper = njit(cache=True, error_model="numpy", inline="always")
 _entry = njit(cache=True, error_model="numpy")
 
 
+def rows(a: object, width: int, name: str) -> np.ndarray:
+    """``a`` as the C-contiguous float64 (n, width) array a kernel takes (one row may come
+    as a (width,) vector); ValueError naming ``name`` for any other shape, since the
+    kernels index without bounds checks."""
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.ndim == 1 and arr.size in (0, width):
+        arr = arr.reshape(-1, width)
+    if arr.ndim != 2 or arr.shape[1] != width:
+        raise ValueError(f"{name} must be (n, {width}), got shape {arr.shape}")
+    return arr
+
+
+def vector(a: object, name: str, length: int | None = None) -> np.ndarray:
+    """``a`` as a C-contiguous float64 vector (of ``length``, when given); ValueError
+    naming ``name`` otherwise."""
+    arr = np.ascontiguousarray(a, dtype=np.float64)
+    if arr.ndim != 1 or (length is not None and arr.shape[0] != length):
+        want = "a vector" if length is None else f"({length},)"
+        raise ValueError(f"{name} must be {want}, got shape {arr.shape}")
+    return arr
+
+
 # -- behaviours (eq. 10-17) ------------------------------------------------------------
 
 

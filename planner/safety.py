@@ -37,14 +37,6 @@ from planner import flight_kernel as kernel
 FloatArray = npt.NDArray[np.float64]
 
 
-def _rows(a: npt.ArrayLike, width: int) -> FloatArray:
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, width)
-
-
-def _vec(a: npt.ArrayLike) -> FloatArray:
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
-
-
 @dataclass(frozen=True, slots=True)
 class ClearanceFilter:
     """Parameters of the filter; ``min_gap_m`` is ``h_min``, kept beyond ``R + D``."""
@@ -92,11 +84,12 @@ class ClearanceFilter:
         """Active half-spaces ``normals @ V >= bounds``: obstacles (walls = R + D), then UAVs.
         A constraint whose centre the UAV is at (within 1e-9 m) has no outward direction
         and is left out."""
+        centers = kernel.rows(centers_m, 2, "centers_m")
         normals, bounds = kernel.constraints(
-            _vec(position_m),
-            _rows(centers_m, 2),
-            _vec(walls_m),
-            _rows(others_m, 3),
+            kernel.vector(position_m, "position_m", 3),
+            centers,
+            kernel.vector(walls_m, "walls_m", len(centers)),
+            kernel.rows(others_m, 3, "others_m"),
             self.min_gap_m,
             self.time_constant_s,
             self.horizon_m,
@@ -113,12 +106,13 @@ class ClearanceFilter:
         others_m: FloatArray,
     ) -> FloatArray:
         """The filtered command: the projection of ``desired_mps`` onto (1), speed-clamped."""
+        centers = kernel.rows(centers_m, 2, "centers_m")
         result: FloatArray = kernel.filter_velocity(
-            _vec(desired_mps),
-            _vec(position_m),
-            _rows(centers_m, 2),
-            _vec(walls_m),
-            _rows(others_m, 3),
+            kernel.vector(desired_mps, "desired_mps", 3),
+            kernel.vector(position_m, "position_m", 3),
+            centers,
+            kernel.vector(walls_m, "walls_m", len(centers)),
+            kernel.rows(others_m, 3, "others_m"),
             self.limits,
         )
         return result
@@ -133,5 +127,8 @@ def project(desired: FloatArray, normals: FloatArray, bounds: FloatArray) -> Flo
     are skipped. If nothing qualifies (an empty set: the UAV is already inside a margin
     and two constraints point against each other) the least-violating candidate is taken.
     """
-    result: FloatArray = kernel.project(_vec(desired), _rows(normals, 3), _vec(bounds))
+    rows = kernel.rows(normals, 3, "normals")
+    result: FloatArray = kernel.project(
+        kernel.vector(desired, "desired", 3), rows, kernel.vector(bounds, "bounds", len(rows))
+    )
     return result

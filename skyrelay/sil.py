@@ -328,11 +328,20 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: float | None) -> int:
     """The run, in the claimed folder ``out``."""
+    hold = PortHold()  # every port of the run, until its child starts
+    try:
+        return _run_holding(hold, out, args, mission, speedup)
+    finally:
+        hold.close()  # whatever fails on the way: nothing stays bound
+
+
+def _run_holding(
+    hold: PortHold, out: Path, args: argparse.Namespace, mission: Mission, speedup: float | None
+) -> int:
     count = mission.uav.count
     base = args.base_port if args.base_port is not None else free_ports(count)
     if base + count - 1 > 65535:
         raise BadInputError(f"--base-port: ports {base}..{base + count - 1} do not fit")
-    hold = PortHold()  # every port of the run, until its child starts (closed below)
     hold.take(range(base, base + count))
     used = set(range(base, base + count))
     control = args.control_port
@@ -420,7 +429,6 @@ def _run_in(out: Path, args: argparse.Namespace, mission: Mission, speedup: floa
             pace=_describe(speedup, args.realtime),
         )
     finally:
-        hold.close()
         sup.stop_all()
         for s, handler in previous.items():
             signal.signal(s, handler)

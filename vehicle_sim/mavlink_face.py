@@ -197,8 +197,9 @@ class MavlinkFace:
 
     def tick(self, now_s: float, wall_s: float, unix_s: float | None = None) -> list[bytes]:
         """Frames due at simulated time ``now_s`` (heartbeat, texts, streams, retries);
-        ``unix_s``: the signing clock's time, when the fleet read it once for all its
-        vehicles' step (the clock costs more than a signature otherwise)."""
+        ``unix_s``, when given, is the signing clock's time and overrides this face's own
+        clock: the fleet reads it once for all its vehicles' step (read per vehicle, the
+        clock cost more than a signature)."""
         if self.signing is not None:
             self.signing.at(self._unix_s(now_s) if unix_s is None else unix_s)
         ap = self.ap

@@ -38,7 +38,6 @@ TICK_INTERVAL_MS = 1000
 QUIET_WORKERS = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": f"{TICK_INTERVAL_MS}ms",
-    "distributed.admin.tick.limit": "10s",  # an unresponsive-loop warning: > the interval
     "distributed.admin.system-monitor.interval": "2s",
     "distributed.worker.memory.monitor-interval": "1s",
 }

@@ -14,8 +14,11 @@ from hypothesis import strategies as st
 from scipy.sparse.csgraph import dijkstra
 
 from planner import flight_kernel
+from planner.behaviours import avoid_obstacles
+from planner.clearpath import Route, segment_distances
 from planner.deployment_types import (
     Leg,
+    Observation,
     Phase,
     Task,
     UavState,
@@ -24,6 +27,8 @@ from planner.deployment_types import (
     frozen_point,
     same_point,
 )
+from planner.params import BehaviorParams
+from planner.safety import ClearanceFilter
 
 
 def _frozen(*xyz: float) -> np.ndarray:
@@ -121,3 +126,31 @@ def test_the_kernels_dijkstra_agrees_with_scipy(n: int, seed: int, density: floa
             total += graph[pred[here], here]
             here = pred[here]
         assert total == pytest.approx(cost[v], rel=1e-12)
+
+
+def test_evolve_refuses_a_class_that_checks_its_fields() -> None:
+    obs = Observation(1, _frozen(0.0, 0.0, 0.0), _frozen(0.0, 0.0, 0.0))
+    with pytest.raises(TypeError, match="Observation has a __post_init__"):
+        evolve(obs, position_m=np.array([math.nan, 0.0, 0.0]))
+
+
+def test_the_kernels_inputs_are_checked_before_they_are_indexed() -> None:
+    # the compiled code indexes without bounds checks: a wrong shape is an error up front
+    p = BehaviorParams()
+    here = np.zeros(3)
+    with pytest.raises(ValueError, match=r"centers_m must be \(n, 2\), got shape \(2, 3\)"):
+        avoid_obstacles(here, 0.0, centers_m=np.zeros((2, 3)), radii_m=np.ones(2), size_m=1.0,
+                        params=p)  # fmt: skip
+    with pytest.raises(ValueError, match=r"radii_m must be \(2,\), got shape \(3,\)"):
+        avoid_obstacles(here, 0.0, centers_m=np.zeros((2, 2)), radii_m=np.ones(3), size_m=1.0,
+                        params=p)  # fmt: skip
+    f = ClearanceFilter(min_gap_m=2.0, time_constant_s=0.5, max_speed_mps=15.0, separation_m=7.0)
+    with pytest.raises(ValueError, match=r"walls_m must be \(1,\)"):
+        f.apply(here, here, np.zeros((1, 2)), np.ones(4), np.zeros((0, 3)))
+    with pytest.raises(ValueError, match="2 segment starts for 1 ends"):
+        segment_distances(np.zeros((2, 2)), np.zeros((1, 2)), np.zeros((1, 2)))
+    route = Route.through([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="progress and window must be >= 0"):
+        route.advance(here, -1.0, 40.0)
+    assert avoid_obstacles(here, 0.0, centers_m=np.zeros((0, 2)), radii_m=np.zeros(0),
+                           size_m=1.0, params=p).tolist() == [0.0, 0.0, 0.0]  # fmt: skip
