@@ -45,6 +45,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3, help="peer, 1 and 2 workers, in turn")
     parser.add_argument("--mission", type=Path, default=REPO / "missions" / "paper_scenario1.toml")
     args = parser.parse_args()
+    if args.runs < 2 or args.rounds < 1:
+        parser.error("--runs must be >= 2 and --rounds >= 1")
     with tempfile.TemporaryDirectory() as tmp:
         study_path = Path(tmp) / "bench.toml"
         study_path.write_text(
@@ -94,10 +96,12 @@ def _sweep_s(
         out.mkdir()
         table = ResultsTable(out, columns(study))
         table.open(resume=False)
-        t0 = time.perf_counter()
-        added = run_all(client, template, runs, table)
-        elapsed = time.perf_counter() - t0
-        table.close()
+        try:
+            t0 = time.perf_counter()
+            added = run_all(client, template, runs, table)
+            elapsed = time.perf_counter() - t0
+        finally:
+            table.close()
     assert added == len(runs), added
     return elapsed
 

@@ -100,7 +100,9 @@ def metrics(mission: Mission) -> dict[str, Any]:
 def warm_up(template: Template) -> None:
     """Load what the template's runs share before the first run needs it: its DEM, and the
     compiled PSO kernel (numba loads it from its on-disk cache on the first search: one
-    search from the base, whose answer is dropped)."""
+    search from the base, whose answer is dropped). That first search also pays numba's
+    one-time start in the process; the flight kernels are then loaded by the first run,
+    a few milliseconds each."""
     spec = validate_mission_data(template.mission_data, template.mission_source)
     terrain = _terrain(template, spec.terrain)
     cfg = config_from_mission(build_mission(spec, template.mission_source, terrain=terrain))
