@@ -107,10 +107,10 @@ def avoid_uavs(
 
 def clamp_speed(velocity_mps: FloatArray, max_speed_mps: float) -> FloatArray:
     """Scale ``velocity_mps`` down to ``max_speed_mps`` if it is faster (direction kept)."""
-    speed = math.sqrt(float(velocity_mps @ velocity_mps))
-    if speed <= max_speed_mps:
+    scale = kernel.speed_scale(kernel.vector(velocity_mps, "velocity_mps", 3), max_speed_mps)
+    if scale == 1.0:
         return velocity_mps
-    clamped: FloatArray = velocity_mps * (max_speed_mps / speed)
+    clamped: FloatArray = velocity_mps * scale
     return clamped
 
 

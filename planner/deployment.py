@@ -47,6 +47,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from planner.behaviours import heading_of
 from planner.clearpath import Route, plan_clear_path
 from planner.deployment_config import (
     MAX_TRIPS_PER_LEG,
@@ -176,10 +177,7 @@ def _observe(ctx: StepContext, observations: Sequence[Observation]) -> None:
             if u.contact:
                 ctx.uavs[u.uav_id] = evolve(u, contact=False)
             continue
-        heading = u.heading_rad
-        vx, vy = float(obs.velocity_mps[0]), float(obs.velocity_mps[1])
-        if vx * vx + vy * vy > 1e-12:
-            heading = math.atan2(vy, vx)
+        heading = heading_of(obs.velocity_mps, u.heading_rad)
         regained = not u.contact
         if heading != u.heading_rad or regained or not same_point(obs.position_m, u.position_m):
             u = evolve(u, position_m=obs.position_m, heading_rad=heading, contact=True)

@@ -117,12 +117,23 @@ def _adr(px, py, pz, others, size, a_adr, b_adr):
 
 
 @_helper
-def _clamp(vx, vy, vz, max_speed):
+def _speed_scale(vx, vy, vz, max_speed):
+    """The factor that brings a velocity down to ``max_speed`` (1.0 when it is not faster)."""
     speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-    if speed <= max_speed:
+    return 1.0 if speed <= max_speed else max_speed / speed
+
+
+@_helper
+def _clamp(vx, vy, vz, max_speed):
+    s = _speed_scale(vx, vy, vz, max_speed)
+    if s == 1.0:
         return vx, vy, vz
-    s = max_speed / speed
     return vx * s, vy * s, vz * s
+
+
+@_entry
+def speed_scale(velocity, max_speed):
+    return _speed_scale(velocity[0], velocity[1], velocity[2], max_speed)
 
 
 @_entry
