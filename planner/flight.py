@@ -41,18 +41,14 @@ def update_progress(cfg: DeploymentConfig, u: UavState) -> UavState:
         window = 2.0 * lookahead_m(cfg)
         s = u.route.advance(u.position_m, u.route_s, window)
         if s != u.route_s:
-            return _with(u, route_s=s)
+            return evolve(u, route_s=s)
         return u
     k = u.via_index
     if k < len(u.vias) - 1:
         d = u.vias[k] - u.position_m
         if math.sqrt(float(d @ d)) < cfg.deployment.node_tolerance:
-            return _with(u, via_index=k + 1)
+            return evolve(u, via_index=k + 1)
     return u
-
-
-def _with(u: UavState, **changes: object) -> UavState:
-    return evolve(u, **changes)
 
 
 def steering_point(cfg: DeploymentConfig, u: UavState) -> FloatArray:
