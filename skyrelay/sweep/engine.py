@@ -123,17 +123,19 @@ def run_all(
         for future in as_completed(futures):
             run = by_key[future.key]
             if future.cancelled():  # the scheduler is gone (or restarted) with our tasks
-                raise SchedulerLostError(
-                    f"the scheduler went away: {len(table.rows)} of {len(runs)} runs in the "
-                    "table; --resume runs the rest"
-                )
-            if future.status == "finished":
-                row = future.result()
-            else:  # the task raised outside run_one's guard, or killed its workers
-                exc = future.exception()
-                row = {"run_id": run.run_id, "index": run.index, "seed": run.seed,
-                       **run.params, "status": ERROR,
-                       "error": f"{type(exc).__name__}: {exc}"}  # fmt: skip
+                raise _scheduler_lost(table, runs)
+            try:
+                if future.status == "finished":
+                    row = future.result()
+                else:  # the task raised outside run_one's guard, or killed its workers
+                    exc = future.exception()
+                    row = {"run_id": run.run_id, "index": run.index, "seed": run.seed,
+                           **run.params, "status": ERROR,
+                           "error": f"{type(exc).__name__}: {exc}"}  # fmt: skip
+            except OSError:
+                # distributed's CommClosedError: the result is fetched through the scheduler
+                # (a lost worker's is recomputed, never an error), so its connection is gone
+                raise _scheduler_lost(table, runs) from None
             future.release()
             if table.add(row):
                 added += 1
@@ -144,6 +146,13 @@ def run_all(
     finally:
         client.cancel([f for f in futures if not f.done()])
     return added
+
+
+def _scheduler_lost(table: ResultsTable, runs: list[RunSpec]) -> SchedulerLostError:
+    return SchedulerLostError(
+        f"the scheduler went away: {len(table.rows)} of {len(runs)} runs in the table; "
+        "--resume runs the rest"
+    )
 
 
 class WarmUp(WorkerPlugin):
