@@ -14,6 +14,18 @@ per vehicle-second, beside the unsigned run. The ground-station process signs it
 setpoints in both (a vehicle without a key takes a signed frame as any other): the
 instrument stays the same, and on this machine's two hyperthreads a busier peer alone
 would move the fleet's CPU time by a fifth. Prints ratios, never asserts.
+
+    .venv/bin/python bench/fleet.py --instructions [--count 20] [--seconds 2]
+
+counts the cost of signing in CPU instructions instead (valgrind's callgrind): the same
+fleet, stepped on its own clock (20 steps per simulated second, however long each takes),
+the same six streams out through its real sockets and the same signed setpoints in
+through them, once unsigned and once signed. An instruction count does not move with
+whatever else the machine is doing, so one pair is enough; each run is counted with and
+without its steps, and the difference is the steps' cost (start-up and imports cancel).
+It counts what runs in user space: the kernel's half of each sendto, the same number of
+calls either way, is not in it. Under valgrind OpenSSL cannot use the CPU's SHA
+extensions, so the count overstates the hash's share, if anything.
 """
 
 from __future__ import annotations
@@ -23,11 +35,16 @@ import asyncio
 import gc
 import json
 import math
+import os
+import re
 import selectors
+import shutil
 import socket
 import subprocess
 import sys
+import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -231,15 +248,170 @@ def measure(
     return run, json.loads(out)
 
 
+# -- the instruction count (callgrind) ----------------------------------------------------
+
+
+class SteppedFleet(Fleet):
+    """The fleet on a clock this benchmark steps: a step is 1/20 s of simulated time
+    however long it takes (under valgrind, about fifty times longer)."""
+
+    clock_s = 0.0
+
+    def wall_s(self) -> float:
+        return self.clock_s
+
+    def sim_now(self, wall_s: float | None = None) -> float:
+        return self.clock_s
+
+
+async def stepped_run(count: int, seconds: float, *, signed: bool, steps: bool) -> dict[str, float]:
+    """``seconds`` of simulated time of a fleet of ``count``, on the stepped clock (no steps:
+    everything but them, for the count to subtract)."""
+    sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # telemetry's end, never read:
+    sink.bind(("127.0.0.1", 0))  # a full buffer drops, as a slow ground station's would
+    rates = {**dict.fromkeys(STREAMS_10HZ, 10.0), **dict.fromkeys(OTHER_STREAMS, 0.0)}
+    cfg = FleetConfig(count=count, base_port=sink.getsockname()[1], shared_port=True,
+                      rates_hz=rates, status=False, stream_cap_hz=0.0,
+                      signing_key=KEY if signed else None)  # fmt: skip
+    fleet = SteppedFleet(cfg)
+    await fleet.open()
+    gcs_mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    gcs_mav.signing.secret_key, gcs_mav.signing.sign_outgoing = KEY, True  # signed in both
+    gcs_mav.signing.timestamp = timestamp_at(time.time())
+    n_setpoints = round(seconds * 10)
+    setpoints = [[
+        mavlink.MAVLink_set_position_target_global_int_message(
+            0, i + 1, 1, 6, 0b110111111000, 473977420, 85455940, 20.0, 0, 0, 0, 0, 0, 0, 0, 0
+        ).pack(gcs_mav) for i in range(count)] for _ in range(n_setpoints)]  # fmt: skip
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.bind(("127.0.0.1", 0))
+    tx.setblocking(False)
+    addresses = [lk.transport.get_extra_info("sockname") for lk in fleet.links if lk.transport]
+    received = 0
+    cpu0 = time.process_time()
+    if steps:
+        for k in range(round(seconds * 20)):
+            fleet.clock_s = (k + 1) / 20
+            if k % 2 == 0:  # 10 Hz setpoints, through the vehicles' own sockets
+                for addr, frame in zip(addresses, setpoints[k // 2], strict=True):
+                    tx.sendto(frame, addr)
+                want = received + count
+                while received < want:  # until every vehicle has read its own
+                    await asyncio.sleep(0)
+                    received = sum(h.face.stats.frames for h in fleet.handles.values())
+            fleet.step_all(fleet.clock_s)
+    cpu_s = time.process_time() - cpu0
+    frames_out = sum(lk.sent_frames for lk in fleet.links)
+    await fleet.close()
+    tx.close()
+    sink.close()
+    refused = sum(
+        sum(h.face.signing.rejected.values()) for h in fleet.handles.values() if h.face.signing
+    )
+    return {"setpoints_in": received, "refused": refused,
+            "frames_out": frames_out, "cpu_s": cpu_s}  # fmt: skip
+
+
+def instructions_of(count: int, seconds: float, *, signed: bool, steps: bool) -> tuple[int, dict]:
+    """User-space instructions callgrind counts for one stepped run (a child process)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = ["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/callgrind.out",
+               sys.executable, str(Path(__file__).resolve()), "--stepped-child",
+               "--count", str(count), "--seconds", str(seconds),
+               "--signed", str(int(signed)), "--steps", str(int(steps))]  # fmt: skip
+        # one hash seed: set and dict orders, and so the instructions, the same every run;
+        # one BLAS thread: OpenBLAS's idle workers spin, for as long as the run takes
+        env = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1"}
+        done = subprocess.run(
+            cmd, check=False, capture_output=True, text=True, env=env, timeout=3600
+        )
+    found = re.search(r"Collected : (\d+)", done.stderr)
+    if done.returncode != 0 or found is None:
+        tail = done.stderr.strip().splitlines()[-1:] or ["no output"]
+        raise RuntimeError(f"callgrind run failed (exit {done.returncode}): {tail[0]}")
+    return int(found.group(1)), json.loads(done.stdout)
+
+
+def stepped_cpu_s(count: int, seconds: float, *, signed: bool) -> float:
+    """Process CPU seconds of one stepped run's steps, natively (a child process)."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--stepped-child", "--count",
+           str(count), "--seconds", str(seconds), "--signed", str(int(signed))]  # fmt: skip
+    done = subprocess.run(cmd, check=True, capture_output=True, text=True, timeout=600)
+    cpu_s: float = json.loads(done.stdout)["cpu_s"]
+    return cpu_s
+
+
+def count_instructions(count: int, seconds: float, pairs: int) -> int:
+    if shutil.which("valgrind") is None:
+        print("bench/fleet.py --instructions: valgrind not found (apt-get install valgrind)",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    vehicle_s = count * seconds
+    # the four counted runs, two at a time (a count does not depend on what runs beside it)
+    jobs = [(signed, steps) for signed in (False, True) for steps in (True, False)]
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        counted = dict(zip(jobs, pool.map(
+            lambda job: instructions_of(count, seconds, signed=job[0], steps=job[1]), jobs
+        ), strict=True))  # fmt: skip
+    print(f"stepped fleet of {count}, {seconds:g} s simulated ({vehicle_s:g} vehicle-seconds), "
+          "counted by callgrind:")  # fmt: skip
+    per: dict[bool, float] = {}
+    for signed in (False, True):
+        (with_steps, got), (without, _) = counted[signed, True], counted[signed, False]
+        per[signed] = (with_steps - without) / vehicle_s
+        print(f"  {'signed' if signed else 'unsigned':<9} {per[signed] / 1e6:.3f} M instructions "
+              f"per vehicle-second ({with_steps:,} - {without:,} without the steps); "
+              f"{got['frames_out']} frames out, {got['setpoints_in']} setpoints in, "
+              f"{got['refused']} refused")  # fmt: skip
+    print(f"signed: {100 * (per[True] / per[False] - 1):+.1f} % instructions per vehicle-second "
+          "against unsigned (target <= +15 %)")  # fmt: skip
+    # the same stepped runs on the CPU itself, alternating (its SHA extensions in use)
+    n_count, n_seconds = 5 * count, 5 * seconds
+    ratios = []
+    for pair in range(pairs):
+        order = (False, True) if pair % 2 == 0 else (True, False)
+        cpu = {signed: stepped_cpu_s(n_count, n_seconds, signed=signed) for signed in order}
+        ratios.append(cpu[True] / cpu[False])
+    ratios.sort()
+    print(f"the same natively, fleet of {n_count} for {n_seconds:g} s, {pairs} pairs: signed "
+          f"{100 * (ratios[(pairs - 1) // 2] - 1):+.1f} % CPU against unsigned, median of the "
+          f"pairs ({' '.join(f'{100 * (r - 1):+.0f}%' for r in ratios)})")  # fmt: skip
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--count", type=int, default=250)
-    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--count", type=int, help="vehicles (default 250; 20 with --instructions)")
+    ap.add_argument(
+        "--seconds",
+        type=float,
+        help="measured seconds (default 6; 2 simulated with --instructions)",
+    )
     ap.add_argument("--warmup", type=float, default=3.0)
     ap.add_argument("--pairs", type=int, default=5, help="unsigned + signed runs (default 5)")
+    ap.add_argument(
+        "--instructions",
+        action="store_true",
+        help="count signing's cost in instructions (callgrind) instead",
+    )
     ap.add_argument("--gcs", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--base-port", type=int, help=argparse.SUPPRESS)
+    ap.add_argument("--stepped-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--signed", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--steps", type=int, default=1, help=argparse.SUPPRESS)
     a = ap.parse_args()
+    instructions = a.instructions or a.stepped_child
+    if a.count is None:
+        a.count = 20 if instructions else 250
+    if a.seconds is None:
+        a.seconds = 2.0 if instructions else 6.0
+    if a.stepped_child:
+        got = asyncio.run(stepped_run(a.count, a.seconds, signed=bool(a.signed),
+                                      steps=bool(a.steps)))  # fmt: skip
+        print(json.dumps(got))
+        return 0
+    if a.instructions:
+        return count_instructions(a.count, a.seconds, a.pairs)
     if a.gcs:
         gcs(a.count, a.base_port, a.seconds, a.warmup)
         return 0
