@@ -15,7 +15,7 @@ import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.types import ExecutorError
-from ground_station.links import HomePosition, LinkError
+from ground_station.links import HomePosition, LinkError, LinkTimeoutError
 from planner import GeoOrigin, Mission, geodetic_to_mission, origin_placing
 
 TAKEOFF_M = 3.0
@@ -76,9 +76,14 @@ def at_station(v: FleetVehicle) -> bool:
 
 
 async def configure_streams(v: FleetVehicle, log: logging.Logger) -> None:
-    """STREAM_RATES_HZ on one vehicle; a stream it refuses stays as it was."""
+    """STREAM_RATES_HZ on one vehicle; a stream it refuses stays as it was. A vehicle that
+    does not answer at all is asked no more (each request would wait out its retries; the
+    pre-flight link check, or the take-off, says what is wrong with it)."""
     for name, rate_hz in STREAM_RATES_HZ.items():
         try:
             await v.link.set_message_interval(name, rate_hz)
+        except LinkTimeoutError as exc:
+            log.info("%s: streams left as they are: %s", v.label, exc)
+            return
         except (LinkError, ValueError) as exc:
             log.info("%s: stream %s left as it is: %s", v.label, name, exc)

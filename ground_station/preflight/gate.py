@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import os
 import sys
 from collections.abc import Awaitable, Callable, Sequence
@@ -23,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from ground_station.executor.fleet import FleetVehicle
-from ground_station.executor.prepare import origin_for
+from ground_station.executor.prepare import configure_streams, origin_for
 from ground_station.links import (
     CAP_MISSION_FENCE,
     LinkError,
@@ -58,6 +59,7 @@ from ground_station.preflight.checks import (
 from planner import GeoOrigin, Mission
 from skyrelay.clock import Clock
 
+log = logging.getLogger(__name__)
 Ask = Callable[[str], Awaitable[str | None]]
 
 
@@ -122,6 +124,10 @@ class PreflightGate:
     ) -> PreflightReport:
         p = self.params
         ordered = sorted(vehicles, key=lambda v: v.sysid)
+        # ask for the telemetry first, as ground stations do: an autopilot with factory
+        # settings (ArduCopter's SRn_* = 0) sends only HEARTBEAT until a ground station asks,
+        # and every check below reads what the streams carry
+        await asyncio.gather(*(configure_streams(v, log) for v in ordered))
         lives = await asyncio.gather(*(watch(v.link, clock, p.liveness_window_s) for v in ordered))
         await asyncio.gather(*(_settle(v.link, clock, p.settle_s, live)
                                for v, live in zip(ordered, lives, strict=True)))  # fmt: skip

@@ -19,6 +19,7 @@ from support.fake_ground import (
 )
 
 from ground_station.executor.fleet import FleetVehicle
+from ground_station.executor.prepare import STREAM_RATES_HZ
 from ground_station.links import (
     Flavour,
     GpsInfo,
@@ -169,3 +170,18 @@ def test_a_vehicle_that_goes_stale_after_the_checks_is_refused_before_arming() -
     gate = PreflightGate(PreflightParams(), out=out, ask=ask)
     with pytest.raises(PreflightRefusedError, match=r"sysid 1: link: .* after the checks"):
         run_on_virtual_time(gate.run(MISSION, vehicles, clock))
+
+
+def test_the_streams_are_asked_for_before_anything_is_checked() -> None:
+    # an autopilot with factory settings (ArduCopter's SRn_* = 0) sends only HEARTBEAT
+    # until asked; one that does not answer is asked once, not once per stream
+    clock = VirtualClock()
+    vehicles = fleet(clock, 2, sysid2={"answers": False})
+    with pytest.raises(PreflightRefusedError):
+        run_gate(vehicles, clock)
+    calls = vehicles[0].link.calls
+    asked = [i for i, (name, _) in enumerate(calls) if name == "set_message_interval"]
+    assert [calls[i][1] for i in asked] == list(STREAM_RATES_HZ.items())
+    assert asked == list(range(len(STREAM_RATES_HZ)))  # first, before any other request
+    silent = [c for c in vehicles[1].link.calls if c[0] == "set_message_interval"]
+    assert silent == [("set_message_interval", next(iter(STREAM_RATES_HZ.items())))]

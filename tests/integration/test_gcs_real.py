@@ -27,6 +27,8 @@ from gcs_real_kit import (
     table_rows,
 )
 
+from vehicle_sim.streams import STREAM_NAMES
+
 pytestmark = [pytest.mark.integration]
 
 DEMO = MISSIONS / "demo.toml"
@@ -79,6 +81,40 @@ def test_a_failed_check_is_refused_before_anything_is_armed(
             assert all(rows[(other, c)][0] == "ok" for c in CHECKS), [
                 (c, rows[(other, c)]) for c in CHECKS
             ]
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
+    finally:
+        fleet.stop()
+
+
+# every stream an ArduPilot vehicle of ours has, off: ArduCopter's factory SRn_* = 0, where
+# only HEARTBEAT (and TIMESYNC) go out until a ground station asks (seen on ArduCopter 4.6 SITL)
+SILENT = tuple(f"--rate={name}=0" for name in STREAM_NAMES)
+
+
+def test_a_silent_autopilot_is_asked_for_its_streams_before_the_checks(tmp_path: Path) -> None:
+    # vehicle 2 has no fence support, so the gate refuses (exit 2) after its table, before
+    # anything is armed; the others pass every check on what they were asked to send
+    fleet = Fleet.start(DEMO, 6, *SILENT, "--fault", "no-fence@2", flavor="ardupilot",
+                        lockstep=True)  # fmt: skip
+    try:
+        url = f"udpin://127.0.0.1:{fleet.base_port}"
+        done = run_gcs(
+            gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes"), clock=fleet.clock_port), 90
+        )
+        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
+        assert done.stderr.startswith("skyrelay gcs: pre-flight check failed: sysid 2: geofence"), (
+            done.stderr
+        )
+        rows = table_rows(done.stdout)
+        for sysid in (1, 3, 4, 5, 6):
+            assert all(rows[(sysid, c)][0] == "ok" for c in CHECKS), [
+                (sysid, c, rows[(sysid, c)]) for c in CHECKS
+            ]
+        asked = {(m.target_system, int(m.param1)) for m in sent_types(
+            tmp_path / "mission.tlog", {"COMMAND_LONG"}) if m.command == 511}  # fmt: skip
+        for sysid in range(1, 7):
+            for name in ("GLOBAL_POSITION_INT", "SYS_STATUS", "GPS_RAW_INT", "BATTERY_STATUS"):
+                assert (sysid, STREAM_NAMES[name]) in asked, (sysid, name)
         assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         fleet.stop()

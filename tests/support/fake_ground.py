@@ -124,6 +124,13 @@ class FakeLink:
         if message == "AUTOPILOT_VERSION":
             self.capabilities = 0x4000 | 0x2000
 
+    async def set_message_interval(self, message: str, rate_hz: float) -> None:
+        self.calls.append(("set_message_interval", (message, rate_hz)))
+        await asyncio.sleep(0.001)
+        if not self.answers:
+            raise LinkTimeoutError(f"set_message_interval({message}): no COMMAND_ACK",
+                                   command="set_message_interval", sysid=self.sysid)  # fmt: skip
+
     async def param_get(self, name: str) -> float:
         self.calls.append(("param_get", name))
         if name not in self.params:
