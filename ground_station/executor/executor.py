@@ -49,8 +49,8 @@ from ground_station.executor.fleet import FleetVehicle, assign_uav_ids, wait_pos
 from ground_station.executor.live_result import LiveRecorder
 from ground_station.executor.observe import ObserveParams, observe, outage_s
 from ground_station.executor.prepare import (
+    ask_for_telemetry,
     at_station,
-    configure_streams,
     origin_for,
     place_homes,
     takeoff_plan,
@@ -213,6 +213,7 @@ class MissionExecutor:
     async def prepare(self) -> None:
         """Positions and homes, the origin, planner numbers, then every vehicle airborne."""
         p = self.params
+        await asyncio.gather(*(ask_for_telemetry(v, self.log) for v in self.vehicles))
         failed = await wait_positions(self.vehicles, timeout_s=self._wall(p.ready_timeout_s))
         for v in self.vehicles:
             if v.sysid in failed:
@@ -234,10 +235,7 @@ class MissionExecutor:
         # the first PSO search loads the compiled kernel (a few hundred ms): do it now,
         # on the ground, not in flight where it would hold up the setpoint stream
         base = self.config.base_m
-        await asyncio.gather(
-            asyncio.to_thread(run_search, self.config, 0, 0, base, base),
-            *(configure_streams(v, self.log) for v in self.vehicles if not v.lost),
-        )
+        await asyncio.to_thread(run_search, self.config, 0, 0, base, base)
         await self._take_off([v for v in self.vehicles if not v.lost])
         if not any(v.airborne for v in self.vehicles):
             raise ExecutorError("no vehicle got airborne: " + "; ".join(

@@ -75,6 +75,9 @@ class FleetVehicle:
     position_m: FloatArray | None = None  # mission frame, from its last fix used
     mode_watch: ModeWatch = field(default_factory=ModeWatch)
     regain: Regain = field(default_factory=Regain)
+    # what asking for the telemetry streams gave, stream -> why refused (None: accepted);
+    # None until asked (the pre-flight gate asks first, the executor then does not again)
+    streams: dict[str, str | None] | None = None
 
     @property
     def label(self) -> str:

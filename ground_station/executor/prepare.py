@@ -75,15 +75,38 @@ def at_station(v: FleetVehicle) -> bool:
     return bool(np.all(np.abs(here - station) <= CLIMB_TOLERANCE_M))
 
 
-async def configure_streams(v: FleetVehicle, log: logging.Logger) -> None:
-    """STREAM_RATES_HZ on one vehicle; a stream it refuses stays as it was. A vehicle that
-    does not answer at all is asked no more (each request would wait out its retries; the
-    pre-flight link check, or the take-off, says what is wrong with it)."""
+async def configure_streams(v: FleetVehicle, log: logging.Logger) -> dict[str, str | None]:
+    """STREAM_RATES_HZ on one vehicle, once (``v.streams`` keeps the outcome): a stream it
+    refuses stays as it was. A vehicle that does not answer at all is asked no more (each
+    request would wait out its retries; the pre-flight link check, or the take-off, says
+    what is wrong with it). Returns each stream asked for and why it was refused (None:
+    accepted)."""
+    if v.streams is not None:
+        return v.streams
+    asked: dict[str, str | None] = {}
     for name, rate_hz in STREAM_RATES_HZ.items():
         try:
             await v.link.set_message_interval(name, rate_hz)
+            asked[name] = None
         except LinkTimeoutError as exc:
             log.info("%s: streams left as they are: %s", v.label, exc)
-            return
+            asked[name] = "no answer"
+            break
         except (LinkError, ValueError) as exc:
             log.info("%s: stream %s left as it is: %s", v.label, name, exc)
+            asked[name] = exc.result if isinstance(exc, LinkError) else str(exc)
+    v.streams = asked
+    return asked
+
+
+async def ask_for_telemetry(v: FleetVehicle, log: logging.Logger) -> None:
+    """The streams, then the home if none was heard: an autopilot with factory settings
+    (ArduCopter's SRn_* = 0) sends only HEARTBEAT until asked, and HOME_POSITION only when
+    its home is set or on request."""
+    asked = await configure_streams(v, log)
+    if "no answer" in asked.values() or v.latest().home is not None:
+        return
+    try:
+        await v.link.request_message("HOME_POSITION")
+    except (LinkError, ValueError) as exc:
+        log.info("%s: HOME_POSITION not sent on request: %s", v.label, exc)

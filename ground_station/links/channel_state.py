@@ -50,6 +50,9 @@ class ChannelState:
     def latest(self) -> Telemetry:
         return self._channel.snapshot()
 
+    def message_counts(self) -> dict[str, int]:
+        return dict(self._channel.tracker.heard_by_type)
+
     async def telemetry(self) -> AsyncIterator[Telemetry]:
         if self._channel.tracker.is_vehicle:
             yield self.latest()

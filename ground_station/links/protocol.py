@@ -71,6 +71,11 @@ class VehicleLink(Protocol):
         """A snapshot on every state change, newest only."""
         ...
 
+    def message_counts(self) -> dict[str, int]:
+        """Messages heard from this system so far, by type (the rates a ground station
+        asked for are checked against their growth)."""
+        ...
+
     async def wait_heartbeat(self, timeout_s: float = 5.0) -> Telemetry:
         """Wait for a HEARTBEAT that arrives after the call; LinkTimeoutError if none."""
         ...

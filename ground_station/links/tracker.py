@@ -391,6 +391,7 @@ class TelemetryTracker:
         self.heard = Heard(sysid)
         self.unhandled: Counter[str] = Counter()
         self.rejected: Counter[str] = Counter()
+        self.heard_by_type: Counter[str] = Counter()  # every message not rejected, by type
 
     @property
     def is_vehicle(self) -> bool:
@@ -417,6 +418,8 @@ class TelemetryTracker:
         before = self.heard
         self.heard, verdict, why = update(before, msg, now_s=self._clock(), late=late)
         kind: str = msg.get_type()
+        if verdict is not Verdict.REJECTED:
+            self.heard_by_type[kind] += 1
         if verdict is Verdict.UNHANDLED:
             self.unhandled[kind] += 1
         elif verdict is Verdict.REJECTED:

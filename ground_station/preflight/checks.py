@@ -53,7 +53,8 @@ from ground_station.links.names import (
 from planner import GeoOrigin, Mission, geodetic_to_mission, mission_to_geodetic
 
 CHECKS = (
-    "link", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe", "geofence",
+    "link", "streams", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe",
+    "geofence",
 )  # fmt: skip
 
 
@@ -181,6 +182,37 @@ def check_link(live: Liveness, params: PreflightParams) -> Check:
                     "link that only receives")  # fmt: skip
     return ok(name, f"HEARTBEAT {age:.1f} s old, time_boot_ms at {rate:.2f}x our clock, "
               f"{live.packets} packets, answered AUTOPILOT_VERSION")  # fmt: skip
+
+
+def check_streams(
+    rates_hz: Mapping[str, float],
+    asked: Mapping[str, str | None],
+    heard: Mapping[str, int],
+    window_s: float,
+) -> Check:
+    """What came of asking for the telemetry streams (``rates_hz``): ``asked`` says which
+    requests the vehicle refused and why (a stream missing from it was not asked: the
+    vehicle stopped answering), ``heard`` how many of each arrived in the ``window_s``
+    after. A warning at worst: the checks that read the streams fail on their own."""
+    name = "streams"
+    wanted = {s: hz for s, hz in rates_hz.items() if hz > 0}
+    if not asked:
+        return Check(name, Status.WARN, "not asked: the vehicle did not answer")
+    refused = [f"{s} ({why})" for s, why in asked.items() if why is not None]
+    came, slow = [], []
+    for stream, hz in wanted.items():
+        n = heard.get(stream, 0)
+        came.append(f"{stream} {n / window_s:.1f}/{hz:g}" if window_s > 0 else f"{stream} {n}")
+        # at half the asked rate at least, one message at least for a slow stream
+        if n < max(1, math.floor(0.5 * hz * window_s)):
+            slow.append(stream)
+    detail = f"came/asked Hz over {window_s:.1f} s: {', '.join(came)}"
+    if refused:
+        detail += f"; refused: {', '.join(refused)}"
+    if slow or refused:
+        lead = f"slow or missing: {', '.join(slow)}; " if slow else ""
+        return Check(name, Status.WARN, lead + detail)
+    return ok(name, detail)
 
 
 # --- what the vehicle reports --------------------------------------------------------------------

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any, TextIO
 
 from ground_station.executor.fleet import FleetVehicle
-from ground_station.executor.prepare import configure_streams, origin_for
+from ground_station.executor.prepare import STREAM_RATES_HZ, configure_streams, origin_for
 from ground_station.links import (
     CAP_MISSION_FENCE,
     LinkError,
@@ -47,6 +47,7 @@ from ground_station.preflight.checks import (
     check_health,
     check_home,
     check_link,
+    check_streams,
     check_terrain,
     fail,
     fence_done,
@@ -127,10 +128,16 @@ class PreflightGate:
         # ask for the telemetry first, as ground stations do: an autopilot with factory
         # settings (ArduCopter's SRn_* = 0) sends only HEARTBEAT until a ground station asks,
         # and every check below reads what the streams carry
-        await asyncio.gather(*(configure_streams(v, log) for v in ordered))
+        asked = await asyncio.gather(*(configure_streams(v, log) for v in ordered))
+        since, before = clock.now(), [v.link.message_counts() for v in ordered]
         lives = await asyncio.gather(*(watch(v.link, clock, p.liveness_window_s) for v in ordered))
         await asyncio.gather(*(_settle(v.link, clock, p.settle_s, live)
                                for v, live in zip(ordered, lives, strict=True)))  # fmt: skip
+        window_s = clock.now() - since
+        streams = [
+            check_streams(STREAM_RATES_HZ, a, _grown(b, v.link.message_counts()), window_s)
+            for v, a, b in zip(ordered, asked, before, strict=True)
+        ]
         homes = {v.sysid: v.latest().home for v in ordered}
         anchor = next((s for s in sorted(homes) if homes[s] is not None), None)
         if mission.origin is not None:
@@ -141,8 +148,9 @@ class PreflightGate:
             origin = GeoOrigin(0.0, 0.0)  # no home anywhere: the home rows fail first
         fence = mission_fence(mission, origin)
         reports = await asyncio.gather(*(
-            self._vehicle(v, live, mission, origin, fence, anchored_here=v.sysid == anchor)
-            for v, live in zip(ordered, lives, strict=True)
+            self._vehicle(v, live, mission, origin, fence, streams=s,
+                          anchored_here=v.sysid == anchor)
+            for v, live, s in zip(ordered, lives, streams, strict=True)
         ))  # fmt: skip
         report = self.report = PreflightReport(tuple(reports), origin, fence)
         self._print(report, mission, clock)
@@ -169,6 +177,7 @@ class PreflightGate:
         origin: GeoOrigin,
         fence: MissionFence,
         *,
+        streams: Check,
         anchored_here: bool,
     ) -> VehicleReport:
         p = self.params
@@ -176,6 +185,7 @@ class PreflightGate:
         link = check_link(live, p)
         checks = [
             link,
+            streams,
             check_autopilot(t),
             check_gps(t),
             check_battery(t, p.battery_reserve_pct),
@@ -322,6 +332,10 @@ async def _settle(link: Any, clock: Clock, settle_s: float, live: Liveness) -> N
 
     with contextlib.suppress(LinkError):
         await link.wait_until(complete, timeout_s=_wall(clock, settle_s), what="telemetry")
+
+
+def _grown(before: dict[str, int], after: dict[str, int]) -> dict[str, int]:
+    return {kind: n - before.get(kind, 0) for kind, n in after.items()}
 
 
 async def _read(link: Any, names: Sequence[str]) -> dict[str, float | int | None]:

@@ -39,6 +39,7 @@ from ground_station.preflight.checks import (
     check_health,
     check_home,
     check_link,
+    check_streams,
     check_terrain,
     mission_fence,
     refusal,
@@ -102,6 +103,40 @@ def test_a_stale_frozen_or_replayed_stream_fails_the_link_check(
 
 
 # --- what the vehicle reports --------------------------------------------------------------------
+RATES = {"GLOBAL_POSITION_INT": 10.0, "SYS_STATUS": 1.0, "BATTERY_STATUS": 0.5,
+         "LOCAL_POSITION_NED": 0.0}  # fmt: skip
+ASKED: dict[str, str | None] = dict.fromkeys(RATES)
+
+
+def test_streams_that_came_at_the_rates_asked_for_pass() -> None:
+    heard = {"GLOBAL_POSITION_INT": 40, "SYS_STATUS": 4, "BATTERY_STATUS": 2, "HEARTBEAT": 4}
+    c = check_streams(RATES, ASKED, heard, 4.0)
+    assert c.status is Status.OK
+    assert c.detail == ("came/asked Hz over 4.0 s: GLOBAL_POSITION_INT 10.0/10, "
+                        "SYS_STATUS 1.0/1, BATTERY_STATUS 0.5/0.5")  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("heard", "asked", "says"),
+    [
+        # under half the rate asked for, and a slow stream that never came
+        ({"GLOBAL_POSITION_INT": 19, "SYS_STATUS": 4}, ASKED,
+         "slow or missing: GLOBAL_POSITION_INT, BATTERY_STATUS; "),
+        # refused by the vehicle: named with its result, whatever then came
+        ({"GLOBAL_POSITION_INT": 40, "SYS_STATUS": 4, "BATTERY_STATUS": 2},
+         {**ASKED, "BATTERY_STATUS": "UNSUPPORTED"}, "; refused: BATTERY_STATUS (UNSUPPORTED)"),
+        ({}, {}, "not asked: the vehicle did not answer"),
+    ],
+)  # fmt: skip
+def test_streams_that_did_not_come_are_a_warning(
+    heard: dict[str, int], asked: dict[str, str | None], says: str
+) -> None:
+    c = check_streams(RATES, asked, heard, 4.0)
+    assert c.status is Status.WARN
+    assert c.passed  # the checks that read the streams fail on their own
+    assert says in c.detail, c.detail
+
+
 def test_a_ready_vehicle_passes_every_telemetry_check() -> None:
     t = telemetry()
     for check in (check_autopilot(t), check_gps(t), check_battery(t, 30), check_health(t),

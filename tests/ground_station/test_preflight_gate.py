@@ -25,7 +25,7 @@ from ground_station.links import (
     GpsInfo,
     MissionType,
 )
-from ground_station.preflight.checks import PreflightParams
+from ground_station.preflight.checks import CHECKS, PreflightParams
 from ground_station.preflight.gate import (
     PreflightGate,
     PreflightRefusedError,
@@ -76,7 +76,7 @@ def test_a_ready_fleet_passes_and_gets_the_mission_fence() -> None:
     vehicles = fleet(clock, 2, sysid2={"flavour": Flavour.ARDUPILOT})
     table, asked = run_gate(vehicles, clock)
     assert asked == []  # --yes
-    assert table.count(" ok ") == 2 * 9
+    assert table.count(" ok ") == 2 * len(CHECKS)
     px4, ap = (v.link for v in vehicles)
     for link in (px4, ap):
         uploads = [c[1] for c in link.writes() if c[0] == "upload_mission"]

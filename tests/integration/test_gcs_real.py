@@ -32,8 +32,8 @@ from vehicle_sim.streams import STREAM_NAMES
 pytestmark = [pytest.mark.integration]
 
 DEMO = MISSIONS / "demo.toml"
-CHECKS = ("link", "autopilot", "gps", "battery", "health", "home", "terrain", "failsafe",
-          "geofence")  # fmt: skip
+CHECKS = ("link", "streams", "autopilot", "gps", "battery", "health", "home", "terrain",
+          "failsafe", "geofence")  # fmt: skip
 
 
 def assert_nothing_armed(fleet: Fleet, tlog: Path) -> None:
@@ -106,6 +106,11 @@ def test_a_silent_autopilot_is_asked_for_its_streams_before_the_checks(tmp_path:
             done.stderr
         )
         rows = table_rows(done.stdout)
+        for sysid in range(1, 7):  # the table says what was asked for and what came
+            result, detail = rows[(sysid, "streams")]
+            assert result == "ok", detail
+            assert "GLOBAL_POSITION_INT 10.0/10" in detail
+            assert "BATTERY_STATUS" in detail
         for sysid in (1, 3, 4, 5, 6):
             assert all(rows[(sysid, c)][0] == "ok" for c in CHECKS), [
                 (sysid, c, rows[(sysid, c)]) for c in CHECKS

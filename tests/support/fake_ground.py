@@ -82,6 +82,7 @@ class FakeLink:
                            (PX4_PARAMS if flavour is Flavour.PX4 else AP_PARAMS))  # fmt: skip
         self.calls: list[tuple[str, Any]] = []
         self.capabilities: int | None = None
+        self.streams: dict[str, tuple[float, float]] = {}  # asked for: rate, since when
         self.base = Telemetry(
             sysid=sysid, flavour=flavour, vehicle_type=2, armed=False, mode="AUTO.LOITER",
             custom_mode=0, base_mode=0, system_status=3, position=None, velocity_ned_mps=None,
@@ -130,6 +131,12 @@ class FakeLink:
         if not self.answers:
             raise LinkTimeoutError(f"set_message_interval({message}): no COMMAND_ACK",
                                    command="set_message_interval", sysid=self.sysid)  # fmt: skip
+        self.streams[message] = (rate_hz, self.clock.now())
+
+    def message_counts(self) -> dict[str, int]:
+        """Each stream asked for, at its rate since it was asked."""
+        now = self.clock.now()
+        return {name: int((now - since) * hz) for name, (hz, since) in self.streams.items()}
 
     async def param_get(self, name: str) -> float:
         self.calls.append(("param_get", name))
