@@ -6,7 +6,10 @@ traffic says (``GLOBAL_POSITION_INT``, converted to the mission frame with the m
 geodetic origin), never what the planner wanted: a vehicle is placed from the first
 position it reports, moves with every later one, and leaves the graph when it has said
 nothing for ``stale_after_s`` simulated seconds (a vehicle that is killed or silenced
-stops relaying). The graph is the mission's link model over the current positions
+stops relaying). Until its first position report, a vehicle that has reported its home
+(``HOME_POSITION``) and has never been armed is at its home, kept there by its HEARTBEATs:
+an autopilot that streams nothing until asked (ArduCopter's factory settings) can then be
+asked. The graph is the mission's link model over the current positions
 (``planner.routing``), recomputed at most every ``refresh_s`` simulated seconds while
 positions move (so a vehicle's reports are read at most every ``refresh_s / 2``).
 
@@ -100,6 +103,7 @@ class _Node:
     sysid: int | None = None
     armed: bool | None = None  # as its last HEARTBEAT said
     flown: bool = False  # it has been armed: disarmed again, its flight is over
+    at_home: bool = False  # placed at its HOME_POSITION: no position report yet
 
     @property
     def relays(self) -> bool:
@@ -170,22 +174,29 @@ class Network:
                     node.armed = fix.armed
                     node.flown = node.flown or fix.armed
                     self._dirty = True
+                if node.at_home and not node.flown:  # still on the ground where it was set up
+                    self._heard(k - 1, node, now_s)
                 continue
             if fix.home:
                 if self.origin is None and k == 1:
                     self.origin = origin_at_base(self.mission, fix)
+                # a vehicle that reports no position until asked (ArduCopter's factory
+                # stream rates) is at its home until it does: else nobody could ask it
+                if self.origin is not None and (node.at_home or node.heard_s == -math.inf):
+                    node.fix, node.at_home = (fix.lat_deg, fix.lon_deg, fix.alt_amsl_m), True
+                    self._heard(k - 1, node, now_s)
                 continue
             if self.origin is None:
                 continue
             # converted when the graph needs it: most reports are superseded before that
-            node.fix = (fix.lat_deg, fix.lon_deg, fix.alt_amsl_m)
+            node.fix, node.at_home = (fix.lat_deg, fix.lon_deg, fix.alt_amsl_m), False
             self._heard(k - 1, node, now_s)
 
     def place(self, k: int, position_m: npt.ArrayLike, now_s: float) -> None:
         """Put vehicle ``k`` at ``position_m`` (mission frame), as a position report would."""
         node = self.nodes[k - 1]
         node.position_m = np.asarray(position_m, dtype=np.float64).reshape(3).copy()
-        node.fix = None
+        node.fix, node.at_home = None, False
         self._heard(k - 1, node, now_s)
 
     def _heard(self, index: int, node: _Node, now_s: float) -> None:

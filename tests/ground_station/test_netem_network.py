@@ -246,6 +246,50 @@ def test_a_frame_without_origin_is_anchored_on_the_first_home_of_vehicle_one() -
     assert pos[2] == pytest.approx(bare.base_m[2] + 20.0, abs=0.01)
 
 
+def test_a_vehicle_that_reports_no_position_is_at_its_home_until_it_flies() -> None:
+    # ArduCopter's factory stream rates: HEARTBEAT, and HOME_POSITION when home is set,
+    # until a ground station asks; the ground station can only ask if the radio carries it
+    m = mission()
+    net = network(m, count=2, stale_after_s=3.0)
+    e = encoder(4)
+    home = mission_to_geodetic(*(m.base_m + np.array([30.0, 0.0, 0.0])), ORIGIN)
+    net.observe(1, heartbeat(e), 0.0)
+    assert net.verdict(1, Direction.UP, 10, 0.0).outcome is Outcome.NO_POSITION
+    net.observe(1, home_frame(e, *map(float, home)), 0.5)
+    np.testing.assert_allclose(
+        net.snapshot(0.5)["vehicles"][0]["position_m"],
+        m.base_m + np.array([30.0, 0.0, 0.0]),
+        atol=0.02,
+    )
+    for t in (1.5, 2.5, 3.5, 4.5):  # its HEARTBEATs keep it there past stale_after_s
+        net.observe(1, heartbeat(e), t)
+        assert net.verdict(1, Direction.DOWN, 10, t).outcome is Outcome.DELIVERED, t
+    # its first position report moves it; a home reported again does not move it back
+    here = mission_to_geodetic(*(m.base_m + np.array([100.0, 0.0, 20.0])), ORIGIN)
+    net.observe(1, position_frame(e, *map(float, here)), 5.0)
+    net.observe(1, home_frame(e, *map(float, home)), 6.0)
+    np.testing.assert_allclose(
+        net.snapshot(6.0)["vehicles"][0]["position_m"],
+        m.base_m + np.array([100.0, 0.0, 20.0]),
+        atol=0.02,
+    )
+    # once it positions itself, HEARTBEATs alone no longer keep it fresh
+    net.observe(1, heartbeat(e), 8.5)
+    assert net.verdict(1, Direction.UP, 10, 8.5).outcome is Outcome.NO_POSITION
+
+
+def test_a_vehicle_placed_at_home_that_arms_must_report_positions() -> None:
+    m = mission()
+    net = network(m, count=1, stale_after_s=3.0)
+    e = encoder(2)
+    home = mission_to_geodetic(*(m.base_m + np.array([30.0, 0.0, 0.0])), ORIGIN)
+    net.observe(1, home_frame(e, *map(float, home)) + heartbeat(e), 0.0)
+    net.observe(1, heartbeat(e, armed=True), 1.0)  # flying now: its home says nothing
+    for t in (2.0, 3.0, 4.0):
+        net.observe(1, heartbeat(e, armed=True), t)
+    assert net.verdict(1, Direction.UP, 10, 4.0).outcome is Outcome.NO_POSITION
+
+
 @pytest.mark.parametrize("v1", [False, True], ids=["mavlink2", "mavlink1"])
 def test_heartbeats_say_armed_or_not_and_a_ground_station_beat_is_ignored(v1: bool) -> None:
     m = encoder(4, v1=v1)
