@@ -94,6 +94,13 @@ def step_px4(v: Vehicle) -> None:
 
 
 def step_ardupilot(v: Vehicle) -> None:
+    if v.sysids and "GLOBAL_POSITION_INT" not in v.msgs:
+        # ArduCopter streams nothing until asked (SRn_* = 0): every stream at 10 Hz, as
+        # MAVProxy asks with REQUEST_DATA_STREAM, and the home by MAV_CMD_REQUEST_MESSAGE
+        # (once the vehicle has been heard: udpin knows no address to send to before)
+        v.link.mav.request_data_stream_send(v.sysid, 1, 0, 10, 1)
+        if v.home is None and 512 not in v.acks:
+            v.command(512, 242)
     if v.phase == "connect" and v.home is not None:
         v.phase = "guided"
     if v.phase == "guided":

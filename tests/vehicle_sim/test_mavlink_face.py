@@ -17,6 +17,7 @@ from vehicle_sim.codec import ParseStats, crc16, parse_datagram
 from vehicle_sim.flavours import ARDUPILOT, PX4, Mode
 from vehicle_sim.intents import Command, Faults
 from vehicle_sim.mavlink_face import IGNORED_IDS, STREAMS, MavlinkFace
+from vehicle_sim.streams import COMMON_STREAMS
 
 
 class Gcs:
@@ -37,8 +38,12 @@ class Gcs:
         return out
 
 
-def face_of(flavour=PX4, **kw) -> MavlinkFace:
-    return MavlinkFace(make_sim(flavour, **kw).ap)
+def face_of(flavour=PX4, rates_hz: dict[int, float] | None = None, **kw) -> MavlinkFace:
+    return MavlinkFace(make_sim(flavour, **kw).ap, rates_hz=rates_hz)
+
+
+# what the PX4 flavour streams from the start; an ArduPilot vehicle only when asked
+STREAMING = {mid: hz for mid, (_, hz) in COMMON_STREAMS.items()}
 
 
 def send(face: MavlinkFace, gcs: Gcs, msg, now_s: float = 0.0) -> list:
@@ -52,7 +57,7 @@ def test_crc_matches_pymavlink(data: bytes) -> None:
 
 @pytest.mark.parametrize("flavour", [PX4, ARDUPILOT])
 def test_every_stream_decodes_with_pymavlink(flavour) -> None:
-    face = face_of(flavour)
+    face = face_of(flavour, rates_hz=STREAMING)
     gcs = Gcs()
     msgs = gcs.decode(face.tick(0.0, 0.0))
     kinds = {m.get_type() for m in msgs}
@@ -233,8 +238,24 @@ def test_ftp_requests_are_nakked() -> None:
     assert (seq, opcode, size, req, reply.payload[12]) == (8, 129, 1, 4, 10)
 
 
-def test_setpoints_in_every_frame_reach_the_world_target() -> None:
+def test_an_ardupilot_vehicle_streams_only_what_it_is_asked_for() -> None:
+    # ArduCopter's factory SRn_* = 0: HEARTBEAT (and HOME_POSITION when home is set) only
     face = face_of(ARDUPILOT)
+    gcs = Gcs()
+    kinds = {m.get_type() for k in range(40) for m in gcs.decode(face.tick(k * 0.05, 0.0))}
+    assert kinds <= {"HEARTBEAT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "STATUSTEXT"}, kinds
+    send(face, gcs, mavlink.MAVLink_command_long_message(
+        1, 1, 511, 0, 33, 100_000, 0, 0, 0, 0, 0), 2.0)  # fmt: skip
+    got = [m.get_type() for k in range(40, 80) for m in gcs.decode(face.tick(k * 0.05, 0.0))]
+    assert got.count("GLOBAL_POSITION_INT") == pytest.approx(20, abs=1)  # 10 Hz for 2 s
+    assert "ATTITUDE" not in got
+    # while the PX4 flavour streams from the start, as PX4's MAVLink instances do
+    px4 = face_of(PX4)
+    assert "GLOBAL_POSITION_INT" in {m.get_type() for m in gcs.decode(px4.tick(0.0, 0.0))}
+
+
+def test_setpoints_in_every_frame_reach_the_world_target() -> None:
+    face = face_of(ARDUPILOT, rates_hz={87: 4.0})  # POSITION_TARGET_GLOBAL_INT echoed
     gcs = Gcs()
     ap = face.ap
     ap.set_mode(Mode.GUIDED, 0.0)

@@ -21,6 +21,7 @@ from skyrelay.signing import Rejection, read_key, timestamp_at, write_key
 from vehicle_sim.flavours import ARDUPILOT, PX4, Flavour, Mode
 from vehicle_sim.intents import Command
 from vehicle_sim.mavlink_face import MavlinkFace
+from vehicle_sim.streams import COMMON_STREAMS
 
 KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(range(101, 133))
@@ -49,7 +50,10 @@ class Sender:
 
 
 def signed_face(flavour: Flavour) -> MavlinkFace:
-    return MavlinkFace(make_sim(flavour).ap, signing_key=KEY, boot_unix_s=BOOT_UNIX_S)
+    # streaming from the start (an ArduPilot vehicle streams only when asked otherwise)
+    rates = {mid: hz for mid, (_, hz) in COMMON_STREAMS.items()}
+    return MavlinkFace(make_sim(flavour).ap, signing_key=KEY, boot_unix_s=BOOT_UNIX_S,
+                       rates_hz=rates)  # fmt: skip
 
 
 def _long(command: int, *params: float):

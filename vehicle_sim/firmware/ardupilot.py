@@ -38,6 +38,12 @@ from vehicle_sim.intents import ACCEPTED, FAILED, SEV_CRITICAL, Setpoint
 from vehicle_sim.params import ARDUPILOT_FENCE, ARDUPILOT_PARAMS
 from vehicle_sim.streams import STREAMS
 
+# ArduCopter's factory SRn_* are 0 (libraries/GCS_MAVLink/GCS_MAVLink_Parameters.cpp: every
+# AP_MAV_DEFAULT_STREAM_RATE_* is 0 for APM_BUILD_COPTER_OR_HELI): nothing but HEARTBEAT (and
+# what events send, such as HOME_POSITION when home is set) until a ground station asks, by
+# SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM, as seen on ArduCopter 4.6.2 SITL
+SILENT_STREAMS = {mid: (builder, 0.0) for mid, (builder, _) in STREAMS.items()}
+
 if TYPE_CHECKING:
     from vehicle_sim.autopilot import Autopilot
     from vehicle_sim.intents import Command
@@ -254,7 +260,7 @@ ARDUPILOT = ArduCopterFlavour(
     sysid_param="SYSID_THISMAV",
     param_bytewise=False,
     flight_sw_version=(4 << 24) | (5 << 16) | (0 << 8) | 255,
-    streams=STREAMS,
+    streams=SILENT_STREAMS,
     refusal=FAILED,
     gcs_failsafe_param="FS_GCS_ENABLE",
     battery_capacity_param="BATT_CAPACITY",

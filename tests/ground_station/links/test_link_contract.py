@@ -139,14 +139,27 @@ async def _vehicles(conn: LinkConnection, count: int, fleet: SimFleet) -> list[i
         pytest.fail(f"fleet did not come up; its log:\n{fleet.log()[-3000:]}")
 
 
+# what these tests read, asked for as a ground station asks (ArduCopter with factory
+# settings, SRn_* = 0, streams nothing else until asked)
+TELEMETRY_HZ = {"GLOBAL_POSITION_INT": 10.0, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0,
+                "BATTERY_STATUS": 1.0, "EXTENDED_SYS_STATE": 2.0, "HOME_POSITION": 1.0}  # fmt: skip
+
+
+async def _ask_telemetry(link: VehicleLink) -> None:
+    for name, rate_hz in TELEMETRY_HZ.items():
+        await link.set_message_interval(name, rate_hz)
+
+
 @contextlib.asynccontextmanager
 async def _one_link(
     open_connection: Opener, fleet: SimFleet, sysid: int = 1
 ) -> AsyncIterator[VehicleLink]:
-    """Vehicle ``sysid`` of ``fleet`` on its own port: heard (and only it), its link open."""
+    """Vehicle ``sysid`` of ``fleet`` on its own port: heard (and only it), its link open,
+    its telemetry asked for."""
     async with open_connection(_url(fleet.base_port + sysid - 1), _config()) as conn:
         assert await _vehicles(conn, 1, fleet) == [sysid]
         async with conn.link(sysid) as link:
+            await _ask_telemetry(link)
             yield link
 
 
@@ -235,6 +248,7 @@ def test_several_sysids_behind_one_udpin_endpoint(
                 assert await _vehicles(conn, 3, fleet) == [1, 2, 3]
                 async with AsyncExitStack() as stack:
                     links = [await stack.enter_async_context(conn.link(s)) for s in (1, 2, 3)]
+                    await asyncio.gather(*(_ask_telemetry(link) for link in links))
                     # All three take off at once, each only on its own commands.
                     climbs = [
                         link.start_offboard_control(10.0 + 5 * i, timeout_s=40)
@@ -268,6 +282,7 @@ def test_fly_over_a_lossy_delayed_radio(
             async with open_connection(_url(udp_port), config) as conn:
                 await _vehicles(conn, 1, fleet)
                 async with conn.link(1) as link:
+                    await _ask_telemetry(link)
                     await link.param_set(SYSID_PARAM[flavor], 1)
                     await link.start_offboard_control(15.0, timeout_s=40)
                     lat, lon = HOME[0], HOME[1] + 40 / (111_320.0 * math.cos(math.radians(HOME[0])))
