@@ -127,7 +127,6 @@ class FakeLink:
 
     async def set_message_interval(self, message: str, rate_hz: float) -> None:
         self.calls.append(("set_message_interval", (message, rate_hz)))
-        await asyncio.sleep(0.001)
         if not self.answers:
             raise LinkTimeoutError(f"set_message_interval({message}): no COMMAND_ACK",
                                    command="set_message_interval", sysid=self.sysid)  # fmt: skip
