@@ -91,6 +91,7 @@ class Autopilot(Guidance):
         self.setpoint: Setpoint | None = None
         self.setpoint_s = math.nan
         self.last_gcs_s = math.nan
+        self.throttle_stick: tuple[float, float] | None = None  # (0..1, when)
         self.fs_memory = FailsafeMemory()
         self._next_failsafe_s = 0.0
         self.outbox: list[tuple[int, str]] = []
@@ -117,6 +118,18 @@ class Autopilot(Guidance):
         """A HEARTBEAT from another system: resets the GCS-loss timer if it qualifies."""
         if self.flavour.counts_as_gcs(self, sysid, mav_type):
             self.last_gcs_s = now_s
+
+    def manual_control(self, sysid: int, throttle: float, now_s: float) -> None:
+        """MANUAL_CONTROL's throttle stick (0 bottom, 1 top), if the firmware takes it."""
+        self.flavour.manual_control(self, sysid, min(max(throttle, 0.0), 1.0), now_s)
+
+    def pilot_throttle(self, now_s: float) -> float:
+        """Where the throttle stick is: the ground station's while its override lasts,
+        else at its bottom (no RC, as SITL without a transmitter)."""
+        if self.throttle_stick is None:
+            return 0.0
+        stick, since_s = self.throttle_stick
+        return stick if now_s - since_s <= self.params.get("RC_OVERRIDE_TIME", 3.0) else 0.0
 
     def position_target(self, sp: Setpoint, now_s: float) -> bool:
         """SET_POSITION_TARGET_*: True if the vehicle took it."""

@@ -150,6 +150,10 @@ class Flavour:
         """Whether another system's HEARTBEAT resets the lost-GCS timer."""
         raise NotImplementedError
 
+    def manual_control(self, ap: Autopilot, sysid: int, throttle: float, now_s: float) -> None:
+        """MANUAL_CONTROL from ``sysid``, its throttle stick 0..1: ignored unless the
+        firmware takes it as its pilot's input."""
+
     def takes_setpoint(self, ap: Autopilot) -> bool:
         """Whether a SET_POSITION_TARGET_* is taken in the vehicle's state."""
         raise NotImplementedError
@@ -182,6 +186,12 @@ class Flavour:
     def rtl_alt_m(self, params: ParamsView) -> float:
         """RTL's return altitude above home."""
         raise NotImplementedError
+
+    def pilot_climb_mps(self, ap: Autopilot, now_s: float) -> float | None:
+        """In a mode whose altitude follows the pilot's throttle stick: the climb rate the
+        stick asks for now (the stick at its bottom without RC); None: the mode holds its
+        altitude itself."""
+        return None
 
     def rtl_loiter(self, ap: Autopilot, home_z_m: float) -> tuple[float, float, bool]:
         """Over home after RTL's return: (altitude to hold, seconds to wait, arrived)."""

@@ -238,6 +238,14 @@ class Guidance:
         mode = self.mode
         cruise, max_h, up, down, tko, land_slow, land_fast, slow_below = self.speeds()
         if mode in _HOLD_MODES:
+            climb = self.flavour.pilot_climb_mps(self._autopilot, now_s)
+            if climb:  # the pilot's stick moves it: the held altitude goes with it
+                st = self.state
+                self.hold = (self.hold[0], self.hold[1], st.z_m)
+                x, y, _ = self.hold
+                return Demand(True, x, y, vz_mps=climb, yaw_rad=self.hold_yaw,
+                              max_speed_h_mps=cruise, max_climb_mps=max(climb, 0.0),
+                              max_descent_mps=max(-climb, 0.0))  # fmt: skip
             x, y, z = self.hold
             return Demand(
                 True,

@@ -53,6 +53,7 @@ PARAM_VALUE = message_def("PARAM_VALUE")
 MESSAGE_INTERVAL = message_def("MESSAGE_INTERVAL")
 FTP = message_def("FILE_TRANSFER_PROTOCOL", "<BBB251s")
 TIMESYNC = message_def("TIMESYNC")
+PING = message_def("PING")
 _PARAM_TAIL = struct.Struct("<HH16sB")
 _FTP_HEADER = struct.Struct("<HBBBBBBI")  # seq, session, opcode, size, req_opcode, burst, pad, off
 
@@ -62,7 +63,7 @@ INBOUND = [
     "REQUEST_DATA_STREAM", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
     "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
     "MISSION_SET_CURRENT", "FILE_TRANSFER_PROTOCOL", "TIMESYNC", "AUTOPILOT_VERSION_REQUEST",
-    "SETUP_SIGNING",
+    "SETUP_SIGNING", "PING", "MANUAL_CONTROL",
 ]  # fmt: skip
 _DECODER = Decoder(
     INBOUND,
@@ -76,13 +77,13 @@ _DECODER = Decoder(
     },
 )  # fmt: skip
 # Accepted and deliberately not acted on: other systems' telemetry and acks, RC input
-# (the simulated vehicles have no RC), time and ping traffic.
+# (the simulated vehicles have no RC receiver) and time traffic.
 __all__ = ["STREAMS", "STREAM_NAMES", "FaceStats", "MavlinkFace"]
 IGNORED_IDS = frozenset(
     msg_id(name)
     for name in (
-        "PING", "SYSTEM_TIME", "PARAM_VALUE", "GLOBAL_POSITION_INT", "GPS_RAW_INT",
-        "ATTITUDE", "SYS_STATUS", "MISSION_ACK", "RC_CHANNELS", "MANUAL_CONTROL",
+        "SYSTEM_TIME", "PARAM_VALUE", "GLOBAL_POSITION_INT", "GPS_RAW_INT",
+        "ATTITUDE", "SYS_STATUS", "MISSION_ACK", "RC_CHANNELS",
         "RC_CHANNELS_OVERRIDE", "COMMAND_ACK", "STATUSTEXT", "AUTOPILOT_VERSION",
         "EXTENDED_SYS_STATE",
     )
@@ -178,7 +179,8 @@ class MavlinkFace:
             "MISSION_REQUEST": self._mission_request, "MISSION_CLEAR_ALL": self._mission_clear,
             "MISSION_SET_CURRENT": self._mission_set_current,
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
-            "SETUP_SIGNING": self._setup_signing,
+            "SETUP_SIGNING": self._setup_signing, "PING": self._ping,
+            "MANUAL_CONTROL": self._manual_control,
         }  # fmt: skip
         if fl.answers_version_request:
             handlers["AUTOPILOT_VERSION_REQUEST"] = self._autopilot_version_request
@@ -575,6 +577,23 @@ class MavlinkFace:
         self, frame: Frame, msg, now_s: float, wall_s: float
     ) -> list[bytes]:
         return [self.tel.autopilot_version(now_s, self.capabilities)]
+
+    def _ping(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        # a request has target 0/0; the answer echoes it, addressed to the asker (PX4
+        # MavlinkReceiver::handle_message_ping, ArduPilot GCS_MAVLINK::handle_ping)
+        if msg.target_system != 0 or msg.target_component != 0:
+            return []  # an answer to someone's ping, or a ping meant for another system
+        return [self.enc.pack(PING, msg.time_usec, msg.seq, frame.sysid, frame.compid)]
+
+    def _manual_control(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if msg.target != self.ap.sysid:
+            self.stats.other_target += 1
+            return []
+        # z is the throttle axis, 0..1000 (handle_manual_control_axes); an unused axis
+        # is INT16_MAX
+        if msg.z != 32767:
+            self.ap.manual_control(frame.sysid, msg.z / 1000, now_s)
+        return []
 
     def _timesync(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         if msg.tc1 != 0:

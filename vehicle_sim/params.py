@@ -109,7 +109,8 @@ ARDUPILOT_PARAMS = (
     ParamDef("DISARM_DELAY", 10, I8),
     ParamDef("FS_GCS_ENABLE", 1, I8),  # configured: 1 RTL (factory 0 Disabled)
     ParamDef("FS_GCS_TIMEOUT", 5.0),
-    ParamDef("FS_OPTIONS", 0, I32),
+    # ArduCopter/Parameters.cpp: 16, GCS_CONTINUE_IF_PILOT_CONTROL (4.1 and later)
+    ParamDef("FS_OPTIONS", 16, I32),
     ParamDef("GUID_TIMEOUT", 3.0),
     *ARDUPILOT_FENCE,
     ParamDef("BATT_MONITOR", 4, I8),
@@ -126,6 +127,10 @@ ARDUPILOT_PARAMS = (
     ParamDef("LAND_SPEED", 50, I16),  # cm/s below LAND_ALT_LOW
     ParamDef("LAND_SPEED_HIGH", 0, I16),  # cm/s; 0 = WPNAV_SPEED_DN
     ParamDef("LAND_ALT_LOW", 1000, I16),  # cm
+    ParamDef("PILOT_SPEED_UP", 250, I16),  # cm/s, the throttle stick at its top
+    ParamDef("PILOT_SPEED_DN", 0, I16),  # cm/s at its bottom; 0 = PILOT_SPEED_UP
+    ParamDef("THR_DZ", 100, I16),  # the stick's dead band around its middle, of 1000
+    ParamDef("RC_OVERRIDE_TIME", 3.0),  # s a MANUAL_CONTROL / RC override lasts
     ParamDef("WPNAV_SPEED", 1000.0),  # cm/s
     ParamDef("WPNAV_SPEED_UP", 250.0),
     ParamDef("WPNAV_SPEED_DN", 150.0),

@@ -18,7 +18,8 @@ observations (MAVLink telemetry, see :mod:`observe`) and the sink of the command
    after the last one if a step is late. Every vehicle silent at once is an outage of
    our own link: the mission clock stops, nobody is given up (:mod:`observe`).
 3. **finish**: chain complete -> once the relays have settled at their stations (at most
-   ``settle_s``) they switch to their hold mode (LOITER, AUTO.LOITER) and keep station,
+   ``settle_s``) they hold there in a mode that needs no pilot (PX4 AUTO.LOITER; ArduCopter
+   GUIDED at its station, since its LOITER sinks without RC) and keep station,
    spares return to launch; mission failed -> every vehicle still heard returns to
    launch. The result is a ``planner.offline.SimulationResult`` built from telemetry
    (:mod:`live_result`), whatever the end.

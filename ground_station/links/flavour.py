@@ -100,6 +100,9 @@ class FlavourStrategy:
     fence_action_param: str | None = None  # what a geofence breach does
     fence_reads: tuple[str, ...] = ()  # read before the fence's parameters are set
     mavsdk_hold_call: bool = False  # MAVSDK's Action.hold selects this firmware's hold mode
+    # hold = a position setpoint where the vehicle is, in the setpoint mode: the firmware's
+    # own hold mode follows the pilot's throttle, and without RC it descends
+    hold_in_setpoint_mode: bool = False
 
     # --- modes ------------------------------------------------------------------------------
     def mode_table(self, vehicle_type: int) -> Mapping[int, str]:

@@ -165,8 +165,23 @@ class LinkBase(ChannelState, ABC):
         await self._takeoff(alt_m, f"takeoff({alt_m:g} m)")
 
     async def hold(self) -> None:
+        if self.strategy.hold_in_setpoint_mode:
+            await self._hold_in_setpoint_mode()
+            return
         await self.set_mode(self.strategy.hold_mode or "HOLD")
         self._stop_setpoints()
+
+    async def _hold_in_setpoint_mode(self) -> None:
+        """Stay where the vehicle is: a position setpoint there, nothing else (no velocity
+        feed-forward), streamed while we run and kept by the firmware when we stop."""
+        self._require_vehicle("hold")
+        await self.set_mode(self.strategy.setpoint_mode)
+        pos = self.latest().position
+        if pos is None:
+            raise LinkError(f"hold on vehicle {self._sysid}: no position known to hold at",
+                            command="hold", sysid=self._sysid, result="NO_POSITION")  # fmt: skip
+        await self.goto_global(pos.lat_deg, pos.lon_deg, pos.alt_rel_m,
+                               frame=AltitudeFrame.RELATIVE_HOME)  # fmt: skip
 
     async def land(self) -> None:
         await self.set_mode(self.strategy.land_mode or "LAND")

@@ -157,3 +157,77 @@ def test_battery_failsafe_on_a_flying_vehicle_returns_home(ardu: Sim) -> None:
     ardu.run(0.5)
     assert ap.mode is Mode.RTL
     assert "Battery 1 is low" in ardu.texts()
+
+
+@pytest.mark.parametrize(("mode", "options", "action", "text"), [
+    (Mode.GUIDED, 16, Action.RTL, "GCS Failsafe"),  # GUIDED is_autopilot(): bit 4 spares it not
+    (Mode.GUIDED, 4, Action.RTL, "GCS Failsafe"),  # bit 2 is RC_CONTINUE_IF_GUIDED: RC only
+    (Mode.HOLD, 16, Action.WARN, "GCS Failsafe - Continuing Pilot Control"),  # LOITER
+    (Mode.ALTCTL, 16, Action.WARN, "GCS Failsafe - Continuing Pilot Control"),
+    (Mode.HOLD, 0, Action.RTL, "GCS Failsafe"),
+    (Mode.MISSION, 2, Action.WARN, "GCS Failsafe - Continuing Auto Mode"),
+    (Mode.MISSION, 16, Action.RTL, "GCS Failsafe"),
+    (Mode.LAND, 8, Action.WARN, "GCS Failsafe - Continuing Landing"),
+])  # fmt: skip
+def test_ardupilot_fs_options_decide_what_the_gcs_failsafe_does_in_each_mode(
+    mode: Mode, options: int, action: Action, text: str
+) -> None:
+    # ArduCopter/events.cpp failsafe_gcs_on_event, FS_OPTIONS bits of ArduCopter/Copter.h
+    params = ParamStore(ARDUPILOT_PARAMS, {"FS_OPTIONS": options})
+    memory, seen = FailsafeMemory(), []
+    for k in range(100):
+        d = evaluate(FailsafeInputs(k * 0.1, True, False, mode, last_gcs_s=0.0), params, memory,
+                     flavour=ARDUPILOT)  # fmt: skip
+        memory = d.memory
+        seen += [(d.action, m) for _, m in d.messages]
+    assert seen == [(action, text)]
+
+
+def test_ardupilot_factory_fs_options_is_16() -> None:
+    assert ParamStore(ARDUPILOT_PARAMS)["FS_OPTIONS"] == 16  # ArduCopter 4.1 and later
+
+
+def _airborne_ardupilot(ardu: Sim, alt_m: float = 30.0) -> None:
+    ap = ardu.ap
+    assert ap.set_mode(Mode.GUIDED, ardu.t_s) == 0
+    assert ap.command(Command(400, 1.0), ardu.t_s) == 0
+    assert ap.command(Command(22, p7=alt_m), ardu.t_s) == 0
+    ardu.run_until(lambda: ap.state.z_m - ap.home_z() >= alt_m - 0.3, 60.0)
+    ardu.run(3.0)
+
+
+def test_ardupilot_loiter_without_rc_sinks_at_pilot_speed_and_lands(ardu: Sim) -> None:
+    """ArduCopter LOITER follows the throttle stick, at its bottom without RC: it sinks at
+    PILOT_SPEED_DN (0: PILOT_SPEED_UP, 2.5 m/s), lands and disarms after DISARM_DELAY, as
+    real ArduCopter 4.6 SITL did with the relays left in LOITER."""
+    _airborne_ardupilot(ardu)
+    ap = ardu.ap
+    x0, y0 = ap.state.x_m, ap.state.y_m
+    assert ap.set_mode(Mode.HOLD, ardu.t_s) == 0
+    ardu.run(4.0)
+    assert ap.state.vz_mps == pytest.approx(-2.5, abs=0.1)
+    ardu.run_until(lambda: ap.state.on_ground, 30.0)
+    assert math.hypot(ap.state.x_m - x0, ap.state.y_m - y0) < 1.0  # the sticks centred
+    took = ardu.run_until(lambda: not ap.armed, 15.0)
+    assert took == pytest.approx(ap.params["DISARM_DELAY"], abs=0.2)
+
+
+def test_ardupilot_loiter_holds_its_altitude_with_the_throttle_centred(ardu: Sim) -> None:
+    _airborne_ardupilot(ardu)
+    ap = ardu.ap
+    z0 = ap.state.z_m
+    assert ap.set_mode(Mode.HOLD, ardu.t_s) == 0
+    # MANUAL_CONTROL z 500 from SYSID_MYGCS, the stick centred, renewed within RC_OVERRIDE_TIME
+    ardu.run(20.0, every=lambda t: ap.manual_control(255, 0.5, t))
+    assert ap.state.z_m == pytest.approx(z0, abs=0.5)
+    ardu.run(10.0, every=lambda t: ap.manual_control(254, 0.5, t))  # not our GCS: no stick
+    assert ap.state.z_m < z0 - 10.0
+
+
+def test_ardupilot_guided_holds_its_target_without_rc(ardu: Sim) -> None:
+    _airborne_ardupilot(ardu)
+    ap = ardu.ap
+    z0 = ap.state.z_m
+    ardu.run(30.0)
+    assert ap.mode is Mode.GUIDED
+    assert ap.state.z_m == pytest.approx(z0, abs=0.3)

@@ -210,6 +210,9 @@ class GroundStation:
         self.next_beat = 0.0
         self.last: dict[str, object] = {}
         self.mission: list[object] = []
+        # the log's pilot held the throttle stick: MANUAL_CONTROL z beside each heartbeat
+        # (ArduCopter takes it as an RC override), None: no pilot, the stick at its bottom
+        self.throttle: int | None = None
 
     def now(self) -> float:  # simulated seconds since we started
         return (time.monotonic() - self.t0) * SPEEDUP
@@ -239,6 +242,8 @@ class GroundStation:
         if self.peer is not None and self.now() >= self.next_beat:
             self.next_beat = self.now() + 1.0
             self.send(self.tx.heartbeat_encode(6, 8, 0, 0, 4))
+            if self.throttle is not None:
+                self.send(self.tx.manual_control_encode(1, 0, 0, self.throttle, 0, 0))
 
     def run(self, seconds: float, until: Callable[[], bool] | None = None) -> float:
         end = self.now() + seconds
@@ -320,8 +325,11 @@ def fly_our_vehicle(tmp: Path, mp_requests: dict[int, int]) -> tuple[Profile, di
         gcs.command(22, 0, 0, 0, 0, 0, 0, 20)
         gcs.run(30, lambda: gcs.rel_alt_m() > 19)
         gcs.run(8)  # GUIDED, armed, in the air
+        gcs.throttle = 500  # centred: LOITER holds its altitude
         gcs.mode("LOITER")
         gcs.run(10)
+        assert gcs.rel_alt_m() > 19
+        gcs.throttle = None
         gcs.mode("AUTO")
         mp_end = gcs.run(12)
         gcs.send(gcs.tx.request_data_stream_encode(1, 1, 0, 4, 1))  # MAVProxy: all at 4 Hz

@@ -80,6 +80,26 @@ _FENCE = {
 }
 
 
+# FS_OPTIONS bits the GCS failsafe reads (ArduCopter/Copter.h FailsafeOption)
+_GCS_CONTINUE_IF_AUTO, _CONTINUE_IF_LANDING, _GCS_CONTINUE_IF_PILOT_CONTROL = 2, 8, 16
+# the modes whose Mode::is_autopilot() is false (ArduCopter/mode.h): the pilot flies them,
+# and without RC the throttle stick sits at its bottom
+PILOT_MODES = frozenset({Mode.STABILIZE, Mode.ALTCTL, Mode.HOLD, Mode.POSCTL})
+_PILOT_CLIMB_MODES = frozenset({Mode.ALTCTL, Mode.HOLD, Mode.POSCTL})  # altitude from the stick
+
+
+def _gcs_failsafe(action: Action, mode: Mode, options: int) -> tuple[Action, str]:
+    """ArduCopter's failsafe_gcs_on_event (ArduCopter/events.cpp): what FS_OPTIONS leaves
+    of FS_GCS_ENABLE's action in the vehicle's mode."""
+    if mode is Mode.LAND and options & _CONTINUE_IF_LANDING:
+        return Action.WARN, "GCS Failsafe - Continuing Landing"
+    if mode is Mode.MISSION and options & _GCS_CONTINUE_IF_AUTO:
+        return Action.WARN, "GCS Failsafe - Continuing Auto Mode"
+    if mode in PILOT_MODES and options & _GCS_CONTINUE_IF_PILOT_CONTROL:
+        return Action.WARN, "GCS Failsafe - Continuing Pilot Control"
+    return action, "GCS Failsafe"
+
+
 @dataclass(frozen=True, slots=True)
 class ArduCopterFlavour(Flavour):
     def base_mode(self, mode: Mode, armed: bool) -> int:
@@ -96,6 +116,13 @@ class ArduCopterFlavour(Flavour):
 
     def counts_as_gcs(self, ap: Autopilot, sysid: int, mav_type: int) -> bool:
         return sysid == int(ap.params["SYSID_MYGCS"])
+
+    def manual_control(self, ap: Autopilot, sysid: int, throttle: float, now_s: float) -> None:
+        # GCS_MAVLINK::handle_manual_control: only from SYSID_MYGCS, an RC override for
+        # RC_OVERRIDE_TIME, and it counts as that ground station's heartbeat
+        if sysid == int(ap.params["SYSID_MYGCS"]):
+            ap.throttle_stick = (throttle, now_s)
+            ap.last_gcs_s = now_s
 
     def takes_setpoint(self, ap: Autopilot) -> bool:
         return ap.mode is Mode.GUIDED and ap.armed
@@ -133,10 +160,7 @@ class ArduCopterFlavour(Flavour):
         out: dict[str, tuple[Action, str]] = {}
         enable = int(p["FS_GCS_ENABLE"])
         if enable != 0 and not isnan(i.last_gcs_s) and i.now_s - i.last_gcs_s > p["FS_GCS_TIMEOUT"]:
-            action = _GCS.get(enable, Action.RTL)
-            if int(p["FS_OPTIONS"]) & 4 and i.mode is Mode.GUIDED:  # continue in GUIDED
-                action = Action.WARN
-            out["gcs"] = (action, "GCS Failsafe")
+            out["gcs"] = _gcs_failsafe(_GCS.get(enable, Action.RTL), i.mode, int(p["FS_OPTIONS"]))
         crt_mah, low_mah = p["BATT_CRT_MAH"], p["BATT_LOW_MAH"]
         crt_v, low_v = p["BATT_CRT_VOLT"], p["BATT_LOW_VOLT"]
         if (crt_mah > 0 and i.battery_remaining_mah < crt_mah) or (
@@ -179,6 +203,23 @@ class ArduCopterFlavour(Flavour):
 
     def rtl_alt_m(self, params: ParamsView) -> float:
         return params["RTL_ALT"] / 100
+
+    def pilot_climb_mps(self, ap: Autopilot, now_s: float) -> float | None:
+        # get_pilot_desired_climb_rate (ArduCopter/Attitude.cpp): the stick's middle
+        # +- THR_DZ holds the altitude, below it descends up to PILOT_SPEED_DN, above
+        # climbs up to PILOT_SPEED_UP
+        if ap.mode not in _PILOT_CLIMB_MODES:
+            return None
+        p = ap.params
+        stick = ap.pilot_throttle(now_s)
+        dead = p["THR_DZ"] / 1000
+        up = p["PILOT_SPEED_UP"] / 100
+        down = abs(p["PILOT_SPEED_DN"]) / 100 or up
+        if stick < 0.5 - dead:
+            return -down * (0.5 - dead - stick) / (0.5 - dead)
+        if stick > 0.5 + dead:
+            return up * (stick - 0.5 - dead) / (0.5 - dead)
+        return 0.0
 
     def rtl_loiter(self, ap: Autopilot, home_z_m: float) -> tuple[float, float, bool]:
         return ap.rtl_z, ap.params["RTL_LOIT_TIME"] / 1000, True  # loiter at RTL_ALT

@@ -203,4 +203,9 @@ ARDUPILOT = ArduPilotStrategy(
     failsafe_params=("FS_GCS_ENABLE", "SYSID_MYGCS"),
     fence_action_param="FENCE_ACTION",
     fence_reads=("FENCE_TYPE",),
+    # ArduCopter LOITER and ALT_HOLD take their altitude from the throttle stick, at its
+    # bottom without RC: real ArduCopter 4.6 SITL relays left in LOITER sank at 2.5 m/s and
+    # landed where they were; GUIDED keeps a position target for ever (a velocity one for
+    # GUID_TIMEOUT), whoever is listening
+    hold_in_setpoint_mode=True,
 )
