@@ -2,7 +2,7 @@
 
     skyrelay gcs MISSION --vehicle URL [--vehicle URL ...] [--out DIR] [--mqtt URL]
                  [--speedup S] [--seed N] [--heartbeat-timeout S]
-                 [--backend pymavlink|mavsdk] [--real [--yes]]
+                 [--backend pymavlink|mavsdk] [--real [--yes] [--accept-landing-in-place]]
                  [--linger S] [--emulator-port PORT] [--sil] [--lockstep HOST:PORT]
     skyrelay gcs MISSION --dry-run [--out DIR] [--seed N] [--firmware generic|px4|ardupilot]
 
@@ -18,7 +18,10 @@ top_view.png, convergence.png and mission.tlog into ``--out`` (default
 link, autopilot, GPS, battery, health, home, terrain offset, failsafes, geofence: see
 executor/preflight_checks.py), the table is printed, the mission's geofence uploaded, and
 the operator confirms on the terminal (``--yes`` skips the question); a failed check is
-exit code 2. ``--dry-run`` plans offline, prints the nodes and the order of dispatch and
+exit code 2. The failsafe row says what each vehicle will do when the ground station
+goes ("on GCS loss this vehicle will: RTL at 15 m after 5 s"); a failsafe that lands a
+relay where it is, over the disaster area, is refused unless ``--accept-landing-in-place``.
+``--dry-run`` plans offline, prints the nodes and the order of dispatch and
 writes ``<out>/<mission name>.plan`` (QGroundControl's format) without any vehicle.
 
 ``--linger S`` keeps the complete chain on station for S seconds of mission time before
@@ -143,6 +146,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                    "before anything is armed")  # fmt: skip
     p.add_argument("--yes", action="store_true",
                    help="with --real: no question, fly once every check passes")  # fmt: skip
+    p.add_argument("--accept-landing-in-place", action="store_true",
+                   help="with --real: fly vehicles whose failsafe lands them where they are "
+                   "when the ground station goes (refused otherwise)")  # fmt: skip
     p.add_argument("--dry-run", action="store_true",
                    help="plan offline, print the nodes and the order of dispatch, write "
                    "<out>/<mission name>.plan (QGroundControl); nothing is armed")  # fmt: skip
@@ -265,12 +271,16 @@ def _preflight_gate(args: argparse.Namespace, mission: Mission) -> PreflightGate
     if not args.real:
         if args.yes:
             raise BadInputError("--yes: only with --real (the confirmation it answers)")
+        if args.accept_landing_in_place:
+            raise BadInputError("--accept-landing-in-place: only with --real (its "
+                                "pre-flight checks are what it answers)")  # fmt: skip
         return None
     if not args.yes and not sys.stdin.isatty():
         raise BadInputError("--real asks for a confirmation on the terminal: run it on one, "
                             "or add --yes")  # fmt: skip
     params = PreflightParams(battery_reserve_pct=mission.uav.battery_reserve_pct,
-                             gcs_sysid=LinkConfig().gcs_sysid)  # fmt: skip
+                             gcs_sysid=LinkConfig().gcs_sysid,
+                             landing_in_place_accepted=args.accept_landing_in_place)  # fmt: skip
     return PreflightGate(params, out=sys.stdout, assume_yes=args.yes,
                          ask=None if args.yes else ask_stdin)  # fmt: skip
 

@@ -75,6 +75,8 @@ class Autopilot(Guidance):
         overrides: dict[str, float] = {flavour.sysid_param: float(sysid)}
         if faults.fs_gcs_off:
             overrides[flavour.gcs_failsafe_param] = 0.0
+        elif faults.fs_gcs_land:
+            overrides[flavour.gcs_failsafe_param] = flavour.gcs_failsafe_lands
         overrides[flavour.battery_capacity_param] = self.dyn.battery_capacity_mah
         self.params = ParamStore(defs, overrides)
         z_m = ground.height_m(x_m, y_m)

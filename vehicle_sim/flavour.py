@@ -100,6 +100,7 @@ class Flavour:
     streams: dict[int, tuple[str, float]]  # message id -> (Telemetry method, default Hz)
     refusal: int  # the MAV_RESULT of a command refused in this state
     gcs_failsafe_param: str  # the parameter that switches the lost-GCS failsafe off at 0
+    gcs_failsafe_lands: float  # its value that lands the vehicle where it is
     battery_capacity_param: str
     first_mission_item: int  # ArduPilot keeps home at seq 0 of the mission
     mission_home_item: bool  # it reports that home item on a mission download

@@ -105,6 +105,7 @@ class FleetConfig:
             low_battery=mine.low_battery or every.low_battery,
             no_fence=mine.no_fence or every.no_fence,
             fs_gcs_off=mine.fs_gcs_off or every.fs_gcs_off,
+            fs_gcs_land=mine.fs_gcs_land or every.fs_gcs_land,
         )
 
 

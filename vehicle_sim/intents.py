@@ -90,8 +90,9 @@ class Faults:
     low_battery: bool = False
     no_fence: bool = False
     fs_gcs_off: bool = False
+    fs_gcs_land: bool = False
 
-    NAMES = ("no-gps", "low-battery", "no-fence", "fs-gcs-off")
+    NAMES = ("no-gps", "low-battery", "no-fence", "fs-gcs-off", "fs-gcs-land")
 
     @classmethod
     def from_names(cls, names: frozenset[str]) -> Faults:
@@ -103,4 +104,5 @@ class Faults:
             low_battery="low-battery" in names,
             no_fence="no-fence" in names,
             fs_gcs_off="fs-gcs-off" in names,
+            fs_gcs_land="fs-gcs-land" in names,
         )

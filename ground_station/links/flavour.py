@@ -24,6 +24,7 @@ import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from enum import Enum, StrEnum
+from typing import NamedTuple
 
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -79,6 +80,13 @@ class ModeCodec:
     name: Callable[[int, int], str]  # (custom_mode, vehicle type) -> name, also unknown ones
     command: Callable[[str, int, bool], tuple[float, ...]]  # (name, type, armed) -> param1..3
     aliases: Mapping[str, str]  # other names a caller may use -> ours
+
+
+class GcsLossOutcome(NamedTuple):
+    """A lost ground station's consequence for a relay at its node, in plain words."""
+
+    words: str  # "RTL at 15 m after 5 s"
+    lands_in_place: bool  # it comes down where it is: over the disaster area
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,6 +186,11 @@ class FlavourStrategy:
     def failsafe_summary(self, values: Mapping[str, float]) -> str:
         """The pre-flight row's detail for failsafe parameters that pass."""
         return ", ".join(f"{p} {v:g}" for p, v in values.items())
+
+    def gcs_loss_outcome(self, values: Mapping[str, float]) -> GcsLossOutcome | None:
+        """What a relay holding its node (in ``hold``) does when the ground station goes
+        away, from ``failsafe_params``' values; None: not known for this firmware."""
+        return None
 
     def fence_action_name(self, action: float | int) -> str:
         return f"{action:g} (unknown)"

@@ -17,7 +17,9 @@ terrain    home's AMSL altitude against the DEM under it: the offset is shown, a
            past ``terrain_warn_m``, a refusal past ``terrain_refuse_m`` (every setpoint is
            AMSL = DEM + AGL, so an offset is flown as a height error)
 failsafe   what a lost link does: ArduPilot FS_GCS_ENABLE (and SYSID_MYGCS = our system
-           id), PX4 NAV_DLL_ACT / COM_DL_LOSS_T and COM_OF_LOSS_T / COM_OBL_RC_ACT
+           id), PX4 NAV_DLL_ACT / COM_DL_LOSS_T and COM_OF_LOSS_T / COM_OBL_RC_ACT, said
+           in plain words for a relay at its node ("on GCS loss this vehicle will: RTL at
+           15 m after 5 s"); one that would land there is refused unless accepted
 geofence   the mission's fence (:func:`mission_fence`) uploaded, its ceiling and reach set
            (FENCE_* / GF_*), a breach action that acts; no fence support fails
 =========  =================================================================================
@@ -123,10 +125,14 @@ class PreflightParams:
     terrain_refuse_m: float = 30.0
     fence_margin_m: float = 20.0  # beyond the mission's reach and ceiling
     gcs_sysid: int = 255  # ours: ArduPilot's GCS failsafe must listen to it (SYSID_MYGCS)
+    # the operator accepts relays that land where they are when the ground station goes
+    landing_in_place_accepted: bool = False
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
+            if isinstance(value, bool):
+                continue
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a non-negative number, got {value}")
         if not self.battery_reserve_pct < 100:
@@ -375,7 +381,15 @@ def check_failsafe(flavour: Flavour, values: ParamValues, params: PreflightParam
     problem = strategy.failsafe_problem(v, params.gcs_sysid)
     if problem is not None:
         return fail(name, problem)
-    return ok(name, strategy.failsafe_summary(v))
+    summary = strategy.failsafe_summary(v)
+    outcome = strategy.gcs_loss_outcome(v)
+    if outcome is None:
+        return Check(name, Status.WARN, f"{summary} (what a relay does on GCS loss is unknown)")
+    detail = f"on GCS loss this vehicle will: {outcome.words} ({summary})"
+    if outcome.lands_in_place and not params.landing_in_place_accepted:
+        return fail(name, f"{detail}: a relay would come down over the disaster area; "
+                          f"choose a return, or accept it (--accept-landing-in-place)")  # fmt: skip
+    return ok(name, detail)
 
 
 # --- geofence ------------------------------------------------------------------------------------

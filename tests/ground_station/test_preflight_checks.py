@@ -245,15 +245,57 @@ def test_a_home_outside_the_dem_fails_the_terrain_check(demo: Mission) -> None:
 
 
 # --- failsafes -----------------------------------------------------------------------------------
-PX4_OK = {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 10, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0}
-AP_OK = {"FS_GCS_ENABLE": 1, "SYSID_MYGCS": 255}
+PX4_OK = {"NAV_DLL_ACT": 2, "COM_DL_LOSS_T": 10, "COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0,
+          "RTL_RETURN_ALT": 60.0}  # fmt: skip
+AP_OK = {"FS_GCS_ENABLE": 1, "SYSID_MYGCS": 255, "FS_OPTIONS": 16, "FS_GCS_TIMEOUT": 5.0,
+         "RTL_ALT": 1500}  # fmt: skip
 
 
-def test_failsafes_that_act_pass() -> None:
-    assert check_failsafe(Flavour.PX4, PX4_OK, P).status is Status.OK
-    assert check_failsafe(Flavour.ARDUPILOT, AP_OK, P).detail == (
-        "FS_GCS_ENABLE 1 (RTL), SYSID_MYGCS 255"
+def test_failsafes_that_act_pass_and_say_what_a_relay_will_do() -> None:
+    assert check_failsafe(Flavour.PX4, PX4_OK, P).detail == (
+        "on GCS loss this vehicle will: return at 60 m after 10 s (NAV_DLL_ACT 2 (Return) "
+        "after COM_DL_LOSS_T 10 s; COM_OBL_RC_ACT 0 (Position) after COM_OF_LOSS_T 1 s)"
     )
+    assert check_failsafe(Flavour.ARDUPILOT, AP_OK, P).detail == (
+        "on GCS loss this vehicle will: RTL at 15 m after 5 s (FS_GCS_ENABLE 1 (RTL), "
+        "SYSID_MYGCS 255, FS_OPTIONS 16)"
+    )
+    hold = check_failsafe(Flavour.PX4, {**PX4_OK, "NAV_DLL_ACT": 1}, P)
+    assert hold.passed
+    assert hold.detail.startswith("on GCS loss this vehicle will: hold where it is after 10 s")
+    here = check_failsafe(Flavour.ARDUPILOT, {**AP_OK, "RTL_ALT": 0}, P)
+    assert "RTL at its altitude after 5 s" in here.detail
+
+
+@pytest.mark.parametrize(
+    ("flavour", "values", "words"),
+    [
+        (Flavour.ARDUPILOT, {**AP_OK, "FS_GCS_ENABLE": 5}, "land where it is after 5 s"),
+        (Flavour.ARDUPILOT, {**AP_OK, "FS_GCS_ENABLE": 4}, "SmartRTL back along its path, else "
+                                                           "land where it is"),
+        (Flavour.ARDUPILOT, {**AP_OK, "FS_GCS_ENABLE": 7}, "brake, then LOITER: without RC it "
+                                                           "sinks"),
+        (Flavour.PX4, {**PX4_OK, "NAV_DLL_ACT": 3}, "land where it is after 10 s"),
+    ],
+)  # fmt: skip
+def test_a_failsafe_that_lands_a_relay_in_place_is_refused_unless_accepted(
+    flavour: Flavour, values: dict[str, float], words: str
+) -> None:
+    refused = check_failsafe(flavour, values, P)
+    assert refused.status is Status.FAIL
+    assert refused.detail.startswith(f"on GCS loss this vehicle will: {words}")
+    assert "over the disaster area" in refused.detail
+    assert "--accept-landing-in-place" in refused.detail
+    accepting = dataclasses.replace(P, landing_in_place_accepted=True)
+    accepted = check_failsafe(flavour, values, accepting)
+    assert accepted.status is Status.OK
+    assert accepted.detail.startswith(f"on GCS loss this vehicle will: {words}")
+
+
+def test_an_unknown_failsafe_action_is_a_warning() -> None:
+    c = check_failsafe(Flavour.ARDUPILOT, {**AP_OK, "FS_GCS_ENABLE": 42}, P)
+    assert c.status is Status.WARN
+    assert "unknown" in c.detail
 
 
 @pytest.mark.parametrize(

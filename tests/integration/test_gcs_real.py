@@ -54,6 +54,7 @@ def assert_nothing_armed(fleet: Fleet, tlog: Path) -> None:
         ("no-fence@6", "ardupilot", "geofence"),
         ("fs-gcs-off@5", "ardupilot", "failsafe"),
         ("fs-gcs-off@2", "px4", "failsafe"),
+        ("fs-gcs-land@4", "px4", "failsafe"),  # a relay would land over the disaster area
     ],
 )
 def test_a_failed_check_is_refused_before_anything_is_armed(
@@ -120,6 +121,34 @@ def test_a_silent_autopilot_is_asked_for_its_streams_before_the_checks(tmp_path:
         for sysid in range(1, 7):
             for name in ("GLOBAL_POSITION_INT", "SYS_STATUS", "GPS_RAW_INT", "BATTERY_STATUS"):
                 assert (sysid, STREAM_NAMES[name]) in asked, (sysid, name)
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
+    finally:
+        fleet.stop()
+
+
+def test_the_failsafe_row_says_what_a_lost_gcs_means_and_landing_in_place_can_be_accepted(
+    tmp_path: Path,
+) -> None:
+    # vehicle 3 lands where it is on GCS loss (FS_GCS_ENABLE 5): accepted by the operator;
+    # vehicle 5 has no GPS, so the gate still refuses (exit 2) before anything is armed
+    fleet = Fleet.start(DEMO, 6, "--fault", "fs-gcs-land@3", "--fault", "no-gps@5",
+                        flavor="ardupilot", lockstep=True)  # fmt: skip
+    try:
+        url = f"udpin://127.0.0.1:{fleet.base_port}"
+        extra = ("--real", "--yes", "--accept-landing-in-place")
+        done = run_gcs(gcs_command(DEMO, tmp_path, url, extra=extra, clock=fleet.clock_port), 90)
+        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
+        assert done.stderr.startswith("skyrelay gcs: pre-flight check failed: sysid 5: gps"), (
+            done.stderr
+        )
+        rows = table_rows(done.stdout)
+        result, detail = rows[(3, "failsafe")]
+        assert result == "ok", detail
+        assert detail.startswith("on GCS loss this vehicle will: land where it is after 5 s")
+        for sysid in (1, 2, 4, 6):
+            result, detail = rows[(sysid, "failsafe")]
+            assert result == "ok", detail
+            assert detail.startswith("on GCS loss this vehicle will: RTL at 15 m after 5 s")
         assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         fleet.stop()
@@ -228,6 +257,7 @@ def test_the_operator_is_asked_and_no_means_nothing_is_armed(
     [
         (("--real",), "--real asks for a confirmation on the terminal"),
         (("--yes",), "--yes: only with --real"),
+        (("--accept-landing-in-place",), "--accept-landing-in-place: only with --real"),
         (("--real", "--backend", "dronekit"), "--backend: invalid choice"),
     ],
 )

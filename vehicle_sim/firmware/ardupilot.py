@@ -304,6 +304,7 @@ ARDUPILOT = ArduCopterFlavour(
     streams=SILENT_STREAMS,
     refusal=FAILED,
     gcs_failsafe_param="FS_GCS_ENABLE",
+    gcs_failsafe_lands=5.0,  # Land
     battery_capacity_param="BATT_CAPACITY",
     first_mission_item=1,
     mission_home_item=True,

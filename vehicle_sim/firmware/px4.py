@@ -250,6 +250,7 @@ PX4 = Px4Flavour(
     streams=COMMON_STREAMS,
     refusal=TEMPORARILY_REJECTED,
     gcs_failsafe_param="NAV_DLL_ACT",
+    gcs_failsafe_lands=3.0,  # Land mode
     battery_capacity_param="BAT1_CAPACITY",
     first_mission_item=0,
     mission_home_item=False,

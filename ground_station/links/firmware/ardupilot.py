@@ -20,6 +20,7 @@ from ground_station.links.flavour import (
     AirborneStep,
     Flavour,
     FlavourStrategy,
+    GcsLossOutcome,
     ModeCodec,
     named,
 )
@@ -162,7 +163,30 @@ class ArduPilotStrategy(FlavourStrategy):
 
     def failsafe_summary(self, values: Mapping[str, float]) -> str:
         fs, mygcs = values["FS_GCS_ENABLE"], values["SYSID_MYGCS"]
-        return f"FS_GCS_ENABLE {named(FS_GCS_ENABLE, fs)}, SYSID_MYGCS {mygcs:g}"
+        return (f"FS_GCS_ENABLE {named(FS_GCS_ENABLE, fs)}, SYSID_MYGCS {mygcs:g}, "
+                f"FS_OPTIONS {values['FS_OPTIONS']:g}")  # fmt: skip
+
+    def gcs_loss_outcome(self, values: Mapping[str, float]) -> GcsLossOutcome | None:
+        # a relay holds in GUIDED, an autopilot mode: FS_OPTIONS' bits for pilot-controlled
+        # modes, AUTO and landings leave it alone (failsafe_gcs_on_event, ArduCopter/events.cpp)
+        fs, after = int(values["FS_GCS_ENABLE"]), f"after {values['FS_GCS_TIMEOUT']:g} s"
+        rtl_cm = values["RTL_ALT"]
+        rtl = f"RTL at {rtl_cm / 100:g} m" if rtl_cm > 0 else "RTL at its altitude"
+        outcome = {
+            1: (rtl, False),
+            2: (rtl, False),  # continue in AUTO: a relay is not in AUTO
+            3: (f"SmartRTL back along its path, else {rtl}", False),
+            4: ("SmartRTL back along its path, else land where it is", True),
+            5: ("land where it is", True),
+            6: (rtl, False),  # DO_LAND_START, else RTL: our missions have no landing sequence
+            # BRAKE for 2.5 s, then LOITER (set_mode_brake_or_land_with_pause), which sinks
+            # without RC
+            7: ("brake, then LOITER: without RC it sinks and lands where it is", True),
+        }.get(fs)
+        if outcome is None:
+            return None
+        words, lands = outcome
+        return GcsLossOutcome(f"{words} {after}", lands)
 
     def fence_action_name(self, action: float | int) -> str:
         return named(FENCE_ACTION, action)
@@ -200,7 +224,7 @@ ARDUPILOT = ArduPilotStrategy(
         AirborneStep.HOLD_SETPOINT,
     ),
     display_name="ArduPilot",
-    failsafe_params=("FS_GCS_ENABLE", "SYSID_MYGCS"),
+    failsafe_params=("FS_GCS_ENABLE", "SYSID_MYGCS", "FS_OPTIONS", "FS_GCS_TIMEOUT", "RTL_ALT"),
     fence_action_param="FENCE_ACTION",
     fence_reads=("FENCE_TYPE",),
     # ArduCopter LOITER and ALT_HOLD take their altitude from the throttle stick, at its

@@ -21,6 +21,7 @@ from ground_station.links.flavour import (
     AirborneStep,
     Flavour,
     FlavourStrategy,
+    GcsLossOutcome,
     ModeCodec,
     named,
 )
@@ -114,6 +115,20 @@ class Px4Strategy(FlavourStrategy):
                 f"COM_OBL_RC_ACT {named(COM_OBL_RC_ACT, obl)} after COM_OF_LOSS_T "
                 f"{of_t:g} s")  # fmt: skip
 
+    def gcs_loss_outcome(self, values: Mapping[str, float]) -> GcsLossOutcome | None:
+        # a relay holds in AUTO.LOITER, where NAV_DLL_ACT decides (Commander's datalink
+        # loss failsafe); no setpoint stream is lost, so COM_OBL_RC_ACT does not apply
+        dll, after = int(values["NAV_DLL_ACT"]), f"after {values['COM_DL_LOSS_T']:g} s"
+        outcome = {
+            1: ("hold where it is", False),
+            2: (f"return at {values['RTL_RETURN_ALT']:g} m", False),
+            3: ("land where it is", True),
+        }.get(dll)
+        if outcome is None:
+            return None
+        words, lands = outcome
+        return GcsLossOutcome(f"{words} {after}", lands)
+
     def fence_action_name(self, action: float | int) -> str:
         return named(GF_ACTION, action)
 
@@ -148,7 +163,13 @@ PX4 = Px4Strategy(
         AirborneStep.WAIT_ALTITUDE,
     ),
     display_name="PX4",
-    failsafe_params=("NAV_DLL_ACT", "COM_DL_LOSS_T", "COM_OF_LOSS_T", "COM_OBL_RC_ACT"),
+    failsafe_params=(
+        "NAV_DLL_ACT",
+        "COM_DL_LOSS_T",
+        "COM_OF_LOSS_T",
+        "COM_OBL_RC_ACT",
+        "RTL_RETURN_ALT",
+    ),
     fence_action_param="GF_ACTION",
     mavsdk_hold_call=True,
 )
