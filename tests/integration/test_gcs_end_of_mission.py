@@ -94,25 +94,20 @@ def _metres(a: tuple[float, float, float, float], b: tuple[float, float, float, 
     return math.hypot(north, east)
 
 
-@pytest.mark.parametrize(
-    ("flavor", "strategy", "hold_mode", "failsafe_mode", "acts_after_s"),
-    [
-        # FS_GCS_ENABLE 1 (RTL) after FS_GCS_TIMEOUT; GUIDED is no pilot-controlled mode,
-        # so FS_OPTIONS 16 does not keep it (ArduCopter/events.cpp failsafe_gcs_on_event)
-        ("ardupilot", ARDUPILOT, "GUIDED", "RTL", _param(ARDUPILOT_PARAMS, "FS_GCS_TIMEOUT")),
-        # NAV_DLL_ACT 2 (Return) after COM_DL_LOSS_T, once COM_FAIL_ACT_T's hold has passed
-        ("px4", PX4, "AUTO.LOITER", "AUTO.RTL",
-         _param(PX4_PARAMS, "COM_DL_LOSS_T") + _param(PX4_PARAMS, "COM_FAIL_ACT_T")),
-    ],
-)  # fmt: skip
-def test_relays_hold_their_nodes_until_their_own_failsafe_acts(
-    tmp_path: Path,
-    flavor: str,
-    strategy: FlavourStrategy,
-    hold_mode: str,
-    failsafe_mode: str,
-    acts_after_s: float,
-) -> None:
+# flavour -> (its strategy, the relays' hold mode, the failsafe's mode, when it acts)
+CASES = {
+    # FS_GCS_ENABLE 1 (RTL) after FS_GCS_TIMEOUT; GUIDED is no pilot-controlled mode, so
+    # FS_OPTIONS 16 does not keep it (ArduCopter/events.cpp failsafe_gcs_on_event)
+    "ardupilot": (ARDUPILOT, "GUIDED", "RTL", _param(ARDUPILOT_PARAMS, "FS_GCS_TIMEOUT")),
+    # NAV_DLL_ACT 2 (Return) after COM_DL_LOSS_T, once COM_FAIL_ACT_T's hold has passed
+    "px4": (PX4, "AUTO.LOITER", "AUTO.RTL",
+            _param(PX4_PARAMS, "COM_DL_LOSS_T") + _param(PX4_PARAMS, "COM_FAIL_ACT_T")),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("flavor", sorted(CASES))
+def test_relays_hold_their_nodes_until_their_own_failsafe_acts(tmp_path: Path, flavor: str) -> None:
+    strategy, hold_mode, failsafe_mode, acts_after_s = CASES[flavor]
     fleet = Fleet.start(SHORT_DEMO, 4, flavor=flavor, lockstep=True)
     try:
         url = f"udpin://127.0.0.1:{fleet.base_port}"
