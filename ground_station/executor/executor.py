@@ -54,9 +54,16 @@ from ground_station.executor.prepare import (
     at_station,
     origin_for,
     place_homes,
+    read_speed_limits,
     takeoff_plan,
 )
-from ground_station.executor.setpoints import GlobalSetpoint, Target, stations, to_global
+from ground_station.executor.setpoints import (
+    GlobalSetpoint,
+    Target,
+    stations,
+    to_global,
+    within_limits,
+)
 from ground_station.executor.steering import regain_targets, settled, targets_for
 from ground_station.executor.types import (
     Control,
@@ -215,6 +222,7 @@ class MissionExecutor:
         """Positions and homes, the origin, planner numbers, then every vehicle airborne."""
         p = self.params
         await asyncio.gather(*(ask_for_telemetry(v, self.log) for v in self.vehicles))
+        await asyncio.gather(*(read_speed_limits(v, self.log) for v in self.vehicles))
         failed = await wait_positions(self.vehicles, timeout_s=self._wall(p.ready_timeout_s))
         for v in self.vehicles:
             if v.sysid in failed:
@@ -438,7 +446,7 @@ class MissionExecutor:
         alone, with one event until its targets are finite again (None: nowhere to hold)."""
         assert self.frame is not None
         try:
-            sp = to_global([target], self.frame)[0]
+            sp = to_global([within_limits(target, v.limits)], self.frame)[0]
         except ValueError as exc:
             if v.sysid not in self._not_finite:
                 self._not_finite.add(v.sysid)

@@ -21,6 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ground_station.links import LinkTimeoutError, Telemetry, VehicleLink
+from ground_station.links.flavour import SpeedLimits
 
 FloatArray = npt.NDArray[np.float64]
 log = logging.getLogger(__name__)
@@ -78,6 +79,9 @@ class FleetVehicle:
     # what asking for the telemetry streams gave, stream -> why refused (None: accepted);
     # None until asked (the pre-flight gate asks first, the executor then does not again)
     streams: dict[str, str | None] | None = None
+    # the speeds its position controller flies at most (read from it before take-off;
+    # None: not known, the feed-forward goes as the planner asks)
+    limits: SpeedLimits | None = None
 
     @property
     def label(self) -> str:

@@ -10,12 +10,14 @@ setpoints (ArduPilot's NAV_TAKEOFF takes none until it is done).
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.types import ExecutorError
 from ground_station.links import HomePosition, LinkError, LinkTimeoutError
+from ground_station.links.flavours import strategy_for
 from planner import GeoOrigin, Mission, geodetic_to_mission, origin_placing
 
 TAKEOFF_M = 3.0
@@ -97,6 +99,27 @@ async def configure_streams(v: FleetVehicle, log: logging.Logger) -> dict[str, s
             asked[name] = exc.result if isinstance(exc, LinkError) else str(exc)
     v.streams = asked
     return asked
+
+
+async def read_speed_limits(v: FleetVehicle, log: logging.Logger) -> None:
+    """``v.limits`` from the vehicle's own parameters (its strategy's ``speed_params``):
+    setpoints then ask for no more than its position controller flies. A vehicle that did
+    not answer the stream requests is not asked (each read would wait out its retries)."""
+    if v.streams is not None and "no answer" in v.streams.values():
+        return
+    strategy = strategy_for(v.latest().flavour)
+    values: dict[str, float] = {}
+    for name in strategy.speed_params:
+        try:
+            values[name] = float(await v.link.param_get(name))
+        except (LinkError, ValueError) as exc:
+            log.info("%s: speed limits unknown (%s): %s", v.label, name, exc)
+            return
+    limits = strategy.speed_limits(values)
+    if limits is not None and all(math.isfinite(x) and x > 0 for x in limits):
+        v.limits = limits
+    elif limits is not None:
+        log.warning("%s: speed limits %s make no sense; not used", v.label, limits)
 
 
 async def ask_for_telemetry(v: FleetVehicle, log: logging.Logger) -> None:

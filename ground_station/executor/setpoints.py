@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from ground_station.links.flavour import SpeedLimits
 from planner import LocalFrame, enu_to_ned, pulled_within
 
 FloatArray = npt.NDArray[np.float64]
@@ -54,6 +55,22 @@ class GlobalSetpoint:
 def carrot(position_m: FloatArray, velocity_mps: FloatArray, lead_s: float) -> Target:
     """The setpoint of a UAV flying ``velocity_mps`` from ``position_m`` (sysid filled later)."""
     return Target(0, position_m + velocity_mps * lead_s, velocity_mps)
+
+
+def within_limits(target: Target, limits: SpeedLimits | None) -> Target:
+    """The target with its feed-forward inside the vehicle's own limits: the horizontal
+    part scaled down to ``horizontal_mps``, the vertical cut to ``up_mps`` / ``down_mps``
+    (a position controller adds the feed-forward to what it flies, whatever its limits)."""
+    v = target.velocity_mps
+    if v is None or limits is None:
+        return target
+    ve, vn, vu = (float(c) for c in v)
+    h = math.hypot(ve, vn)
+    scale = limits.horizontal_mps / h if h > limits.horizontal_mps else 1.0
+    vu = min(max(vu, -limits.down_mps), limits.up_mps)
+    if scale == 1.0 and vu == v[2]:
+        return target
+    return Target(target.sysid, target.position_m, np.array([ve * scale, vn * scale, vu]))
 
 
 def to_global(targets: Sequence[Target], frame: LocalFrame) -> list[GlobalSetpoint]:

@@ -82,6 +82,14 @@ class ModeCodec:
     aliases: Mapping[str, str]  # other names a caller may use -> ours
 
 
+class SpeedLimits(NamedTuple):
+    """What the vehicle's position controller flies at most, from its parameters (m/s)."""
+
+    horizontal_mps: float
+    up_mps: float
+    down_mps: float
+
+
 class GcsLossOutcome(NamedTuple):
     """A lost ground station's consequence for a relay at its node, in plain words."""
 
@@ -111,6 +119,7 @@ class FlavourStrategy:
     # hold = a position setpoint where the vehicle is, in the setpoint mode: the firmware's
     # own hold mode follows the pilot's throttle, and without RC it descends
     hold_in_setpoint_mode: bool = False
+    speed_params: tuple[str, ...] = ()  # what speed_limits reads
 
     # --- modes ------------------------------------------------------------------------------
     def mode_table(self, vehicle_type: int) -> Mapping[int, str]:
@@ -186,6 +195,11 @@ class FlavourStrategy:
     def failsafe_summary(self, values: Mapping[str, float]) -> str:
         """The pre-flight row's detail for failsafe parameters that pass."""
         return ", ".join(f"{p} {v:g}" for p, v in values.items())
+
+    def speed_limits(self, values: Mapping[str, float]) -> SpeedLimits | None:
+        """The speeds a setpoint's feed-forward must stay within, from ``speed_params``'
+        values (None: not known for this firmware)."""
+        return None
 
     def gcs_loss_outcome(self, values: Mapping[str, float]) -> GcsLossOutcome | None:
         """What a relay holding its node (in ``hold``) does when the ground station goes

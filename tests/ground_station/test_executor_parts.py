@@ -25,7 +25,7 @@ from ground_station.executor import (
 )
 from ground_station.executor.events import live_event, planner_event
 from ground_station.executor.observe import observe
-from ground_station.executor.setpoints import STATION_MARGIN_M, stations
+from ground_station.executor.setpoints import STATION_MARGIN_M, stations, within_limits
 from ground_station.links import (
     Flavour,
     GlobalPosition,
@@ -35,6 +35,7 @@ from ground_station.links import (
     Telemetry,
 )
 from ground_station.links.codec import mavlink
+from ground_station.links.flavour import SpeedLimits
 from ground_station.tlog import TlogWriter
 from planner import GeoOrigin, Mission, geodetic_to_mission, load_mission, mission_to_geodetic
 from planner.deployment import config_from_mission, initial_state
@@ -376,3 +377,21 @@ def test_link_timings_follow_the_speedup_down_to_a_floor() -> None:
     assert fast.heartbeat_period_s == pytest.approx(0.05)
     assert fast.command_timeout_s == pytest.approx(0.1)  # the floor, not 0.05
     assert fast.confirm_timeout_s == pytest.approx(0.25)
+
+
+def test_the_feed_forward_stays_within_the_vehicles_own_limits() -> None:
+    limits = SpeedLimits(horizontal_mps=10.0, up_mps=2.5, down_mps=1.5)
+    p = np.array([1.0, 2.0, 3.0])
+    fast = within_limits(Target(3, p, np.array([12.0, -16.0, -12.0])), limits)  # ENU
+    assert fast.velocity_mps is not None
+    assert fast.velocity_mps == pytest.approx([6.0, -8.0, -1.5])  # the direction kept
+    assert fast.position_m is p
+    assert fast.sysid == 3
+    up = within_limits(Target(3, p, np.array([0.0, 0.0, 15.0])), limits)
+    assert up.velocity_mps == pytest.approx([0.0, 0.0, 2.5])
+    slow = Target(3, p, np.array([3.0, 4.0, -1.0]))
+    assert within_limits(slow, limits) is slow
+    assert within_limits(Target(3, p), limits).velocity_mps is None  # a hold stays a hold
+    assert within_limits(slow, None) is slow  # limits unknown: as the planner asks
+    ned = to_global([fast], FRAME)[0].velocity_ned_mps
+    assert ned == pytest.approx((-8.0, 6.0, 1.5))  # NED: down is positive

@@ -1,6 +1,7 @@
 """The end of a mission, and what comes after the ground station: a complete chain is left
 holding its nodes in a mode that needs no pilot, and when the ground station has gone each
-relay does what its own failsafe parameters say, read from its telemetry.
+relay does what its own failsafe parameters say, read from its telemetry. On the way, no
+setpoint asked for a velocity beyond what the vehicle said it flies (its tlog).
 
 The fleet hosts the lockstep clock; once the ground station has left (the world frozen
 at that instant), an observer joins in its place on its UDP port, sends nothing (the
@@ -15,12 +16,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from gcs_real_kit import TEST_MISSIONS, Fleet, gcs_command, run_gcs
+from gcs_real_kit import GCS_SYSID, TEST_MISSIONS, Fleet, gcs_command, run_gcs, sent_types
 from pymavlink.dialects.v20 import common as mavlink
 
 from ground_station.links.firmware.ardupilot import ARDUPILOT
 from ground_station.links.firmware.px4 import PX4
 from ground_station.links.flavour import FlavourStrategy
+from ground_station.tlog import TlogReader
 from skyrelay.lockstep import Participant, new_loop, open_udp
 from vehicle_sim.params import ARDUPILOT_PARAMS, PX4_PARAMS, ParamDef
 
@@ -29,6 +31,7 @@ pytestmark = [pytest.mark.integration]
 SHORT_DEMO = TEST_MISSIONS / "demo_short.toml"
 WATCH_S = 40.0  # simulated seconds watched after the ground station has gone
 HOLD_H_M, HOLD_V_M = 5.0, 2.0  # "holds its node": the issue's tolerances
+VELOCITY_IGNORED = 0b111000  # POSITION_TARGET_TYPEMASK VX, VY, VZ_IGNORE
 
 
 def _param(defs: tuple[ParamDef, ...], name: str) -> float:
@@ -88,6 +91,34 @@ def watch(port: int, clock_port: int, strategy: FlavourStrategy) -> tuple[float,
         loop.close()
 
 
+def limits_said(tlog: Path, names: tuple[str, ...]) -> dict[int, dict[str, float]]:
+    """sysid -> the speed parameters each vehicle reported (PARAM_VALUE in the tlog)."""
+    said: dict[int, dict[str, float]] = {}
+    for rec in TlogReader(tlog).messages({"PARAM_VALUE"}):
+        name = rec.msg.param_id
+        if rec.sysid != GCS_SYSID and name in names:
+            said.setdefault(rec.sysid, {})[name] = float(rec.msg.param_value)
+    return said
+
+
+def assert_feed_forward_within_limits(tlog: Path, strategy: FlavourStrategy) -> int:
+    """Every velocity feed-forward the ground station sent is within what the vehicle said
+    it flies; -> how many setpoints carried one."""
+    limits = {sysid: strategy.speed_limits(values)
+              for sysid, values in limits_said(tlog, strategy.speed_params).items()}  # fmt: skip
+    checked = 0
+    for m in sent_types(tlog, {"SET_POSITION_TARGET_GLOBAL_INT"}):
+        if m.type_mask & VELOCITY_IGNORED == VELOCITY_IGNORED:
+            continue
+        lim = limits[m.target_system]
+        assert lim is not None
+        slack = 1e-4  # float32 on the wire
+        assert -lim.up_mps - slack <= m.vz <= lim.down_mps + slack, (m.target_system, m.vz, lim)
+        assert math.hypot(m.vx, m.vy) <= lim.horizontal_mps + slack, (m.target_system, m, lim)
+        checked += 1
+    return checked
+
+
 def _metres(a: tuple[float, float, float, float], b: tuple[float, float, float, float]) -> float:
     north = math.radians(b[1] - a[1]) * 6371000.0
     east = math.radians(b[2] - a[2]) * 6371000.0 * math.cos(math.radians(a[1]))
@@ -118,6 +149,8 @@ def test_relays_hold_their_nodes_until_their_own_failsafe_acts(tmp_path: Path, f
         gone_s, heard = watch(fleet.base_port, fleet.clock_port, strategy)
     finally:
         fleet.stop()
+    # the feed-forward never asked for more than the vehicle's own limits (issue 14 item 4)
+    assert assert_feed_forward_within_limits(tmp_path / "mission.tlog", strategy) > 100
     relays = {
         sysid: track
         for sysid, track in heard.tracks.items()

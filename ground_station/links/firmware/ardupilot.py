@@ -22,6 +22,7 @@ from ground_station.links.flavour import (
     FlavourStrategy,
     GcsLossOutcome,
     ModeCodec,
+    SpeedLimits,
     named,
 )
 from ground_station.links.names import MULTIROTOR_TYPES
@@ -166,6 +167,13 @@ class ArduPilotStrategy(FlavourStrategy):
         return (f"FS_GCS_ENABLE {named(FS_GCS_ENABLE, fs)}, SYSID_MYGCS {mygcs:g}, "
                 f"FS_OPTIONS {values['FS_OPTIONS']:g}")  # fmt: skip
 
+    def speed_limits(self, values: Mapping[str, float]) -> SpeedLimits | None:
+        # GUIDED's position controller takes WPNAV_*'s limits (cm/s): ModeGuided's
+        # pos_control_start / posvel_control_start; the feed-forward is not capped by them,
+        # so real ArduCopter 4.6 followed 10-15 m/s down (a 20 m drop in 2.5 s)
+        return SpeedLimits(values["WPNAV_SPEED"] / 100, values["WPNAV_SPEED_UP"] / 100,
+                           values["WPNAV_SPEED_DN"] / 100)  # fmt: skip
+
     def gcs_loss_outcome(self, values: Mapping[str, float]) -> GcsLossOutcome | None:
         # a relay holds in GUIDED, an autopilot mode: FS_OPTIONS' bits for pilot-controlled
         # modes, AUTO and landings leave it alone (failsafe_gcs_on_event, ArduCopter/events.cpp)
@@ -232,4 +240,5 @@ ARDUPILOT = ArduPilotStrategy(
     # landed where they were; GUIDED keeps a position target for ever (a velocity one for
     # GUID_TIMEOUT), whoever is listening
     hold_in_setpoint_mode=True,
+    speed_params=("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN"),
 )

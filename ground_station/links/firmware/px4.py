@@ -23,6 +23,7 @@ from ground_station.links.flavour import (
     FlavourStrategy,
     GcsLossOutcome,
     ModeCodec,
+    SpeedLimits,
     named,
 )
 
@@ -115,6 +116,11 @@ class Px4Strategy(FlavourStrategy):
                 f"COM_OBL_RC_ACT {named(COM_OBL_RC_ACT, obl)} after COM_OF_LOSS_T "
                 f"{of_t:g} s")  # fmt: skip
 
+    def speed_limits(self, values: Mapping[str, float]) -> SpeedLimits | None:
+        # OFFBOARD's position control runs within MPC_XY_VEL_MAX and MPC_Z_VEL_MAX_UP / _DN
+        return SpeedLimits(values["MPC_XY_VEL_MAX"], values["MPC_Z_VEL_MAX_UP"],
+                           values["MPC_Z_VEL_MAX_DN"])  # fmt: skip
+
     def gcs_loss_outcome(self, values: Mapping[str, float]) -> GcsLossOutcome | None:
         # a relay holds in AUTO.LOITER, where NAV_DLL_ACT decides (Commander's datalink
         # loss failsafe); no setpoint stream is lost, so COM_OBL_RC_ACT does not apply
@@ -172,4 +178,5 @@ PX4 = Px4Strategy(
     ),
     fence_action_param="GF_ACTION",
     mavsdk_hold_call=True,
+    speed_params=("MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN"),
 )
