@@ -116,6 +116,10 @@ class Flavour:
     holds_after_mission: bool  # switches to HOLD when the last item is done
     # with a signing key, the messages still believed unsigned (a radio's own reports)
     unsigned_allowed: frozenset[str] = frozenset({"RADIO_STATUS"})
+    # a MISSION_ITEM(_INT) with current = 2 is a goto in GUIDED, not part of a mission
+    guided_goto_items: bool = False
+    # a mission started on the ground climbs straight up before its first waypoint
+    climbs_before_first_waypoint: bool = False
 
     # --- modes in HEARTBEAT, SET_MODE and DO_SET_MODE --------------------------------------
     def base_mode(self, mode: Mode, armed: bool) -> int:
@@ -211,6 +215,11 @@ class Flavour:
     ) -> int | None:
         """Fly to ``target`` as DO_REPOSITION asks: None if taken, else the MAV_RESULT."""
         raise NotImplementedError
+
+    def reposition_yaw_rad(self, param4: float) -> float | None:
+        """DO_REPOSITION's param4 as the heading to hold (radians), None: keep the heading.
+        MAVLink's spec says degrees; each firmware reads it its own way."""
+        return None
 
     def acceptance_radius_m(self, params: ParamsView) -> float:
         """How near a waypoint counts as reached, unless the item says."""

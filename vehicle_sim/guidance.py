@@ -104,6 +104,7 @@ class Guidance:
         self.mission_seq = 0
         self.item_started = False
         self.item_arrived_s = _NAN
+        self.mission_takeoff_z = _NAN  # PX4's climb before a first waypoint, while it lasts
         self._speeds_version = -1
         self._speeds = DEFAULT_SPEEDS
 
@@ -147,6 +148,7 @@ class Guidance:
             self.guided_takeoff = False
         elif mode is Mode.MISSION:
             self.item_started = False
+            self.mission_takeoff_z = _NAN
 
     def home_z(self) -> float:
         return (self.home or self.origin)[2]
@@ -190,8 +192,9 @@ class Guidance:
             return refused
         if cmd.p1 > 0:
             self.cruise_override_mps = cmd.p1
-        if not math.isnan(cmd.p4):
-            self.hold_yaw = math.radians(cmd.p4)
+        yaw = self.flavour.reposition_yaw_rad(cmd.p4)
+        if yaw is not None:
+            self.hold_yaw = yaw
         return ACCEPTED
 
     def condition_yaw_command(self, cmd: Command, now_s: float) -> int:
@@ -421,6 +424,9 @@ class Guidance:
             x, y, z = self.hold
             return Demand(True, x, y, z)
         target = self._item_target(item)
+        climb = self._climb_first(item, target)
+        if climb is not None:
+            return Demand(True, self.hold[0], self.hold[1], climb, max_climb_mps=up)
         if item.command == NAV_TAKEOFF:
             if st.z_m >= target[2] - 1.0:
                 self._advance(now_s)
@@ -452,6 +458,25 @@ class Guidance:
             max_climb_mps=up,
             max_descent_mps=down,
         )
+
+    def _climb_first(self, item: MissionItem, target: tuple[float, float, float]) -> float | None:
+        """PX4 starting a mission on the ground with a waypoint first: a vertical take-off
+        to the waypoint's altitude (at least MIS_TAKEOFF_ALT) before heading for it
+        (Mission::do_need_vertical_takeoff, navigator/mission.cpp); the altitude to climb
+        to, None once there (or with nothing to climb for)."""
+        if not self.flavour.climbs_before_first_waypoint or item.command not in (
+            NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME):  # fmt: skip
+            return None
+        st = self.state
+        if st.on_ground and math.isnan(self.mission_takeoff_z):
+            self.mission_takeoff_z = max(target[2], self.home_z() + self.params["MIS_TAKEOFF_ALT"])
+        if math.isnan(self.mission_takeoff_z):
+            return None
+        if st.z_m >= self.mission_takeoff_z - 1.0:
+            self.mission_takeoff_z = _NAN
+            self.hold = (st.x_m, st.y_m, st.z_m)
+            return None
+        return self.mission_takeoff_z
 
     def _item_target(self, item: MissionItem) -> tuple[float, float, float]:
         st = self.state

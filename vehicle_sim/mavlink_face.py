@@ -30,6 +30,8 @@ from skyrelay.signing import Signing
 from vehicle_sim.autopilot import Autopilot
 from vehicle_sim.codec import Decoder, Encoder, Frame, ParseStats, c_string, message_def, msg_id
 from vehicle_sim.codec import parse_datagram as _parse
+from vehicle_sim.flavour import Mode
+from vehicle_sim.guidance import NAV_WAYPOINT
 from vehicle_sim.intents import (
     ACCEPTED,
     DENIED,
@@ -39,7 +41,9 @@ from vehicle_sim.intents import (
     MissionItem,
     Setpoint,
 )
-from vehicle_sim.missions import MissionProtocol, item_from_float
+from vehicle_sim.missions import ACCEPTED as MAV_MISSION_ACCEPTED
+from vehicle_sim.missions import ERROR as MAV_MISSION_ERROR
+from vehicle_sim.missions import MISSION_ACK, MissionProtocol, item_from_float
 from vehicle_sim.params import ParamType, decode_value, encode_value
 from vehicle_sim.setpoints import position_target_echo, setpoint_from_global, setpoint_from_local
 from vehicle_sim.streams import STREAM_NAMES, STREAMS, data_stream_ids, streams_for
@@ -529,13 +533,29 @@ class MavlinkFace:
         item = MissionItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue,
                            msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z,
                            msg.mission_type)  # fmt: skip
+        return self._mission_item_in(frame, item, wall_s)
+
+    def _mission_item(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        return self._mission_item_in(frame, item_from_float(msg), wall_s)
+
+    def _mission_item_in(self, frame: Frame, item: MissionItem, wall_s: float) -> list[bytes]:
+        if item.current == 2 and item.mission_type == 0 and self.ap.flavour.guided_goto_items:
+            return [self._guided_goto(frame, item)]
         self.missions.item((frame.sysid, frame.compid), item, wall_s)
         return []
 
-    def _mission_item(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
-        item = item_from_float(msg)
-        self.missions.item((frame.sysid, frame.compid), item, wall_s)
-        return []
+    def _guided_goto(self, frame: Frame, item: MissionItem) -> bytes:
+        """ArduPilot's "guided mode waypoint" (MAVProxy's ``guided LAT LON ALT``, Mission
+        Planner's "fly to here"): GCS_MAVLINK::handle_mission_item with current == 2 hands
+        it to handle_guided_request, which takes it only in GUIDED; answered MISSION_ACK."""
+        ap = self.ap
+        target = None
+        if ap.mode is Mode.GUIDED and item.command == NAV_WAYPOINT:
+            target = ap.global_to_world(item.x * 1e-7, item.y * 1e-7, item.z, item.frame)
+        if target is not None:
+            ap.guided = Setpoint(*target)
+        result = MAV_MISSION_ACCEPTED if target is not None else MAV_MISSION_ERROR
+        return self.enc.pack(MISSION_ACK, frame.sysid, frame.compid, result, 0)
 
     def _mission_request_list(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         self.missions.request_list((frame.sysid, frame.compid), msg.mission_type)

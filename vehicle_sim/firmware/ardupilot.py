@@ -320,4 +320,5 @@ ARDUPILOT = ArduCopterFlavour(
     reposition_frame=3,  # MAV_FRAME_GLOBAL_RELATIVE_ALT
     condition_yaw=True,
     holds_after_mission=False,
+    guided_goto_items=True,  # GCS_MAVLINK::handle_mission_item, current == 2
 )

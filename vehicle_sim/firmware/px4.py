@@ -204,6 +204,11 @@ class Px4Flavour(Flavour):
         ap.fs_memory = ap.fs_memory.without_pending()
         return None
 
+    def reposition_yaw_rad(self, param4: float) -> float | None:
+        # Navigator::run (navigator_main.cpp): rep->current.yaw = cmd.param4, a
+        # position_setpoint yaw in radians; MAVSDK's goto_location sends radians too
+        return None if math.isnan(param4) else param4 % (2 * math.pi)
+
     def acceptance_radius_m(self, params: ParamsView) -> float:
         return params["NAV_ACC_RAD"]
 
@@ -266,4 +271,5 @@ PX4 = Px4Flavour(
     reposition_frame=0,  # MAV_FRAME_GLOBAL (AMSL)
     condition_yaw=False,
     holds_after_mission=True,
+    climbs_before_first_waypoint=True,
 )

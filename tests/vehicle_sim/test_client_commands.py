@@ -1,0 +1,148 @@
+"""What users of MAVSDK and MAVProxy send, as the firmware answers it (issue 14, point 5).
+
+pymavlink is the client; each test names the firmware source it follows. The vehicle runs
+on a virtual clock (simkit), its MAVLink face takes the encoded bytes."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from simkit import ORIGIN, Sim, make_sim
+from test_mavlink_face import Gcs, send
+
+from vehicle_sim.flavours import ARDUPILOT, PX4, Mode
+from vehicle_sim.intents import Command
+from vehicle_sim.mavlink_face import MavlinkFace
+
+MAV_CMD_DO_REPOSITION, MAV_CMD_NAV_TAKEOFF, MAV_CMD_ARM = 192, 22, 400
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+REL = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+
+
+def flying(flavour, alt_m: float = 20.0) -> tuple[Sim, MavlinkFace]:
+    """A vehicle of ``flavour`` hovering ``alt_m`` above home, in GUIDED (ArduPilot) or
+    Hold (PX4), and its face."""
+    sim = make_sim(flavour)
+    ap = sim.ap
+    if flavour is ARDUPILOT:
+        assert ap.set_mode(Mode.GUIDED, sim.t_s) == 0
+        assert ap.command(Command(MAV_CMD_ARM, 1.0), sim.t_s) == 0
+        assert ap.command(Command(MAV_CMD_NAV_TAKEOFF, p7=alt_m), sim.t_s) == 0
+    else:
+        ap.params.set("MIS_TAKEOFF_ALT", alt_m)
+        assert ap.set_mode(Mode.TAKEOFF, sim.t_s) == 0
+        assert ap.command(Command(MAV_CMD_ARM, 1.0), sim.t_s) == 0
+    sim.run_until(lambda: ap.state.z_m - ap.home_z() >= alt_m - 0.5, 60.0)
+    sim.run(5.0)
+    return sim, MavlinkFace(ap)
+
+
+def offset(north_m: float, east_m: float) -> tuple[int, int]:
+    """lat, lon (degE7) of a point this far from the simulator's origin."""
+    lat = ORIGIN.lat_deg + math.degrees(north_m / 6378137.0)
+    lon = ORIGIN.lon_deg + math.degrees(east_m / (6378137.0 * math.cos(math.radians(lat))))
+    return round(lat * 1e7), round(lon * 1e7)
+
+
+@pytest.mark.parametrize("flavour", [PX4, ARDUPILOT])
+def test_a_ping_request_is_answered_to_its_sender(flavour) -> None:
+    # PX4 MavlinkReceiver::handle_message_ping, ArduPilot GCS_MAVLINK::handle_ping: a PING
+    # to system 0 component 0 is a request, echoed with the asker as its target
+    face = MavlinkFace(make_sim(flavour).ap)
+    gcs = Gcs()
+    answers = send(face, gcs, mavlink.MAVLink_ping_message(123456789, 42, 0, 0))
+    pings = [m for m in answers if m.get_type() == "PING"]
+    assert len(pings) == 1
+    p = pings[0]
+    assert (p.time_usec, p.seq, p.target_system, p.target_component) == (123456789, 42, 255, 190)
+    assert p.get_srcSystem() == 1
+    # an answer (to someone else's ping) is not a request: no reply
+    assert send(face, gcs, mavlink.MAVLink_ping_message(5, 43, 255, 190)) == []
+    assert face.stats.unhandled == 0
+
+
+def test_px4_reads_do_reposition_yaw_in_radians() -> None:
+    # Navigator (navigator_main.cpp): rep->current.yaw = cmd.param4, a position setpoint's
+    # yaw in radians; MAVSDK's goto_location sends to_rad_from_deg(yaw_deg)
+    sim, face = flying(PX4)
+    lat, lon = offset(30.0, 0.0)
+    cmd = mavlink.MAVLink_command_int_message(1, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                              MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 0, 0,
+                                              math.pi / 2, lat, lon, 20.0)  # fmt: skip
+    acks = [m for m in send(face, Gcs(), cmd, sim.t_s) if m.get_type() == "COMMAND_ACK"]
+    assert [a.result for a in acks] == [0]
+    sim.run(20.0)
+    ap = sim.ap
+    assert math.degrees(ap.state.yaw_rad) == pytest.approx(90.0, abs=1.0)  # east
+    assert ap.state.y_m - 0.0 == pytest.approx(30.0, abs=1.0)  # north of home
+
+
+def test_ardupilot_ignores_do_reposition_yaw() -> None:
+    # GCS_MAVLINK_Copter::handle_command_int_do_reposition sets a GUIDED destination only
+    sim, face = flying(ARDUPILOT)
+    heading = sim.ap.state.yaw_rad
+    lat, lon = offset(0.0, 0.5)
+    cmd = mavlink.MAVLink_command_int_message(1, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                              MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 1, 0,
+                                              math.pi / 2, lat, lon, 20.0)  # fmt: skip
+    acks = [m for m in send(face, Gcs(), cmd, sim.t_s) if m.get_type() == "COMMAND_ACK"]
+    assert [a.result for a in acks] == [0]
+    sim.run(10.0)
+    assert sim.ap.state.yaw_rad == pytest.approx(heading, abs=0.02)
+
+
+@pytest.mark.parametrize("as_int", [True, False])
+def test_ardupilot_takes_a_mission_item_with_current_2_as_a_guided_goto(as_int: bool) -> None:
+    # GCS_MAVLINK::handle_mission_item: current == 2 is "a guided mode waypoint, not for
+    # the mission" (MAVProxy's `guided LAT LON ALT`), taken by handle_guided_request only
+    # in GUIDED and answered MISSION_ACK
+    sim, face = flying(ARDUPILOT)
+    ap, gcs = sim.ap, Gcs()
+    lat, lon = offset(40.0, -30.0)
+    if as_int:
+        item = mavlink.MAVLink_mission_item_int_message(1, 1, 0, REL, 16, 2, 1, 0, 0, 0, 0,
+                                                        lat, lon, 25.0)  # fmt: skip
+    else:
+        item = mavlink.MAVLink_mission_item_message(1, 1, 0, 3, 16, 2, 1, 0, 0, 0, 0,
+                                                    lat / 1e7, lon / 1e7, 25.0)  # fmt: skip
+    acks = [m for m in send(face, gcs, item, sim.t_s) if m.get_type() == "MISSION_ACK"]
+    assert [(a.type, a.target_system, a.target_component) for a in acks] == [(0, 255, 190)]
+    sim.run(25.0)
+    assert (ap.state.x_m, ap.state.y_m) == pytest.approx((-30.0, 40.0), abs=1.0)
+    assert ap.state.z_m - ap.home_z() == pytest.approx(25.0, abs=0.5)
+    assert ap.mission == ()  # not a mission upload
+    # in LOITER it is refused (MAV_MISSION_ERROR) and the vehicle does not move off
+    assert ap.set_mode(Mode.HOLD, sim.t_s) == 0
+    here = (ap.state.x_m, ap.state.y_m)
+    acks = [m for m in send(face, gcs, item, sim.t_s) if m.get_type() == "MISSION_ACK"]
+    assert [a.type for a in acks] == [1]
+    sim.run(3.0, every=lambda t: ap.manual_control(255, 0.5, t))
+    assert (ap.state.x_m, ap.state.y_m) == pytest.approx(here, abs=1.0)
+
+
+def test_px4_starts_a_ground_mission_with_a_vertical_takeoff() -> None:
+    # Mission::do_need_vertical_takeoff (navigator/mission.cpp): landed with a waypoint
+    # first, PX4 climbs straight up to its altitude (at least MIS_TAKEOFF_ALT) before
+    # heading for it
+    sim = make_sim(PX4)
+    ap, gcs = sim.ap, Gcs()
+    face = MavlinkFace(ap)
+    lat, lon = offset(0.0, 200.0)
+    item = mavlink.MAVLink_mission_item_int_message(1, 1, 0, REL, 16, 0, 1, 0, 0, 0, 0,
+                                                    lat, lon, 30.0)  # fmt: skip
+    send(face, gcs, mavlink.MAVLink_mission_count_message(1, 1, 1, 0), sim.t_s)
+    acks = [m for m in send(face, gcs, item, sim.t_s) if m.get_type() == "MISSION_ACK"]
+    assert [a.type for a in acks] == [0]
+    assert ap.set_mode(Mode.MISSION, sim.t_s) == 0
+    assert ap.command(Command(MAV_CMD_ARM, 1.0), sim.t_s) == 0
+    path: list[tuple[float, float, float]] = []
+    sim.run(60.0, every=lambda t: path.append((ap.state.x_m, ap.state.y_m, ap.state.z_m)))
+    home_z = ap.home_z()
+    climbing = [p for p in path if p[2] - home_z < 29.0]
+    assert climbing
+    assert max(abs(x) for x, _, _ in climbing) < 1.0  # straight up, not diagonally
+    # then the waypoint, reached within NAV_ACC_RAD, where PX4 holds once the mission is done
+    assert math.hypot(ap.state.x_m - 200.0, ap.state.y_m) <= ap.params["NAV_ACC_RAD"] + 0.5
+    assert ap.state.z_m - home_z == pytest.approx(30.0, abs=1.0)
