@@ -419,6 +419,7 @@ _COMMANDS = {
     21: _land,
     20: _rtl,
     192: lambda ap, cmd, now_s: ap.reposition_command(cmd, now_s),
+    34: lambda ap, cmd, now_s: ap.flavour.orbit(ap, cmd, now_s),
     115: lambda ap, cmd, now_s: ap.condition_yaw_command(cmd, now_s),
     178: _change_speed,
     179: _set_home,

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import TYPE_CHECKING, NamedTuple
 
+from vehicle_sim.intents import UNSUPPORTED
+
 if TYPE_CHECKING:
     from vehicle_sim.autopilot import Autopilot
     from vehicle_sim.failsafe import Action, FailsafeInputs, ParamsView
@@ -48,6 +50,7 @@ class Mode(Enum):
     LAND = "land"
     OFFBOARD = "offboard"  # PX4 only
     GUIDED = "guided"  # ArduCopter only
+    ORBIT = "orbit"  # PX4 POSCTL.ORBIT: circling a centre (MAV_CMD_DO_ORBIT)
     BRAKE = "brake"  # ArduCopter only
 
 
@@ -61,6 +64,7 @@ POSITION_MODES = frozenset(
         Mode.OFFBOARD,
         Mode.GUIDED,
         Mode.BRAKE,
+        Mode.ORBIT,
     }
 )
 # modes a vehicle without a pilot's sticks cannot fly (PX4 refuses them without RC)
@@ -220,6 +224,10 @@ class Flavour:
         """DO_REPOSITION's param4 as the heading to hold (radians), None: keep the heading.
         MAVLink's spec says degrees; each firmware reads it its own way."""
         return None
+
+    def orbit(self, ap: Autopilot, cmd: Command, now_s: float) -> int:
+        """MAV_CMD_DO_ORBIT -> MAV_RESULT (unsupported unless the firmware has it)."""
+        return UNSUPPORTED
 
     def acceptance_radius_m(self, params: ParamsView) -> float:
         """How near a waypoint counts as reached, unless the item says."""

@@ -10,7 +10,8 @@ already, flies home, then lands (PX4 via RTL_DESCEND_ALT, ArduCopter after RTL_L
 from __future__ import annotations
 
 import math
-from enum import Enum
+from dataclasses import dataclass
+from enum import Enum, IntEnum
 from typing import TYPE_CHECKING, cast
 
 from vehicle_sim.dynamics import Demand
@@ -42,6 +43,30 @@ _HOLD_MODES = frozenset(
 _GLOBAL_AMSL = (0, 5)
 _GLOBAL_RELATIVE = (3, 6)
 _GLOBAL_TERRAIN = (10, 11)
+
+
+class OrbitYaw(IntEnum):
+    """ORBIT_YAW_BEHAVIOUR: where the nose points while circling."""
+
+    FRONT_TO_CENTER = 0
+    INITIAL_HEADING = 1
+    UNCONTROLLED = 2
+    FRONT_TANGENT = 3
+    RC_CONTROLLED = 4
+
+
+@dataclass(frozen=True, slots=True)
+class Orbit:
+    """A circle to fly (world frame): its centre, radius, speed (positive clockwise seen
+    from above, as DO_ORBIT's signed radius) and what the nose does."""
+
+    cx_m: float
+    cy_m: float
+    z_m: float
+    radius_m: float
+    speed_mps: float
+    yaw: OrbitYaw = OrbitYaw.FRONT_TO_CENTER
+    heading_rad: float = 0.0  # for INITIAL_HEADING
 
 
 class RtlPhase(Enum):
@@ -105,6 +130,7 @@ class Guidance:
         self.item_started = False
         self.item_arrived_s = _NAN
         self.mission_takeoff_z = _NAN  # PX4's climb before a first waypoint, while it lasts
+        self.orbit: Orbit | None = None  # the circle ORBIT flies
         self._speeds_version = -1
         self._speeds = DEFAULT_SPEEDS
 
@@ -149,6 +175,8 @@ class Guidance:
         elif mode is Mode.MISSION:
             self.item_started = False
             self.mission_takeoff_z = _NAN
+        elif mode is Mode.ORBIT:
+            self.orbit = None  # DO_ORBIT sets its circle next; a mode switch alone gets 1 m
 
     def home_z(self) -> float:
         return (self.home or self.origin)[2]
@@ -278,6 +306,8 @@ class Guidance:
             )
         if mode is Mode.GUIDED:
             return self._guided_demand(now_s, cruise, up, down)
+        if mode is Mode.ORBIT:
+            return self._orbit_demand(max_h, up, down)
         if mode is Mode.TAKEOFF:
             x, y, _ = self.hold
             if self.state.z_m >= self.takeoff_z - 0.5:
@@ -335,6 +365,27 @@ class Guidance:
             up,
             dn,
         )
+
+    def _orbit_demand(self, max_h: float, up: float, down: float) -> Demand:
+        """On the circle nearest the vehicle, the tangent speed as feed-forward (PX4's
+        FlightTaskOrbit), the speed kept within the centripetal acceleration it can fly."""
+        st, o = self.state, self.orbit
+        if o is None:  # entered by SET_MODE: a 1 m circle at 1 m/s around here
+            o = self.orbit = Orbit(st.x_m, st.y_m, st.z_m, 1.0, 1.0, heading_rad=st.yaw_rad)
+        dx, dy = st.x_m - o.cx_m, st.y_m - o.cy_m
+        d = math.hypot(dx, dy)
+        ux, uy = (dx / d, dy / d) if d > 1e-6 else (0.0, 1.0)  # x east, y north
+        turn = 1.0 if o.speed_mps >= 0 else -1.0
+        tx, ty = uy * turn, -ux * turn  # clockwise: north -> east
+        speed = min(abs(o.speed_mps), max_h, math.sqrt(o.radius_m * self.dyn.max_accel_h_mps2))
+        yaw = {
+            OrbitYaw.FRONT_TO_CENTER: math.atan2(-ux, -uy),
+            OrbitYaw.INITIAL_HEADING: o.heading_rad,
+            OrbitYaw.FRONT_TANGENT: math.atan2(tx, ty),
+        }.get(o.yaw, _NAN)
+        return Demand(True, o.cx_m + o.radius_m * ux, o.cy_m + o.radius_m * uy, o.z_m,
+                      tx * speed, ty * speed, 0.0, yaw % (2 * math.pi),
+                      max_speed_h_mps=max_h, max_climb_mps=up, max_descent_mps=down)  # fmt: skip
 
     def _land_demand(
         self, x: float, y: float, slow: float, fast: float, slow_below_m: float

@@ -85,6 +85,7 @@ PX4_PARAMS = (
     ParamDef("MPC_LAND_ALT1", 10.0),
     ParamDef("MPC_LAND_ALT2", 5.0),
     ParamDef("NAV_ACC_RAD", 10.0),
+    ParamDef("MC_ORBIT_RAD_MAX", 1000.0),  # m
     ParamDef("RTL_RETURN_ALT", 60.0),
     ParamDef("RTL_DESCEND_ALT", 30.0),
     ParamDef("RTL_LAND_DELAY", 0.0),

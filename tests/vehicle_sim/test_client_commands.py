@@ -5,6 +5,7 @@ on a virtual clock (simkit), its MAVLink face takes the encoded bytes."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
@@ -146,3 +147,46 @@ def test_px4_starts_a_ground_mission_with_a_vertical_takeoff() -> None:
     # then the waypoint, reached within NAV_ACC_RAD, where PX4 holds once the mission is done
     assert math.hypot(ap.state.x_m - 200.0, ap.state.y_m) <= ap.params["NAV_ACC_RAD"] + 0.5
     assert ap.state.z_m - home_z == pytest.approx(30.0, abs=1.0)
+
+
+@pytest.mark.parametrize("radius_m", [30.0, -30.0])
+def test_px4_do_orbit_circles_the_centre_in_its_orbit_mode(radius_m: float) -> None:
+    # Commander: DO_ORBIT switches to POSCTL.ORBIT (HEARTBEAT main mode 3, sub mode 1,
+    # px4_custom_mode.h), FlightTaskOrbit flies it: param1 the radius, its sign the
+    # direction (positive clockwise), param2 the tangential speed, param3 the yaw
+    # behaviour (0: front to the centre), x/y the centre, z AMSL whatever the frame says
+    sim, face = flying(PX4)
+    ap, gcs = sim.ap, Gcs()
+    lat, lon = offset(0.0, 50.0)
+    amsl = ap.state.z_m + ORIGIN.alt_m + 5.0
+    cmd = mavlink.MAVLink_command_int_message(1, 1, REL, 34, 0, 0, radius_m, 5.0, 0, math.nan,
+                                              lat, lon, amsl)  # fmt: skip
+    acks = [m for m in send(face, gcs, cmd, sim.t_s) if m.get_type() == "COMMAND_ACK"]
+    assert [(a.command, a.result) for a in acks] == [(34, 0)]
+    sim.run(40.0)  # out to the circle
+    bearings, dists = [], []
+
+    def sample(t: float) -> None:
+        dx, dy = ap.state.x_m - 50.0, ap.state.y_m
+        bearings.append(math.atan2(dx, dy))
+        dists.append(math.hypot(dx, dy))
+
+    sim.run(20.0, every=sample)
+    assert max(abs(d - 30.0) for d in dists) < 2.0
+    turned = sum((b1 - b0 + math.pi) % (2 * math.pi) - math.pi
+                 for b0, b1 in itertools.pairwise(bearings))  # fmt: skip
+    assert math.copysign(1.0, turned) == math.copysign(1.0, radius_m)  # clockwise if positive
+    assert abs(turned) * 30.0 / 20.0 == pytest.approx(5.0, rel=0.1)  # 5 m/s along the circle
+    assert ap.state.z_m + ORIGIN.alt_m == pytest.approx(amsl, abs=0.5)
+    to_centre = math.atan2(50.0 - ap.state.x_m, -ap.state.y_m) % (2 * math.pi)
+    assert abs((ap.state.yaw_rad - to_centre + math.pi) % (2 * math.pi) - math.pi) < 0.1
+    hb = next(m for m in gcs.decode(face.tick(sim.t_s, 0.0)) if m.get_type() == "HEARTBEAT")
+    assert ((hb.custom_mode >> 16) & 0xFF, hb.custom_mode >> 24) == (3, 1)
+
+
+def test_do_orbit_on_the_ground_is_refused_and_ardupilot_copter_does_not_know_it() -> None:
+    ap = make_sim(PX4).ap
+    assert ap.command(Command(34, 30.0, 5.0), 0.0) == 1  # TEMPORARILY_REJECTED: not flying
+    assert ap.mode is not Mode.ORBIT
+    sim, _ = flying(ARDUPILOT)
+    assert sim.ap.command(Command(34, 30.0, 5.0), sim.t_s) == 3  # UNSUPPORTED, as ArduCopter

@@ -33,6 +33,7 @@ from vehicle_sim.flavour import (
     Mode,
     Speeds,
 )
+from vehicle_sim.guidance import Orbit, OrbitYaw
 from vehicle_sim.intents import ACCEPTED, FAILED, SEV_CRITICAL, TEMPORARILY_REJECTED
 from vehicle_sim.params import PX4_FENCE, PX4_PARAMS
 from vehicle_sim.streams import COMMON_STREAMS
@@ -83,10 +84,12 @@ class Px4Flavour(Flavour):
             return Mode.HOLD
         if main == 4 and sub == 0:
             return None
-        for mode, packed in self.modes.items():
-            if (packed >> 16) & 0xFF == main and (main != 4 or (packed >> 24) & 0xFF == sub):
-                return mode
-        return None
+        exact = {((p >> 16) & 0xFF, (p >> 24) & 0xFF): m for m, p in self.modes.items()}
+        if (main, sub) in exact:
+            return exact[main, sub]  # POSCTL.ORBIT and the AUTO sub modes
+        if main == 4:
+            return None
+        return exact.get((main, 0))  # other sub modes (POSCTL_SLOW): the main mode
 
     def refuses_mode(self, ap: Autopilot, mode: Mode) -> str | None:
         if mode in MANUAL_MODES:
@@ -204,6 +207,34 @@ class Px4Flavour(Flavour):
         ap.fs_memory = ap.fs_memory.without_pending()
         return None
 
+    def orbit(self, ap: Autopilot, cmd: Command, now_s: float) -> int:
+        # Commander switches to POSCTL.ORBIT and FlightTaskOrbit applies the command:
+        # param1 radius (its sign the direction: positive clockwise, within 1 m ..
+        # MC_ORBIT_RAD_MAX), param2 tangential speed, param3 ORBIT_YAW_BEHAVIOUR, x/y the
+        # centre (unset: here), z AMSL whatever the frame says (unset: this altitude)
+        st = ap.state
+        if not ap.armed or st.on_ground:
+            ap.say(SEV_CRITICAL, "Orbit denied: not flying")
+            return TEMPORARILY_REJECTED
+        if not ap.gps_ok:
+            ap.say(SEV_CRITICAL, "Mode change to Orbit failed: requires position")
+            return TEMPORARILY_REJECTED
+        radius = 1.0 if math.isnan(cmd.p1) else cmd.p1
+        speed = 1.0 if math.isnan(cmd.p2) else abs(cmd.p2)
+        size = min(max(abs(radius), 1.0), ap.params["MC_ORBIT_RAD_MAX"])
+        yaw = OrbitYaw.FRONT_TO_CENTER
+        if not math.isnan(cmd.p3) and int(cmd.p3) in OrbitYaw._value2member_map_:
+            yaw = OrbitYaw(int(cmd.p3))
+        if math.isnan(cmd.p5) or math.isnan(cmd.p6):
+            cx, cy = st.x_m, st.y_m
+        else:
+            cx, cy, _ = ap.frame.to_mission(cmd.p5, cmd.p6, 0.0)
+        z = st.z_m if math.isnan(cmd.p7) else cmd.p7 - ap.frame.origin.alt_m
+        ap.enter_mode(Mode.ORBIT, now_s)
+        ap.orbit = Orbit(cx, cy, z, size, math.copysign(speed, radius), yaw, st.yaw_rad)
+        ap.fs_memory = ap.fs_memory.without_pending()
+        return ACCEPTED
+
     def reposition_yaw_rad(self, param4: float) -> float | None:
         # Navigator::run (navigator_main.cpp): rep->current.yaw = cmd.param4, a
         # position_setpoint yaw in radians; MAVSDK's goto_location sends radians too
@@ -233,6 +264,7 @@ PX4 = Px4Flavour(
         Mode.MISSION: _px4(4, 4),
         Mode.RTL: _px4(4, 5),
         Mode.LAND: _px4(4, 6),
+        Mode.ORBIT: _px4(3, 1),  # PX4_CUSTOM_SUB_MODE_POSCTL_ORBIT
     },
     mode_names={
         Mode.MANUAL: "MANUAL",
@@ -245,6 +277,7 @@ PX4 = Px4Flavour(
         Mode.MISSION: "AUTO.MISSION",
         Mode.RTL: "AUTO.RTL",
         Mode.LAND: "AUTO.LAND",
+        Mode.ORBIT: "POSCTL.ORBIT",
     },
     boot_mode=Mode.HOLD,  # PX4 without RC sits in Hold
     params=PX4_PARAMS,
