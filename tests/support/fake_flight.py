@@ -144,6 +144,19 @@ class FakeLink:
         self._reply(f"interval {message}")
         self.intervals[message] = rate_hz
 
+    async def param_get(self, name: str) -> float:
+        """The speed limits its kinematics keep (as the firmware names them); nothing else."""
+        self._reply(f"param_get {name}")
+        h, v = MAX_H_MPS, MAX_V_MPS
+        if self.flavour is Flavour.PX4:
+            limits = {"MPC_XY_VEL_MAX": h, "MPC_Z_VEL_MAX_UP": v, "MPC_Z_VEL_MAX_DN": v}
+        else:  # cm/s
+            limits = {"WPNAV_SPEED": h * 100, "WPNAV_SPEED_UP": v * 100, "WPNAV_SPEED_DN": v * 100}
+        if name not in limits:
+            raise LinkTimeoutError(f"param_get({name}): no PARAM_VALUE", command="param_get",
+                                   sysid=self.sysid)  # fmt: skip
+        return limits[name]
+
     async def start_offboard_control(self, takeoff_alt_m: float, *, timeout_s: float) -> Telemetry:
         self._reply("start_offboard_control")
         self.armed, self.mode = True, self.control_mode
