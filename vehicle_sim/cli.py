@@ -39,6 +39,8 @@ pre-flight faults (--fault NAME[@SYSID], repeatable; no @SYSID = every vehicle):
   no-fence     no geofence parameters, fence missions refused, capability bit cleared
   fs-gcs-off   GCS failsafe off (ArduPilot FS_GCS_ENABLE=0, PX4 NAV_DLL_ACT=0)
   fs-gcs-land  GCS failsafe lands in place (ArduPilot FS_GCS_ENABLE=5, PX4 NAV_DLL_ACT=3)
+  no-message-interval  SET_MESSAGE_INTERVAL refused (UNSUPPORTED, as firmware older than
+               the command); REQUEST_DATA_STREAM still works
 time: every MAVLink time (time_boot_ms, time_usec) is simulated time since start,
 which runs --speedup times faster than the wall clock. With --lockstep-port the fleet
 hosts the lockstep clock instead: simulated time advances tick by tick once every peer

@@ -106,6 +106,7 @@ class FleetConfig:
             no_fence=mine.no_fence or every.no_fence,
             fs_gcs_off=mine.fs_gcs_off or every.fs_gcs_off,
             fs_gcs_land=mine.fs_gcs_land or every.fs_gcs_land,
+            no_message_interval=mine.no_message_interval or every.no_message_interval,
         )
 
 

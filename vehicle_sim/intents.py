@@ -91,8 +91,10 @@ class Faults:
     no_fence: bool = False
     fs_gcs_off: bool = False
     fs_gcs_land: bool = False
+    no_message_interval: bool = False
 
-    NAMES = ("no-gps", "low-battery", "no-fence", "fs-gcs-off", "fs-gcs-land")
+    NAMES = ("no-gps", "low-battery", "no-fence", "fs-gcs-off", "fs-gcs-land",
+             "no-message-interval")  # fmt: skip
 
     @classmethod
     def from_names(cls, names: frozenset[str]) -> Faults:
@@ -105,4 +107,5 @@ class Faults:
             no_fence="no-fence" in names,
             fs_gcs_off="fs-gcs-off" in names,
             fs_gcs_land="fs-gcs-land" in names,
+            no_message_interval="no-message-interval" in names,
         )

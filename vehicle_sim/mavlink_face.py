@@ -403,6 +403,8 @@ class MavlinkFace:
         return frames
 
     def _message_interval(self, cmd: Command, now_s: float) -> int:
+        if self.ap.faults.no_message_interval:
+            return UNSUPPORTED
         if math.isnan(cmd.p1) or math.isnan(cmd.p2):
             return DENIED
         mid = int(cmd.p1)

@@ -17,6 +17,7 @@ import numpy as np
 from ground_station.executor.fleet import FleetVehicle
 from ground_station.executor.types import ExecutorError
 from ground_station.links import HomePosition, LinkError, LinkTimeoutError
+from ground_station.links.flavour import DATA_STREAM_FALLBACK
 from ground_station.links.flavours import strategy_for
 from planner import GeoOrigin, Mission, geodetic_to_mission, origin_placing
 
@@ -86,6 +87,8 @@ async def configure_streams(v: FleetVehicle, log: logging.Logger) -> dict[str, s
     if v.streams is not None:
         return v.streams
     asked: dict[str, str | None] = {}
+    groups = strategy_for(v.latest().flavour).data_streams
+    fallback: dict[int, float] = {}  # REQUEST_DATA_STREAM group -> the fastest rate it owes
     for name, rate_hz in STREAM_RATES_HZ.items():
         try:
             await v.link.set_message_interval(name, rate_hz)
@@ -95,10 +98,31 @@ async def configure_streams(v: FleetVehicle, log: logging.Logger) -> dict[str, s
             asked[name] = "no answer"
             break
         except (LinkError, ValueError) as exc:
-            log.info("%s: stream %s left as it is: %s", v.label, name, exc)
-            asked[name] = exc.result if isinstance(exc, LinkError) else str(exc)
+            group = groups.get(name)
+            if group is None or rate_hz <= 0:
+                log.info("%s: stream %s left as it is: %s", v.label, name, exc)
+                asked[name] = _why(exc)
+                continue
+            fallback[group] = max(fallback.get(group, 0.0), rate_hz)
+            asked[name] = f"{DATA_STREAM_FALLBACK}{group}"
+    for group, rate_hz in sorted(fallback.items()):
+        # what ArduPilot still honours (its SRn_ rates, whole Hz): the group, once
+        log.info("%s: SET_MESSAGE_INTERVAL refused; REQUEST_DATA_STREAM %d at %d Hz",
+                 v.label, group, math.ceil(rate_hz))  # fmt: skip
+        try:
+            await v.link.request_data_stream(group, math.ceil(rate_hz))
+        except (LinkError, ValueError) as exc:
+            log.info("%s: REQUEST_DATA_STREAM %d not sent: %s", v.label, group, exc)
+            for name in [n for n, w in asked.items() if w == f"{DATA_STREAM_FALLBACK}{group}"]:
+                asked[name] = _why(exc)
     v.streams = asked
     return asked
+
+
+def _why(exc: LinkError | ValueError) -> str:
+    """A refusal as the streams row names it: the MAV_RESULT, else the message."""
+    result = exc.result if isinstance(exc, LinkError) else None
+    return str(result) if result else str(exc)
 
 
 async def read_speed_limits(v: FleetVehicle, log: logging.Logger) -> None:

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum, StrEnum
 from typing import NamedTuple
 
@@ -82,6 +82,11 @@ class ModeCodec:
     aliases: Mapping[str, str]  # other names a caller may use -> ours
 
 
+# how a stream asked for by its REQUEST_DATA_STREAM group (SET_MESSAGE_INTERVAL refused)
+# is reported: this, then the group's number
+DATA_STREAM_FALLBACK = "REQUEST_DATA_STREAM "
+
+
 class SpeedLimits(NamedTuple):
     """What the vehicle's position controller flies at most, from its parameters (m/s)."""
 
@@ -120,6 +125,9 @@ class FlavourStrategy:
     # own hold mode follows the pilot's throttle, and without RC it descends
     hold_in_setpoint_mode: bool = False
     speed_params: tuple[str, ...] = ()  # what speed_limits reads
+    # message -> the REQUEST_DATA_STREAM group that carries it, for a vehicle that refuses
+    # SET_MESSAGE_INTERVAL (empty: no such fallback)
+    data_streams: Mapping[str, int] = field(default_factory=dict)
 
     # --- modes ------------------------------------------------------------------------------
     def mode_table(self, vehicle_type: int) -> Mapping[int, str]:

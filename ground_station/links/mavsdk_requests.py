@@ -203,6 +203,12 @@ class MavsdkRequests(LinkBase):
         async with self._command_lock:
             await self._attempts(name, once, retries=cfg.command_retries, done=done)
 
+    async def request_data_stream(self, stream_id: int, rate_hz: int) -> None:
+        # MAVSDK asks for its streams by SET_MESSAGE_INTERVAL itself; this backend is PX4's
+        raise LinkError(f"request_data_stream on vehicle {self._sysid}: not with the MAVSDK "
+                        "backend (use --backend pymavlink)", command="request_data_stream",
+                        sysid=self._sysid, result="UNSUPPORTED")  # fmt: skip
+
     # --- parameters ---------------------------------------------------------------------------
     async def param_get(self, name: str) -> float | int:
         label = f"param_get({name})"

@@ -181,6 +181,17 @@ def param_id(name: str) -> bytes:
     return raw
 
 
+def request_data_stream(
+    target_system: int, target_component: int, stream_id: int, rate_hz: int
+) -> Message:
+    """REQUEST_DATA_STREAM: ``stream_id`` (MAV_DATA_STREAM) at ``rate_hz`` (0 stops it)."""
+    if not 0 <= rate_hz <= 0xFFFF:
+        raise ValueError(f"a data stream's rate is 0..65535 Hz, got {rate_hz}")
+    return mavlink.MAVLink_request_data_stream_message(
+        target_system, target_component, stream_id, rate_hz, 1 if rate_hz > 0 else 0
+    )
+
+
 def param_request_read(target_system: int, target_component: int, name: str) -> Message:
     return mavlink.MAVLink_param_request_read_message(
         target_system, target_component, param_id(name), -1

@@ -149,6 +149,11 @@ class VehicleLink(Protocol):
         """Stream ``message`` at ``rate_hz`` (0 stops it)."""
         ...
 
+    async def request_data_stream(self, stream_id: int, rate_hz: int) -> None:
+        """REQUEST_DATA_STREAM (ArduPilot's groups of messages): sent once, unanswered by
+        design; what comes of it shows in the telemetry."""
+        ...
+
     async def start_offboard_control(
         self, takeoff_alt_m: float, *, timeout_s: float = 60.0
     ) -> Telemetry:

@@ -130,6 +130,11 @@ class PymavlinkLink(LinkBase):
         self._send(lambda boot_ms: messages.velocity_target_ned(
             sysid, compid, (0.0, 0.0, 0.0), time_boot_ms=boot_ms))  # fmt: skip
 
+    async def request_data_stream(self, stream_id: int, rate_hz: int) -> None:
+        self._require_vehicle(f"request_data_stream({stream_id}, {rate_hz} Hz)")
+        msg = messages.request_data_stream(self._sysid, self._compid, stream_id, rate_hz)
+        self._transport.send(self._sysid, msg)
+
     # --- parameters and missions --------------------------------------------------------------
     async def param_get(self, name: str) -> float | int:
         self._require_vehicle(f"param_get({name})")

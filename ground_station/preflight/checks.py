@@ -45,6 +45,7 @@ from ground_station.links import (
     HomePosition,
     Telemetry,
 )
+from ground_station.links.flavour import DATA_STREAM_FALLBACK
 from ground_station.links.flavours import strategy_for
 from ground_station.links.names import (
     MULTIROTOR_TYPES,
@@ -204,7 +205,10 @@ def check_streams(
     wanted = {s: hz for s, hz in rates_hz.items() if hz > 0}
     if not asked:
         return Check(name, Status.WARN, "not asked: the vehicle did not answer")
-    refused = [f"{s} ({why})" for s, why in asked.items() if why is not None]
+    regrouped = [f"{s} ({why.removeprefix(DATA_STREAM_FALLBACK)})" for s, why in asked.items()
+                 if why is not None and why.startswith(DATA_STREAM_FALLBACK)]  # fmt: skip
+    refused = [f"{s} ({why})" for s, why in asked.items()
+               if why is not None and not why.startswith(DATA_STREAM_FALLBACK)]  # fmt: skip
     came, slow = [], []
     for stream, hz in wanted.items():
         n = heard.get(stream, 0)
@@ -213,6 +217,8 @@ def check_streams(
         if n < max(1, math.floor(0.5 * hz * window_s)):
             slow.append(stream)
     detail = f"came/asked Hz over {window_s:.1f} s: {', '.join(came)}"
+    if regrouped:  # SET_MESSAGE_INTERVAL refused, the group asked for instead
+        detail += f"; by REQUEST_DATA_STREAM: {', '.join(regrouped)}"
     if refused:
         detail += f"; refused: {', '.join(refused)}"
     if slow or refused:

@@ -116,6 +116,18 @@ def test_streams_that_came_at_the_rates_asked_for_pass() -> None:
                         "SYS_STATUS 1.0/1, BATTERY_STATUS 0.5/0.5")  # fmt: skip
 
 
+def test_streams_asked_by_their_data_stream_group_pass_when_they_come() -> None:
+    heard = {"GLOBAL_POSITION_INT": 40, "SYS_STATUS": 4, "BATTERY_STATUS": 2}
+    asked = {**ASKED, "GLOBAL_POSITION_INT": "REQUEST_DATA_STREAM 6",
+             "SYS_STATUS": "REQUEST_DATA_STREAM 2"}  # fmt: skip
+    c = check_streams(RATES, asked, heard, 4.0)
+    assert c.status is Status.OK
+    assert c.detail.endswith("; by REQUEST_DATA_STREAM: GLOBAL_POSITION_INT (6), SYS_STATUS (2)")
+    slow = check_streams(RATES, asked, {**heard, "GLOBAL_POSITION_INT": 3}, 4.0)
+    assert slow.status is Status.WARN
+    assert slow.detail.startswith("slow or missing: GLOBAL_POSITION_INT; ")
+
+
 @pytest.mark.parametrize(
     ("heard", "asked", "says"),
     [

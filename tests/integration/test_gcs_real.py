@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import pty
+import re
 import select
 import signal
 import subprocess
@@ -149,6 +150,42 @@ def test_the_failsafe_row_says_what_a_lost_gcs_means_and_landing_in_place_can_be
             result, detail = rows[(sysid, "failsafe")]
             assert result == "ok", detail
             assert detail.startswith("on GCS loss this vehicle will: RTL at 15 m after 5 s")
+        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
+    finally:
+        fleet.stop()
+
+
+def test_an_autopilot_refusing_set_message_interval_is_asked_by_request_data_stream(
+    tmp_path: Path,
+) -> None:
+    # silent, and SET_MESSAGE_INTERVAL answered UNSUPPORTED: the ground station asks for
+    # ArduCopter's REQUEST_DATA_STREAM groups instead, and the checks pass on what came;
+    # vehicle 2 has no fence support, so the gate still refuses before anything is armed
+    fleet = Fleet.start(DEMO, 6, *SILENT, "--fault", "no-message-interval", "--fault",
+                        "no-fence@2", flavor="ardupilot", lockstep=True)  # fmt: skip
+    try:
+        url = f"udpin://127.0.0.1:{fleet.base_port}"
+        done = run_gcs(
+            gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes"), clock=fleet.clock_port), 90
+        )
+        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
+        assert done.stderr.startswith("skyrelay gcs: pre-flight check failed: sysid 2: geofence"), (
+            done.stderr
+        )
+        rows = table_rows(done.stdout)
+        for sysid in range(1, 7):
+            _, detail = rows[(sysid, "streams")]
+            came = re.search(r"GLOBAL_POSITION_INT (\d+\.\d)/10\b", detail)
+            assert came is not None, detail
+            assert float(came.group(1)) >= 8.0, detail  # the group's 10 Hz came
+            assert "by REQUEST_DATA_STREAM: GLOBAL_POSITION_INT (6), SYS_STATUS (2)" in detail
+        for sysid in (1, 3, 4, 5, 6):
+            failed = [(c, rows[(sysid, c)]) for c in CHECKS if rows[(sysid, c)][0] == "FAIL"]
+            assert failed == [], (sysid, failed)
+        sent = sent_types(tmp_path / "mission.tlog", {"REQUEST_DATA_STREAM"})
+        groups = {(m.target_system, m.req_stream_id, m.req_message_rate) for m in sent}
+        for sysid in range(1, 7):
+            assert {(sysid, 6, 10), (sysid, 2, 1), (sysid, 12, 2)} <= groups, sorted(groups)
         assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         fleet.stop()

@@ -144,6 +144,9 @@ class FakeLink:
         self._reply(f"interval {message}")
         self.intervals[message] = rate_hz
 
+    async def request_data_stream(self, stream_id: int, rate_hz: int) -> None:
+        self._reply(f"data stream {stream_id}")
+
     async def param_get(self, name: str) -> float:
         """The speed limits its kinematics keep (as the firmware names them); nothing else."""
         self._reply(f"param_get {name}")

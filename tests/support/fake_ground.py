@@ -134,6 +134,9 @@ class FakeLink:
                                    command="set_message_interval", sysid=self.sysid)  # fmt: skip
         self.streams[message] = (rate_hz, self.clock.now())
 
+    async def request_data_stream(self, stream_id: int, rate_hz: int) -> None:
+        self.calls.append(("request_data_stream", (stream_id, rate_hz)))
+
     def message_counts(self) -> dict[str, int]:
         """Each stream asked for, at its rate since it was asked."""
         now = self.clock.now()

@@ -131,6 +131,14 @@ ARDUPILOT_ALIASES: Mapping[str, str] = {
     "OFFBOARD": "GUIDED",
 }
 
+# REQUEST_DATA_STREAM groups (MAV_DATA_STREAM: EXTENDED_STATUS 2, POSITION 6, EXTRA1 10,
+# EXTRA2 11, EXTRA3 12) of the messages we ask for: ArduCopter/GCS_Mavlink.cpp STREAM_*_msgs
+ARDUCOPTER_DATA_STREAMS: Mapping[str, int] = {
+    "SYS_STATUS": 2, "GPS_RAW_INT": 2, "MISSION_CURRENT": 2, "POSITION_TARGET_GLOBAL_INT": 2,
+    "GLOBAL_POSITION_INT": 6, "LOCAL_POSITION_NED": 6, "ATTITUDE": 10, "VFR_HUD": 11,
+    "BATTERY_STATUS": 12, "EXTENDED_SYS_STATE": 12,
+}  # fmt: skip
+
 FS_GCS_ENABLE = {0: "Disabled", 1: "RTL", 2: "Continue in AUTO", 3: "SmartRTL or RTL",
                  4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL",
                  7: "Brake or Land"}  # fmt: skip
@@ -241,4 +249,5 @@ ARDUPILOT = ArduPilotStrategy(
     # GUID_TIMEOUT), whoever is listening
     hold_in_setpoint_mode=True,
     speed_params=("WPNAV_SPEED", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN"),
+    data_streams=ARDUCOPTER_DATA_STREAMS,
 )
