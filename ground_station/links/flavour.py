@@ -101,6 +101,15 @@ class GcsLossOutcome(NamedTuple):
     words: str  # "RTL at 15 m after 5 s"
     lands_in_place: bool  # it comes down where it is: over the disaster area
 
+    @classmethod
+    def of(
+        cls, table: Mapping[int, tuple[str, bool]], action: int, after: str
+    ) -> GcsLossOutcome | None:
+        """The outcome of ``action`` in a firmware's table of (words, lands in place),
+        said with when it acts; None for an action the table does not know."""
+        known = table.get(action)
+        return None if known is None else cls(f"{known[0]} {after}", known[1])
+
 
 @dataclass(frozen=True, slots=True)
 class FlavourStrategy:

@@ -93,21 +93,28 @@ def test_a_failed_check_is_refused_before_anything_is_armed(
 SILENT = tuple(f"--rate={name}=0" for name in STREAM_NAMES)
 
 
+def refused_by_the_gate(
+    fleet: Fleet, out: Path, sysid: int, check: str, *extra: str
+) -> dict[tuple[int, str], tuple[str, str]]:
+    """``gcs --real --yes`` against ``fleet``: exit 2 on one line naming ``sysid`` and
+    ``check``, nothing armed; -> the pre-flight table."""
+    url = f"udpin://127.0.0.1:{fleet.base_port}"
+    flags = ("--real", "--yes", *extra)
+    done = run_gcs(gcs_command(DEMO, out, url, extra=flags, clock=fleet.clock_port), 90)
+    assert done.returncode == 2, done.stdout[-3000:] + done.stderr
+    said = f"skyrelay gcs: pre-flight check failed: sysid {sysid}: {check}"
+    assert done.stderr.startswith(said), done.stderr
+    assert_nothing_armed(fleet, out / "mission.tlog")
+    return table_rows(done.stdout)
+
+
 def test_a_silent_autopilot_is_asked_for_its_streams_before_the_checks(tmp_path: Path) -> None:
     # vehicle 2 has no fence support, so the gate refuses (exit 2) after its table, before
     # anything is armed; the others pass every check on what they were asked to send
     fleet = Fleet.start(DEMO, 6, *SILENT, "--fault", "no-fence@2", flavor="ardupilot",
                         lockstep=True)  # fmt: skip
     try:
-        url = f"udpin://127.0.0.1:{fleet.base_port}"
-        done = run_gcs(
-            gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes"), clock=fleet.clock_port), 90
-        )
-        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
-        assert done.stderr.startswith("skyrelay gcs: pre-flight check failed: sysid 2: geofence"), (
-            done.stderr
-        )
-        rows = table_rows(done.stdout)
+        rows = refused_by_the_gate(fleet, tmp_path, 2, "geofence")
         for sysid in range(1, 7):  # the table says what was asked for and what came
             result, detail = rows[(sysid, "streams")]
             assert result == "ok", detail
@@ -122,7 +129,6 @@ def test_a_silent_autopilot_is_asked_for_its_streams_before_the_checks(tmp_path:
         for sysid in range(1, 7):
             for name in ("GLOBAL_POSITION_INT", "SYS_STATUS", "GPS_RAW_INT", "BATTERY_STATUS"):
                 assert (sysid, STREAM_NAMES[name]) in asked, (sysid, name)
-        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         fleet.stop()
 
@@ -135,14 +141,7 @@ def test_the_failsafe_row_says_what_a_lost_gcs_means_and_landing_in_place_can_be
     fleet = Fleet.start(DEMO, 6, "--fault", "fs-gcs-land@3", "--fault", "no-gps@5",
                         flavor="ardupilot", lockstep=True)  # fmt: skip
     try:
-        url = f"udpin://127.0.0.1:{fleet.base_port}"
-        extra = ("--real", "--yes", "--accept-landing-in-place")
-        done = run_gcs(gcs_command(DEMO, tmp_path, url, extra=extra, clock=fleet.clock_port), 90)
-        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
-        assert done.stderr.startswith("skyrelay gcs: pre-flight check failed: sysid 5: gps"), (
-            done.stderr
-        )
-        rows = table_rows(done.stdout)
+        rows = refused_by_the_gate(fleet, tmp_path, 5, "gps", "--accept-landing-in-place")
         result, detail = rows[(3, "failsafe")]
         assert result == "ok", detail
         assert detail.startswith("on GCS loss this vehicle will: land where it is after 5 s")
@@ -150,7 +149,6 @@ def test_the_failsafe_row_says_what_a_lost_gcs_means_and_landing_in_place_can_be
             result, detail = rows[(sysid, "failsafe")]
             assert result == "ok", detail
             assert detail.startswith("on GCS loss this vehicle will: RTL at 15 m after 5 s")
-        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         fleet.stop()
 
@@ -164,15 +162,7 @@ def test_an_autopilot_refusing_set_message_interval_is_asked_by_request_data_str
     fleet = Fleet.start(DEMO, 6, *SILENT, "--fault", "no-message-interval", "--fault",
                         "no-fence@2", flavor="ardupilot", lockstep=True)  # fmt: skip
     try:
-        url = f"udpin://127.0.0.1:{fleet.base_port}"
-        done = run_gcs(
-            gcs_command(DEMO, tmp_path, url, extra=("--real", "--yes"), clock=fleet.clock_port), 90
-        )
-        assert done.returncode == 2, done.stdout[-3000:] + done.stderr
-        assert done.stderr.startswith("skyrelay gcs: pre-flight check failed: sysid 2: geofence"), (
-            done.stderr
-        )
-        rows = table_rows(done.stdout)
+        rows = refused_by_the_gate(fleet, tmp_path, 2, "geofence")
         for sysid in range(1, 7):
             _, detail = rows[(sysid, "streams")]
             came = re.search(r"GLOBAL_POSITION_INT (\d+\.\d)/10\b", detail)
@@ -186,7 +176,6 @@ def test_an_autopilot_refusing_set_message_interval_is_asked_by_request_data_str
         groups = {(m.target_system, m.req_stream_id, m.req_message_rate) for m in sent}
         for sysid in range(1, 7):
             assert {(sysid, 6, 10), (sysid, 2, 1), (sysid, 12, 2)} <= groups, sorted(groups)
-        assert_nothing_armed(fleet, tmp_path / "mission.tlog")
     finally:
         fleet.stop()
 

@@ -47,6 +47,14 @@ def offset(north_m: float, east_m: float) -> tuple[int, int]:
     return round(lat * 1e7), round(lon * 1e7)
 
 
+def reposition(sim: Sim, face: MavlinkFace, where: tuple[int, int], *, yaw: float) -> list[int]:
+    """DO_REPOSITION as MAVSDK's goto_location sends it (COMMAND_INT, 20 m above home, the
+    mode changed if needed: param2 bit 0); -> the COMMAND_ACK results."""
+    cmd = mavlink.MAVLink_command_int_message(1, 1, REL, MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 1,
+                                              0, yaw, *where, 20.0)  # fmt: skip
+    return [m.result for m in send(face, Gcs(), cmd, sim.t_s) if m.get_type() == "COMMAND_ACK"]
+
+
 @pytest.mark.parametrize("flavour", [PX4, ARDUPILOT])
 def test_a_ping_request_is_answered_to_its_sender(flavour) -> None:
     # PX4 MavlinkReceiver::handle_message_ping, ArduPilot GCS_MAVLINK::handle_ping: a PING
@@ -68,12 +76,7 @@ def test_px4_reads_do_reposition_yaw_in_radians() -> None:
     # Navigator (navigator_main.cpp): rep->current.yaw = cmd.param4, a position setpoint's
     # yaw in radians; MAVSDK's goto_location sends to_rad_from_deg(yaw_deg)
     sim, face = flying(PX4)
-    lat, lon = offset(30.0, 0.0)
-    cmd = mavlink.MAVLink_command_int_message(1, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                              MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 0, 0,
-                                              math.pi / 2, lat, lon, 20.0)  # fmt: skip
-    acks = [m for m in send(face, Gcs(), cmd, sim.t_s) if m.get_type() == "COMMAND_ACK"]
-    assert [a.result for a in acks] == [0]
+    assert reposition(sim, face, offset(30.0, 0.0), yaw=math.pi / 2) == [0]
     sim.run(20.0)
     ap = sim.ap
     assert math.degrees(ap.state.yaw_rad) == pytest.approx(90.0, abs=1.0)  # east
@@ -84,12 +87,7 @@ def test_ardupilot_ignores_do_reposition_yaw() -> None:
     # GCS_MAVLINK_Copter::handle_command_int_do_reposition sets a GUIDED destination only
     sim, face = flying(ARDUPILOT)
     heading = sim.ap.state.yaw_rad
-    lat, lon = offset(0.0, 0.5)
-    cmd = mavlink.MAVLink_command_int_message(1, 1, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                              MAV_CMD_DO_REPOSITION, 0, 0, -1.0, 1, 0,
-                                              math.pi / 2, lat, lon, 20.0)  # fmt: skip
-    acks = [m for m in send(face, Gcs(), cmd, sim.t_s) if m.get_type() == "COMMAND_ACK"]
-    assert [a.result for a in acks] == [0]
+    assert reposition(sim, face, offset(0.0, 0.5), yaw=math.pi / 2) == [0]
     sim.run(10.0)
     assert sim.ap.state.yaw_rad == pytest.approx(heading, abs=0.02)
 

@@ -86,9 +86,11 @@ def test_streams_follow_their_rates_in_simulated_time() -> None:
     for k in range(1, 201):  # 10 s at 20 steps per second
         for m in gcs.decode(face.tick(k * 0.05, 0.0)):
             counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
-    assert counts["GLOBAL_POSITION_INT"] == pytest.approx(100, abs=1)  # 10 Hz
+    # PX4's GCS link defaults (mavlink_main.cpp, MAVLINK_MODE_NORMAL)
+    assert counts["GLOBAL_POSITION_INT"] == pytest.approx(50, abs=1)  # 5 Hz
+    assert counts["ATTITUDE"] == pytest.approx(150, abs=1)  # 15 Hz
     assert counts["HEARTBEAT"] == pytest.approx(10, abs=1)
-    assert counts["BATTERY_STATUS"] == pytest.approx(10, abs=1)
+    assert counts["BATTERY_STATUS"] == pytest.approx(5, abs=1)  # 0.5 Hz
 
 
 def test_stream_cap_limits_frames_per_wall_second() -> None:

@@ -38,6 +38,15 @@ from vehicle_sim.intents import ACCEPTED, FAILED, SEV_CRITICAL, TEMPORARILY_REJE
 from vehicle_sim.params import PX4_FENCE, PX4_PARAMS
 from vehicle_sim.streams import COMMON_STREAMS
 
+# What PX4's GCS link (MAVLINK_MODE_NORMAL, the 14550 instance) streams without being asked:
+# Mavlink::configure_streams_to_default, src/modules/mavlink/mavlink_main.cpp, for the
+# messages a simulated vehicle has; MISSION_CURRENT comes from the mission manager
+PX4_NORMAL_RATES_HZ = {
+    1: 1.0, 24: 1.0, 33: 5.0, 32: 1.0, 30: 15.0, 74: 4.0, 245: 1.0, 147: 0.5, 242: 0.5,
+    42: 1.0, 85: 1.5, 87: 1.0, 2: 0.0,
+}  # fmt: skip
+PX4_STREAMS = {mid: (COMMON_STREAMS[mid][0], hz) for mid, hz in PX4_NORMAL_RATES_HZ.items()}
+
 if TYPE_CHECKING:
     from vehicle_sim.autopilot import Autopilot
     from vehicle_sim.intents import Command
@@ -285,7 +294,7 @@ PX4 = Px4Flavour(
     sysid_param="MAV_SYS_ID",
     param_bytewise=True,
     flight_sw_version=(1 << 24) | (14 << 16) | (0 << 8) | 255,
-    streams=COMMON_STREAMS,
+    streams=PX4_STREAMS,
     refusal=TEMPORARILY_REJECTED,
     gcs_failsafe_param="NAV_DLL_ACT",
     gcs_failsafe_lands=3.0,  # Land mode

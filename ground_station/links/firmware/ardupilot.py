@@ -188,7 +188,7 @@ class ArduPilotStrategy(FlavourStrategy):
         fs, after = int(values["FS_GCS_ENABLE"]), f"after {values['FS_GCS_TIMEOUT']:g} s"
         rtl_cm = values["RTL_ALT"]
         rtl = f"RTL at {rtl_cm / 100:g} m" if rtl_cm > 0 else "RTL at its altitude"
-        outcome = {
+        outcomes = {
             1: (rtl, False),
             2: (rtl, False),  # continue in AUTO: a relay is not in AUTO
             3: (f"SmartRTL back along its path, else {rtl}", False),
@@ -198,11 +198,8 @@ class ArduPilotStrategy(FlavourStrategy):
             # BRAKE for 2.5 s, then LOITER (set_mode_brake_or_land_with_pause), which sinks
             # without RC
             7: ("brake, then LOITER: without RC it sinks and lands where it is", True),
-        }.get(fs)
-        if outcome is None:
-            return None
-        words, lands = outcome
-        return GcsLossOutcome(f"{words} {after}", lands)
+        }
+        return GcsLossOutcome.of(outcomes, fs, after)
 
     def fence_action_name(self, action: float | int) -> str:
         return named(FENCE_ACTION, action)

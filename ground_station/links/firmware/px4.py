@@ -125,15 +125,12 @@ class Px4Strategy(FlavourStrategy):
         # a relay holds in AUTO.LOITER, where NAV_DLL_ACT decides (Commander's datalink
         # loss failsafe); no setpoint stream is lost, so COM_OBL_RC_ACT does not apply
         dll, after = int(values["NAV_DLL_ACT"]), f"after {values['COM_DL_LOSS_T']:g} s"
-        outcome = {
+        outcomes = {
             1: ("hold where it is", False),
             2: (f"return at {values['RTL_RETURN_ALT']:g} m", False),
             3: ("land where it is", True),
-        }.get(dll)
-        if outcome is None:
-            return None
-        words, lands = outcome
-        return GcsLossOutcome(f"{words} {after}", lands)
+        }
+        return GcsLossOutcome.of(outcomes, dll, after)
 
     def fence_action_name(self, action: float | int) -> str:
         return named(GF_ACTION, action)
