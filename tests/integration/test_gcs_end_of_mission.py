@@ -78,8 +78,12 @@ def watch(port: int, clock_port: int, strategy: FlavourStrategy) -> tuple[float,
         await participant.connect("127.0.0.1", clock_port)
         transport, _ = await open_udp(lambda: observer, local_addr=("127.0.0.1", port))
         participant.ready()
-        start = loop.time()
-        await asyncio.sleep(WATCH_S)
+        start = loop.time()  # the lockstep world's clock, frozen until the ticks begin
+        # until WATCH_S simulated seconds have ticked by: a timer on the virtual clock,
+        # which advances only as the fleet's coordinator says, whatever the machine's load
+        watched = loop.create_future()
+        loop.call_at(start + WATCH_S, watched.set_result, None)
+        await watched
         await participant.leave()
         transport.close()
         return start
