@@ -218,11 +218,16 @@ class MissionExecutor:
         finally:
             await self.fleet.close()
 
+    async def _ask(self, v: FleetVehicle) -> None:
+        """One vehicle's telemetry streams, then its speed limits: a slow vehicle holds up
+        no other's reads."""
+        await ask_for_telemetry(v, self.log)
+        await read_speed_limits(v, self.log)
+
     async def prepare(self) -> None:
         """Positions and homes, the origin, planner numbers, then every vehicle airborne."""
         p = self.params
-        await asyncio.gather(*(ask_for_telemetry(v, self.log) for v in self.vehicles))
-        await asyncio.gather(*(read_speed_limits(v, self.log) for v in self.vehicles))
+        await asyncio.gather(*(self._ask(v) for v in self.vehicles))
         failed = await wait_positions(self.vehicles, timeout_s=self._wall(p.ready_timeout_s))
         for v in self.vehicles:
             if v.sysid in failed:
