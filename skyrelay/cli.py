@@ -7,7 +7,12 @@ imports, and a package that fails to import breaks only its own verbs.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+
+# a reader that closed our stdout (``skyrelay --help | head``) ends us quietly with the
+# code a shell tool killed by SIGPIPE gives
+EXIT_BROKEN_PIPE = 141
 
 # verb -> (module, function, one-line help). Each function takes argv (without the verb)
 # and returns the process exit code (DESIGN.md: 0 ok, 1 mission failed, 2 bad input,
@@ -32,7 +37,17 @@ def _usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else argv
+    try:
+        return _run(sys.argv[1:] if argv is None else argv)
+    except BrokenPipeError:
+        # the rest of what we print goes nowhere, not into a second traceback at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE
+
+
+def _run(args: list[str]) -> int:
     if not args or args[0] in {"-h", "--help", "help"}:
         print(_usage())
         return 0 if args else 2

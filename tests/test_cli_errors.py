@@ -3,11 +3,14 @@ at run time) and one line on stderr, prefixed ``skyrelay VERB:``, naming the val
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+
+from skyrelay.cli import EXIT_BROKEN_PIPE
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEMO = str(REPO_ROOT / "missions" / "demo.toml")
@@ -117,3 +120,22 @@ def test_one_line_and_the_right_code(index: int, tmp_path: Path) -> None:
     assert lines[0].startswith(f"skyrelay {verb}: "), lines[0]
     assert says in lines[0], lines[0]
     assert "s3cret" not in done.stderr  # a password is never echoed
+
+
+def test_a_reader_that_closes_stdout_ends_the_command_quietly() -> None:
+    # ``skyrelay --help | head -1``: head may close the pipe before we print; no traceback
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "skyrelay.cli", "--help"],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+    finally:
+        os.close(write_end)
+    assert done.returncode == EXIT_BROKEN_PIPE
+    assert done.stderr == ""
