@@ -8,7 +8,7 @@
   obstacle's R + D, and no trapped UAV (no watchdog trip ending a leg, no failure);
 * the same seed gives the same report.json, byte for byte.
 
-Each run is ``skyrelay plan`` itself (``planner.cli.main``), writing into a temporary
+Each run is ``skyrelay plan --no-pictures`` itself (``planner.cli.main``), writing into a temporary
 folder; the 20 runs share out over the machine's cores (worker processes, each paying the
 interpreter start-up once).
 """
@@ -43,7 +43,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], dict
     with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         codes = {
             key: pool.submit(plan, [str(MISSIONS / f"{key[0]}.toml"), "--out", str(folder),
-                                     "--seed", str(key[1])])
+                                     "--seed", str(key[1]), "--no-pictures"])
             for key, folder in jobs.items()
         }  # fmt: skip
         reports: dict[tuple[str, int], dict] = {}
