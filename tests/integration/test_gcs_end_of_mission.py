@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from gcs_real_kit import GCS_SYSID, TEST_MISSIONS, Fleet, gcs_command, run_gcs, sent_types
 from pymavlink.dialects.v20 import common as mavlink
+from support.gcs_real_kit import GCS_SYSID, TEST_MISSIONS, Fleet, gcs_command, run_gcs, sent_types
 
 from ground_station.links.firmware.ardupilot import ARDUPILOT
 from ground_station.links.firmware.px4 import PX4

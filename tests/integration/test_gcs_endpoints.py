@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
+from support.siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
 
 from ground_station.tlog import TlogReader
 

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
+from support.siltools import REPO_ROOT, SHORT_DEMO, free_port, wait_gone
 from support.tlog_check import check_tlog
 
 from skyrelay.lockstep import Participant, new_loop, open_udp

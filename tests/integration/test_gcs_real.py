@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
-from gcs_real_kit import (
+from support.gcs_real_kit import (
     MISSIONS,
     REPO_ROOT,
     Fleet,

@@ -14,7 +14,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from gcs_real_kit import MISSIONS, Fleet, arm_commands, gcs_command, run_gcs, sent_types, table_rows
+from support.gcs_real_kit import (
+    MISSIONS,
+    Fleet,
+    arm_commands,
+    gcs_command,
+    run_gcs,
+    sent_types,
+    table_rows,
+)
 from support.tlog_check import check_tlog
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.heavy]

@@ -19,8 +19,15 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from gcs_real_kit import TEST_MISSIONS, Fleet, arm_commands, gcs_command, run_gcs, table_rows
-from siltools import free_port
+from support.gcs_real_kit import (
+    TEST_MISSIONS,
+    Fleet,
+    arm_commands,
+    gcs_command,
+    run_gcs,
+    table_rows,
+)
+from support.siltools import free_port
 
 from ground_station.tlog import TlogReader
 

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from gcs_real_kit import (
+from support.gcs_real_kit import (
     REPO_ROOT,
     TEST_MISSIONS,
     arm_commands,
@@ -26,7 +26,7 @@ from gcs_real_kit import (
     table_rows,
     wait_bound,
 )
-from siltools import free_port
+from support.siltools import free_port
 
 from ground_station.tlog import TlogReader
 

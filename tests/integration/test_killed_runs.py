@@ -25,7 +25,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from siltools import SilRun, free_port, processes_with, wait_gone
+from support.siltools import SilRun, free_port, processes_with, wait_gone
 
 pytestmark = pytest.mark.integration
 

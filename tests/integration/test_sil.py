@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from siltools import (
+from support.siltools import (
     MISSIONS,
     SHORT_DEMO,
     STATE_LINE,

@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from siltools import REPO_ROOT, SHORT_DEMO, SilRun, Subscriber, free_port, wait_gone
 from support.attacker import FAKE_SYSIDS, SPOOF_LAT_DEG, SPOOF_MODE
+from support.siltools import REPO_ROOT, SHORT_DEMO, SilRun, Subscriber, free_port, wait_gone
 
 from ground_station.links.flavours import mode_name
 from ground_station.tlog import TlogReader

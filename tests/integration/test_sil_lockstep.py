@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from siltools import SHORT_DEMO, SilRun, free_port, processes_with, wait_gone
+from support.siltools import SHORT_DEMO, SilRun, free_port, processes_with, wait_gone
 
 from ground_station.tlog import TlogReader
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from siltools import SHORT_DEMO, Line, SilRun, event_lines, free_port, heard_without_a_route
+from support.siltools import SHORT_DEMO, Line, SilRun, event_lines, free_port, heard_without_a_route
 
 from planner import LinkModel, load_mission
 

@@ -1,4 +1,4 @@
-"""Fixtures of the interop tests (helpers in fleetproc.py, a name unique in tests/)."""
+"""Fixtures of the interop tests (their helpers: support/fleetproc.py)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from fleetproc import FleetProcess, start_fleet
+from support.fleetproc import FleetProcess, start_fleet
 
 
 @pytest.fixture

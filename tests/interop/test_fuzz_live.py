@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from vehicle_sim.codec import ParseStats, parse_datagram
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "vehicle_sim"))
-from fuzzkit import fuzz_frames  # tests/vehicle_sim/fuzzkit.py
+from support.fuzzkit import fuzz_frames
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow, pytest.mark.timeout(240)]
 FRAMES = 100_000

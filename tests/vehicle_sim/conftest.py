@@ -1,9 +1,9 @@
-"""Fixtures of the vehicle_sim tests (helpers in simkit.py, a name unique in tests/)."""
+"""Fixtures of the vehicle_sim tests (their helpers: support/simkit.py)."""
 
 from __future__ import annotations
 
 import pytest
-from simkit import Sim, make_sim
+from support.simkit import Sim, make_sim
 
 from vehicle_sim.flavours import ARDUPILOT, PX4
 

@@ -12,7 +12,7 @@ import math
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from simkit import GROUND_M, ORIGIN, make_sim
+from support.simkit import GROUND_M, ORIGIN, make_sim
 from test_mavlink_face import Gcs, send
 
 from vehicle_sim.flavours import ARDUPILOT, PX4, Mode

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from simkit import GROUND_M, Sim, make_sim
+from support.simkit import GROUND_M, Sim, make_sim
 
 from vehicle_sim.flavours import ARDUPILOT, PX4, Mode
 from vehicle_sim.intents import (

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from simkit import Sim, make_sim
+from support.simkit import Sim, make_sim
 
 from vehicle_sim.failsafe import Action, FailsafeInputs, FailsafeMemory, evaluate
 from vehicle_sim.flavours import ARDUPILOT, PX4, Mode

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from fuzzkit import fuzz_frames
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from simkit import make_sim
+from support.fuzzkit import fuzz_frames
+from support.simkit import make_sim
 
 from vehicle_sim.flavours import ARDUPILOT, PX4
 from vehicle_sim.mavlink_face import MavlinkFace

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from simkit import GROUND_M, ORIGIN, Sim
+from support.simkit import GROUND_M, ORIGIN, Sim
 from test_mavlink_face import Gcs
 
 from planner.geo import LocalFrame

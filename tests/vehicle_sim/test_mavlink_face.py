@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.generator.mavcrc import x25crc_slow
-from simkit import GROUND_M, ORIGIN, make_sim
+from support.simkit import GROUND_M, ORIGIN, make_sim
 
 from vehicle_sim.codec import ParseStats, crc16, parse_datagram
 from vehicle_sim.flavours import ARDUPILOT, PX4, Mode

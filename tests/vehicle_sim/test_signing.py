@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from simkit import make_sim
 from support.ports import free_port
+from support.simkit import make_sim
 
 from skyrelay.signing import Rejection, read_key, timestamp_at, write_key
 from vehicle_sim.flavours import ARDUPILOT, PX4, Flavour, Mode

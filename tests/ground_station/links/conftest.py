@@ -1,4 +1,4 @@
-"""Fixtures of the link tests; the helpers themselves live in link_peer.py."""
+"""Fixtures of the link tests; the helpers themselves live in support/link_peer.py."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from collections.abc import AsyncIterator, Callable, Sequence
 from typing import Any
 
 import pytest
-from link_peer import Connect, ScriptedPeer
+from support.link_peer import Connect, ScriptedPeer
 
 from ground_station.links import LinkConfig, make_connection
 
@@ -47,7 +47,7 @@ def connected(make_peer: Callable[..., Any], udp_port: int) -> Connect:
         **peer_kwargs: Any,
     ) -> AsyncIterator[tuple[Any, ScriptedPeer]]:
         async with (
-            # the loop's clock: virtual under run_virtual (link_peer.py), else monotonic
+            # the loop's clock: virtual under run_virtual (support/link_peer.py), else monotonic
             make_connection(
                 backend,
                 f"udpin://127.0.0.1:{udp_port}",

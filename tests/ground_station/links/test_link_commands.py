@@ -7,7 +7,7 @@ from collections.abc import Callable
 from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, PX4, Connect, eventually, run_virtual
+from support.link_peer import ARDUPILOT, PX4, Connect, eventually, run_virtual
 
 from ground_station.links import (
     CommandRejectedError,

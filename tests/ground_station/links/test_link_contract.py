@@ -19,9 +19,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from fleet import HOME, RadioMux, SimFleet
-from link_peer import free_udp_block, run
 from support import generic_gcs
+from support.link_peer import free_udp_block, run
+from support.sim_fleet import HOME, RadioMux, SimFleet
 
 from ground_station.links import (
     CAP_MISSION_FENCE,

@@ -19,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from fleet import HOME, SimFleet
 from hypothesis import given
 from hypothesis import strategies as st
-from link_peer import ARDUPILOT, PX4, Connect, free_udp_block, run
+from support.link_peer import ARDUPILOT, PX4, Connect, free_udp_block, run
+from support.sim_fleet import HOME, SimFleet
 
 from ground_station.links import (
     AltitudeFrame,

@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from link_peer import ARDUPILOT, Connect, eventually, run_virtual
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from support.link_peer import ARDUPILOT, Connect, eventually, run_virtual
 
 from ground_station.links import LinkConfig, MavlinkConnection, PacketDirection
 from ground_station.tlog import TlogWriter, read_tlog

@@ -5,7 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import pytest
-from link_peer import ARDUPILOT, PX4, Connect, eventually, run_virtual
+from support.link_peer import ARDUPILOT, PX4, Connect, eventually, run_virtual
 
 from ground_station.links import AltitudeFrame, CommandRejectedError, LinkConfig
 

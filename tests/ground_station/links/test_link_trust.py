@@ -11,8 +11,8 @@ from collections import Counter
 from typing import Any
 
 import pytest
-from link_peer import eventually, free_udp_block, run_virtual
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+from support.link_peer import eventually, free_udp_block, run_virtual
 
 from ground_station.executor.fleet import discover
 from ground_station.links import (

@@ -50,7 +50,7 @@ class SimFleet:
             *home, *self.extra,
         ]  # fmt: skip
         log = self.log_path.open("ab")
-        tests = str(Path(__file__).resolve().parents[2])  # support.* on the path
+        tests = str(Path(__file__).resolve().parents[1])  # support.* on the path
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(
             p for p in (tests, os.environ.get("PYTHONPATH", "")) if p)}  # fmt: skip
         self.process = subprocess.Popen(

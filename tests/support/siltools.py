@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import paho.mqtt.client as mqtt
+
 from support import ports
 
 REPO_ROOT = Path(__file__).resolve().parents[2]

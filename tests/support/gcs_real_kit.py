@@ -15,13 +15,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from siltools import REPO_ROOT, free_port
-
 from ground_station.tlog import TlogReader
 from planner import load_mission
+from support.siltools import REPO_ROOT, free_port
 
 MISSIONS = REPO_ROOT / "missions"
-TEST_MISSIONS = Path(__file__).resolve().parent / "missions"
+TEST_MISSIONS = REPO_ROOT / "tests" / "integration" / "missions"
 SPEEDUP = 20.0
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 GCS_SYSID = 255
