@@ -94,6 +94,7 @@ class Autopilot(Guidance):
         self.setpoint_s = math.nan
         self.last_gcs_s = math.nan
         self.throttle_stick: tuple[float, float] | None = None  # (0..1, when)
+        self.chosen_mode: Mode | None = None  # the last mode a user selected
         self.fs_memory = FailsafeMemory()
         self._next_failsafe_s = 0.0
         self.outbox: list[tuple[int, str]] = []
@@ -121,17 +122,28 @@ class Autopilot(Guidance):
         if self.flavour.counts_as_gcs(self, sysid, mav_type):
             self.last_gcs_s = now_s
 
-    def manual_control(self, sysid: int, throttle: float, now_s: float) -> None:
-        """MANUAL_CONTROL's throttle stick (0 bottom, 1 top), if the firmware takes it."""
-        self.flavour.manual_control(self, sysid, min(max(throttle, 0.0), 1.0), now_s)
+    def manual_control(
+        self, sysid: int, throttle: float, now_s: float, *, target: int | None = None
+    ) -> None:
+        """MANUAL_CONTROL's throttle stick (0 bottom, 1 top) from ``sysid`` for ``target``
+        (0: any; None: this vehicle), if the firmware takes it."""
+        throttle = min(max(throttle, 0.0), 1.0)
+        target = self.sysid if target is None else target
+        self.flavour.manual_control(self, sysid, target, throttle, now_s)
+
+    def has_stick(self, now_s: float) -> bool:
+        """Whether a pilot's stick input is current (the firmware says for how long one
+        lasts)."""
+        if self.throttle_stick is None:
+            return False
+        return now_s - self.throttle_stick[1] <= self.flavour.stick_lasts_s(self.params)
 
     def pilot_throttle(self, now_s: float) -> float:
-        """Where the throttle stick is: the ground station's while its override lasts,
-        else at its bottom (no RC, as SITL without a transmitter)."""
-        if self.throttle_stick is None:
+        """Where the throttle stick is: the ground station's while its input lasts, else
+        at its bottom (no RC, as SITL without a transmitter)."""
+        if self.throttle_stick is None or not self.has_stick(now_s):
             return 0.0
-        stick, since_s = self.throttle_stick
-        return stick if now_s - since_s <= self.params.get("RC_OVERRIDE_TIME", 3.0) else 0.0
+        return self.throttle_stick[0]
 
     def position_target(self, sp: Setpoint, now_s: float) -> bool:
         """SET_POSITION_TARGET_*: True if the vehicle took it."""
@@ -156,7 +168,7 @@ class Autopilot(Guidance):
             self.say(SEV_CRITICAL, "Unsupported flight mode")
             return refuse
         name = self.flavour.mode_name(mode)
-        refusal = self.flavour.refuses_mode(self, mode)
+        refusal = self.flavour.refuses_mode(self, mode, now_s)
         if refusal is not None:
             self.say(SEV_CRITICAL, refusal)
             return refuse
@@ -170,6 +182,7 @@ class Autopilot(Guidance):
             return refuse
         if user:
             self.fs_memory = self.fs_memory.without_pending()
+            self.chosen_mode = mode
         if mode is not self.mode:
             self.enter_mode(mode, now_s)
         return ACCEPTED
@@ -301,8 +314,10 @@ class Autopilot(Guidance):
             armed=self.armed,
             landed=st.on_ground,
             mode=self.mode,
+            chosen_mode=self.chosen_mode,
             last_setpoint_s=self.setpoint_s,
             last_gcs_s=self.last_gcs_s,
+            last_stick_s=math.nan if self.throttle_stick is None else self.throttle_stick[1],
             battery_fraction=self.battery_fraction(),
             battery_remaining_mah=self.battery_remaining_mah(),
             battery_voltage_v=self.battery_voltage(),

@@ -146,7 +146,7 @@ class Flavour:
     def mode_name(self, mode: Mode) -> str:
         return self.mode_names[mode]
 
-    def refuses_mode(self, ap: Autopilot, mode: Mode) -> str | None:
+    def refuses_mode(self, ap: Autopilot, mode: Mode, now_s: float) -> str | None:
         """Why this firmware will not enter ``mode`` now (beyond the common rules)."""
         return None
 
@@ -159,9 +159,15 @@ class Flavour:
         """Whether another system's HEARTBEAT resets the lost-GCS timer."""
         raise NotImplementedError
 
-    def manual_control(self, ap: Autopilot, sysid: int, throttle: float, now_s: float) -> None:
-        """MANUAL_CONTROL from ``sysid``, its throttle stick 0..1: ignored unless the
-        firmware takes it as its pilot's input."""
+    def manual_control(
+        self, ap: Autopilot, sysid: int, target: int, throttle: float, now_s: float
+    ) -> None:
+        """MANUAL_CONTROL from ``sysid`` for ``target`` (0: any), its throttle stick 0..1:
+        ignored unless the firmware takes it as its pilot's input (``ap.throttle_stick``)."""
+
+    def stick_lasts_s(self, params: ParamsView) -> float:
+        """How long one MANUAL_CONTROL's stick input holds before it counts as gone."""
+        return 0.0
 
     def takes_setpoint(self, ap: Autopilot) -> bool:
         """Whether a SET_POSITION_TARGET_* is taken in the vehicle's state."""

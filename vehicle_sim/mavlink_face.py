@@ -608,13 +608,14 @@ class MavlinkFace:
         return [self.enc.pack(PING, msg.time_usec, msg.seq, frame.sysid, frame.compid)]
 
     def _manual_control(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
-        if msg.target != self.ap.sysid:
+        if msg.target not in (0, self.ap.sysid):
             self.stats.other_target += 1
             return []
-        # z is the throttle axis, 0..1000 (handle_manual_control_axes); an unused axis
-        # is INT16_MAX
+        # z is the throttle axis, 0..1000 in both firmwares (ArduPilot's
+        # handle_manual_control_axes, PX4's MavlinkReceiver); an unused axis is INT16_MAX.
+        # Whether a broadcast (target 0) counts is the firmware's rule.
         if msg.z != 32767:
-            self.ap.manual_control(frame.sysid, msg.z / 1000, now_s)
+            self.ap.manual_control(frame.sysid, msg.z / 1000, now_s, target=msg.target)
         return []
 
     def _timesync(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:

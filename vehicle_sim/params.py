@@ -66,6 +66,9 @@ PX4_PARAMS = (
     ParamDef("COM_DL_LOSS_T", 10, I32),
     ParamDef("NAV_DLL_ACT", 2, I32),  # configured: 2 Return (factory 0 Disabled)
     ParamDef("COM_FAIL_ACT_T", 5.0),
+    ParamDef("COM_RC_IN_MODE", 3, I32),  # 3: RC or a MAVLink joystick, the first one kept
+    ParamDef("COM_RC_LOSS_T", 0.5),  # s without manual control input before it is lost
+    ParamDef("NAV_RCL_ACT", 2, I32),  # manual control lost in ALTCTL/POSCTL: 2 Return
     ParamDef("COM_LOW_BAT_ACT", 3, I32),  # configured: 3 Return/Land (factory 0 Warning)
     ParamDef("COM_DISARM_LAND", 2.0),
     ParamDef("COM_DISARM_PRFLT", 10.0),
@@ -80,6 +83,7 @@ PX4_PARAMS = (
     ParamDef("MPC_XY_CRUISE", 5.0),
     ParamDef("MPC_Z_VEL_MAX_UP", 3.0),
     ParamDef("MPC_Z_VEL_MAX_DN", 1.5),
+    ParamDef("MPC_HOLD_DZ", 0.1),  # throttle stick deadzone (of -1..1) holding the altitude
     ParamDef("MPC_TKO_SPEED", 1.5),
     ParamDef("MPC_LAND_SPEED", 0.7),
     ParamDef("MPC_LAND_ALT1", 10.0),

@@ -188,3 +188,40 @@ def test_do_orbit_on_the_ground_is_refused_and_ardupilot_copter_does_not_know_it
     assert ap.mode is not Mode.ORBIT
     sim, _ = flying(ARDUPILOT)
     assert sim.ap.command(Command(34, 30.0, 5.0), sim.t_s) == 3  # UNSUPPORTED, as ArduCopter
+
+
+def test_px4_takes_a_mavlink_joystick_in_posctl_and_loses_it_to_its_failsafe() -> None:
+    # MavlinkReceiver::handle_message_manual_control: MANUAL_CONTROL for this system or
+    # any (target 0) is manual control input, z 0..1000 read as throttle -1..1; ManualControl
+    # takes it while COM_RC_IN_MODE admits MAVLink (default 3) and calls it lost after
+    # COM_RC_LOSS_T; FlightTaskManualAltitude climbs beyond MPC_HOLD_DZ, up to
+    # MPC_Z_VEL_MAX_UP; the failsafe framework then holds for COM_FAIL_ACT_T and does
+    # NAV_RCL_ACT (2: Return)
+    sim, face = flying(PX4)
+    ap, gcs = sim.ap, Gcs()
+
+    def stick(z: int, target: int = 1) -> None:
+        send(face, gcs, mavlink.MAVLink_manual_control_message(target, 0, 0, z, 0, 0), sim.t_s)
+
+    assert ap.set_mode(Mode.POSCTL, sim.t_s) != 0  # no stick yet: "no RC"
+    assert any("no RC" in text for text in sim.texts())
+    stick(500)
+    assert ap.set_mode(Mode.POSCTL, sim.t_s) == 0
+    z0, here = ap.state.z_m, (ap.state.x_m, ap.state.y_m)
+    sim.run(10.0, every=lambda t: stick(500, target=0))  # centred, broadcast: holds
+    assert ap.mode is Mode.POSCTL
+    assert ap.state.z_m == pytest.approx(z0, abs=0.3)
+    assert (ap.state.x_m, ap.state.y_m) == pytest.approx(here, abs=1.0)
+    sim.run(5.0, every=lambda t: stick(1000))  # full up: MPC_Z_VEL_MAX_UP
+    assert ap.state.vz_mps == pytest.approx(ap.params["MPC_Z_VEL_MAX_UP"], abs=0.2)
+    assert ap.mode is Mode.POSCTL
+    sim.run(7.0, every=lambda t: stick(1000, target=7))  # for another system: no stick
+    assert ap.mode is Mode.RTL  # lost after COM_RC_LOSS_T, Return after the hold delay
+    assert any("manual control lost" in text for text in sim.texts())
+    # a vehicle told to take RC only ignores the joystick
+    ap.params.set("COM_RC_IN_MODE", 0)
+    stick(500)
+    assert ap.set_mode(Mode.ALTCTL, sim.t_s) != 0
+    ap.params.set("COM_RC_IN_MODE", 3)
+    stick(500)
+    assert ap.set_mode(Mode.ALTCTL, sim.t_s) == 0

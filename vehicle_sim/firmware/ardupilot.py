@@ -117,12 +117,18 @@ class ArduCopterFlavour(Flavour):
     def counts_as_gcs(self, ap: Autopilot, sysid: int, mav_type: int) -> bool:
         return sysid == int(ap.params["SYSID_MYGCS"])
 
-    def manual_control(self, ap: Autopilot, sysid: int, throttle: float, now_s: float) -> None:
-        # GCS_MAVLINK::handle_manual_control: only from SYSID_MYGCS, an RC override for
-        # RC_OVERRIDE_TIME, and it counts as that ground station's heartbeat
-        if sysid == int(ap.params["SYSID_MYGCS"]):
+    def manual_control(
+        self, ap: Autopilot, sysid: int, target: int, throttle: float, now_s: float
+    ) -> None:
+        # GCS_MAVLINK::handle_manual_control: only for this system (no broadcast), only
+        # from SYSID_MYGCS, an RC override for RC_OVERRIDE_TIME, and it counts as that
+        # ground station's heartbeat
+        if target == ap.sysid and sysid == int(ap.params["SYSID_MYGCS"]):
             ap.throttle_stick = (throttle, now_s)
             ap.last_gcs_s = now_s
+
+    def stick_lasts_s(self, params: ParamsView) -> float:
+        return params["RC_OVERRIDE_TIME"]
 
     def takes_setpoint(self, ap: Autopilot) -> bool:
         return ap.mode is Mode.GUIDED and ap.armed

@@ -10,6 +10,10 @@ data-link loss after ``COM_DL_LOSS_T`` without a MAV_TYPE_GCS heartbeat (once on
 seen) does ``NAV_DLL_ACT`` after the same delay; battery below ``BAT_LOW_THR`` warns,
 below ``BAT_CRIT_THR`` / ``BAT_EMERGEN_THR`` does ``COM_LOW_BAT_ACT``; the geofence
 (``GF_MAX_HOR_DIST`` / ``GF_MAX_VER_DIST`` from home, 0 = off) does ``GF_ACTION``.
+A ground station's joystick (MANUAL_CONTROL, taken while ``COM_RC_IN_MODE`` admits MAVLink)
+is the pilot's stick: ALTCTL and POSCTL need it, climb with its throttle and hold position
+(the horizontal sticks are not simulated); without it for ``COM_RC_LOSS_T`` in those modes,
+manual control is lost and ``NAV_RCL_ACT`` follows after the hold delay.
 """
 
 from __future__ import annotations
@@ -65,6 +69,12 @@ _OBL = {
     7: Action.DISARM,
 }  # 0-2 need RC: Hold
 _DLL = {1: Action.HOLD, 2: Action.RTL, 3: Action.LAND, 5: Action.TERMINATE, 6: Action.DISARM}
+# COM_RC_IN_MODE values that take a MAVLink joystick: 1 MAVLink only, 2 RC or MAVLink
+# with fallback, 3 RC or MAVLink, the first kept (0 RC only, 4 no manual control)
+_MAVLINK_STICK = frozenset({1, 2, 3})
+# the manual modes this simulator flies: altitude and position from the sticks (MANUAL
+# and STABILIZED command attitude and thrust, which a point-mass model has not)
+_STICK_MODES = frozenset({Mode.ALTCTL, Mode.POSCTL})
 _GF = {1: Action.WARN, 2: Action.HOLD, 3: Action.RTL, 4: Action.TERMINATE, 5: Action.LAND}
 
 
@@ -100,8 +110,10 @@ class Px4Flavour(Flavour):
             return None
         return exact.get((main, 0))  # other sub modes (POSCTL_SLOW): the main mode
 
-    def refuses_mode(self, ap: Autopilot, mode: Mode) -> str | None:
-        if mode in MANUAL_MODES:
+    def refuses_mode(self, ap: Autopilot, mode: Mode, now_s: float) -> str | None:
+        if mode in MANUAL_MODES and mode not in _STICK_MODES:
+            return f"Switching to {self.mode_name(mode)} is not possible: not simulated"
+        if mode in _STICK_MODES and not ap.has_stick(now_s):
             return f"Switching to {self.mode_name(mode)} is not possible: no RC"
         return None
 
@@ -113,6 +125,18 @@ class Px4Flavour(Flavour):
 
     def counts_as_gcs(self, ap: Autopilot, sysid: int, mav_type: int) -> bool:
         return mav_type == MAV_TYPE_GCS  # COM_DL_LOSS_T counts only those
+
+    def manual_control(
+        self, ap: Autopilot, sysid: int, target: int, throttle: float, now_s: float
+    ) -> None:
+        # MavlinkReceiver::handle_message_manual_control: for this system or any (target
+        # 0), from any sender, as manual_control_input; ManualControl picks it as the
+        # pilot's input if COM_RC_IN_MODE admits MAVLink
+        if int(ap.params["COM_RC_IN_MODE"]) in _MAVLINK_STICK:
+            ap.throttle_stick = (throttle, now_s)
+
+    def stick_lasts_s(self, params: ParamsView) -> float:
+        return params["COM_RC_LOSS_T"]
 
     def takes_setpoint(self, ap: Autopilot) -> bool:
         return True  # stored in any mode: OFFBOARD needs the stream before it is entered
@@ -142,6 +166,16 @@ class Px4Flavour(Flavour):
         if i.mode is Mode.OFFBOARD and not (i.now_s - i.last_setpoint_s <= p["COM_OF_LOSS_T"]):
             action = _OBL.get(int(p["COM_OBL_RC_ACT"]), Action.HOLD)
             out["offboard"] = (action, "Failsafe activated: no offboard signal")
+        # lost in ALTCTL/POSCTL; it stays the cause through the failsafe's own Hold
+        in_stick_mode = i.mode in _STICK_MODES or (
+            i.mode is Mode.HOLD and i.chosen_mode in _STICK_MODES
+        )
+        stick_fresh = i.now_s - i.last_stick_s <= p["COM_RC_LOSS_T"]  # False when NaN
+        if i.armed and in_stick_mode and not stick_fresh:
+            out["manual_control"] = (
+                _DLL.get(int(p["NAV_RCL_ACT"]), Action.HOLD),
+                "Failsafe activated: manual control lost",
+            )
         if (
             i.armed
             and p["NAV_DLL_ACT"] != 0
@@ -186,6 +220,23 @@ class Px4Flavour(Flavour):
 
     def rtl_alt_m(self, params: ParamsView) -> float:
         return params["RTL_RETURN_ALT"]
+
+    def pilot_climb_mps(self, ap: Autopilot, now_s: float) -> float | None:
+        # FlightTaskManualAltitude: the throttle stick (MAVLink z 0..1000 read as -1..1)
+        # inside +-MPC_HOLD_DZ holds the altitude, beyond it climbs up to MPC_Z_VEL_MAX_UP
+        # or descends up to MPC_Z_VEL_MAX_DN (linear here: PX4 adds an expo curve); without
+        # the stick the altitude holds while the failsafe takes over
+        if ap.mode not in _STICK_MODES:
+            return None
+        if not ap.has_stick(now_s):
+            return 0.0
+        p = ap.params
+        stick = 2.0 * ap.pilot_throttle(now_s) - 1.0
+        dead = min(max(p["MPC_HOLD_DZ"], 0.0), 0.99)
+        if abs(stick) <= dead:
+            return 0.0
+        scale = (abs(stick) - dead) / (1.0 - dead)
+        return scale * (p["MPC_Z_VEL_MAX_UP"] if stick > 0 else -p["MPC_Z_VEL_MAX_DN"])
 
     def rtl_loiter(self, ap: Autopilot, home_z_m: float) -> tuple[float, float, bool]:
         # down to RTL_DESCEND_ALT over home, then RTL_LAND_DELAY before landing
