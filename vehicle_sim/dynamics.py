@@ -109,6 +109,11 @@ class Demand:
     max_speed_h_mps: float = math.inf
     max_climb_mps: float = math.inf
     max_descent_mps: float = math.inf
+    # an acceleration instead of positions and velocities (an attitude and thrust
+    # target), bounded like any other by the airframe's accelerations
+    ax_mps2: float = _NAN
+    ay_mps2: float = _NAN
+    az_mps2: float = _NAN
 
 
 IDLE = Demand()
@@ -135,7 +140,12 @@ def step(
     motors = demand.motors_on
     on_ground = state.on_ground
     if motors:
-        vdx, vdy, vdz = _velocity_demand(state, demand, p)
+        if isnan(demand.ax_mps2):
+            vdx, vdy, vdz = _velocity_demand(state, demand, p)
+        else:
+            vdx = vx + demand.ax_mps2 * dt_s
+            vdy = vy + demand.ay_mps2 * dt_s
+            vdz = vz + demand.az_mps2 * dt_s
         if on_ground and vdz <= 0.05:
             # resting on the ground: nothing moves until the demand lifts off
             vdx = vdy = vdz = 0.0

@@ -124,6 +124,8 @@ class Flavour:
     guided_goto_items: bool = False
     # a mission started on the ground climbs straight up before its first waypoint
     climbs_before_first_waypoint: bool = False
+    # SET_ATTITUDE_TARGET (attitude and thrust) is an offboard setpoint
+    attitude_targets: bool = False
 
     # --- modes in HEARTBEAT, SET_MODE and DO_SET_MODE --------------------------------------
     def base_mode(self, mode: Mode, armed: bool) -> int:

@@ -303,6 +303,9 @@ class Guidance:
                 max_h,
                 up,
                 down,
+                sp.ax_mps2,
+                sp.ay_mps2,
+                sp.az_mps2,
             )
         if mode is Mode.GUIDED:
             return self._guided_demand(now_s, cruise, up, down)

@@ -53,6 +53,10 @@ class Setpoint:
     vz_mps: float = _NAN  # up
     yaw_rad: float = _NAN
     yaw_rate_rps: float = _NAN
+    # an acceleration to fly (world frame, up positive), from an attitude and thrust
+    ax_mps2: float = _NAN  # east
+    ay_mps2: float = _NAN  # north
+    az_mps2: float = _NAN  # up
 
     @property
     def has_position(self) -> bool:

@@ -45,7 +45,12 @@ from vehicle_sim.missions import ACCEPTED as MAV_MISSION_ACCEPTED
 from vehicle_sim.missions import ERROR as MAV_MISSION_ERROR
 from vehicle_sim.missions import MISSION_ACK, MissionProtocol, item_from_float
 from vehicle_sim.params import ParamType, decode_value, encode_value
-from vehicle_sim.setpoints import position_target_echo, setpoint_from_global, setpoint_from_local
+from vehicle_sim.setpoints import (
+    position_target_echo,
+    setpoint_from_attitude,
+    setpoint_from_global,
+    setpoint_from_local,
+)
 from vehicle_sim.streams import STREAM_NAMES, STREAMS, data_stream_ids, streams_for
 from vehicle_sim.telemetry import Telemetry
 
@@ -67,13 +72,17 @@ INBOUND = [
     "REQUEST_DATA_STREAM", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM",
     "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_CLEAR_ALL",
     "MISSION_SET_CURRENT", "FILE_TRANSFER_PROTOCOL", "TIMESYNC", "AUTOPILOT_VERSION_REQUEST",
-    "SETUP_SIGNING", "PING", "MANUAL_CONTROL",
+    "SETUP_SIGNING", "PING", "MANUAL_CONTROL", "SET_ATTITUDE_TARGET",
 ]  # fmt: skip
 _DECODER = Decoder(
     INBOUND,
     {
         "PARAM_SET": ("<4sBB16sB", ("raw", "target_system", "target_component", "param_id",
                                     "param_type")),
+        "SET_ATTITUDE_TARGET": ("<I4fffffBBB", ("time_boot_ms", "q_w", "q_x", "q_y", "q_z",
+                                                "body_roll_rate", "body_pitch_rate",
+                                                "body_yaw_rate", "thrust", "target_system",
+                                                "target_component", "type_mask")),
         "FILE_TRANSFER_PROTOCOL": ("<BBB251s", ("target_network", "target_system",
                                                 "target_component", "payload")),
         "SETUP_SIGNING": ("<QBB32s", ("initial_timestamp", "target_system", "target_component",
@@ -185,6 +194,7 @@ class MavlinkFace:
             "FILE_TRANSFER_PROTOCOL": self._ftp, "TIMESYNC": self._timesync,
             "SETUP_SIGNING": self._setup_signing, "PING": self._ping,
             "MANUAL_CONTROL": self._manual_control,
+            "SET_ATTITUDE_TARGET": self._attitude_target,
         }  # fmt: skip
         if fl.answers_version_request:
             handlers["AUTOPILOT_VERSION_REQUEST"] = self._autopilot_version_request
@@ -459,6 +469,15 @@ class MavlinkFace:
     def _setpoint_global(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
         sp = setpoint_from_global(self.ap, msg)
         return self._setpoint(sp, msg, now_s, local=False)
+
+    def _attitude_target(self, frame: Frame, msg, now_s: float, wall_s: float) -> list[bytes]:
+        if not self.ap.flavour.attitude_targets:
+            self.stats.unhandled += 1
+            return []
+        sp = setpoint_from_attitude(self.ap, msg)
+        if sp is None or not self.ap.position_target(sp, now_s):
+            self.stats.rejected_setpoints += 1
+        return []
 
     def _setpoint(self, sp: Setpoint | None, msg, now_s: float, *, local: bool) -> list[bytes]:
         if sp is None or not self.ap.position_target(sp, now_s):

@@ -83,6 +83,7 @@ PX4_PARAMS = (
     ParamDef("MPC_XY_CRUISE", 5.0),
     ParamDef("MPC_Z_VEL_MAX_UP", 3.0),
     ParamDef("MPC_Z_VEL_MAX_DN", 1.5),
+    ParamDef("MPC_THR_HOVER", 0.5),  # the thrust (0..1) that holds a hover
     ParamDef("MPC_HOLD_DZ", 0.1),  # throttle stick deadzone (of -1..1) holding the altitude
     ParamDef("MPC_TKO_SPEED", 1.5),
     ParamDef("MPC_LAND_SPEED", 0.7),

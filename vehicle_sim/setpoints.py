@@ -8,6 +8,12 @@ heading); GLOBAL_INT (5, AMSL), GLOBAL_RELATIVE_ALT_INT (6, above home),
 GLOBAL_TERRAIN_ALT_INT (11, above the ground under the target: the mission's DEM, or
 the flat ground at home altitude without a mission) and their float twins 0 / 3 / 10.
 Velocities are NED except in the body frames. Other frames are refused (None).
+
+SET_ATTITUDE_TARGET (a firmware that takes it: ``Flavour.attitude_targets``) becomes the
+acceleration its attitude and thrust give a point mass: the thrust, as a fraction of the
+hover thrust ``MPC_THR_HOVER``, times g along the body's up axis, plus gravity; its yaw
+the heading. ``type_mask`` bit 6 ignores the thrust (hover thrust), bit 7 the attitude
+(body rates alone are not simulated: refused).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 from planner import ned_to_enu
 from vehicle_sim.codec import message_def
+from vehicle_sim.dynamics import GRAVITY_MPS2
 from vehicle_sim.flavour import Mode
 from vehicle_sim.intents import Setpoint
 
@@ -137,3 +144,24 @@ def position_target_echo(face: MavlinkFace, now_s: float, *, local: bool) -> byt
         POSITION_TARGET_GLOBAL_INT, t_ms, round(lat * 1e7), round(lon * 1e7), alt, sp.vy_mps,
         sp.vx_mps, -sp.vz_mps, 0.0, 0.0, 0.0, sp.yaw_rad, sp.yaw_rate_rps, mask, 5,
     )  # fmt: skip
+
+
+def setpoint_from_attitude(ap: Autopilot, msg: Any) -> Setpoint | None:
+    """SET_ATTITUDE_TARGET -> the acceleration setpoint it means; None if refused."""
+    if msg.type_mask & 128:
+        return None  # rates only
+    w, x, y, z = msg.q_w, msg.q_x, msg.q_y, msg.q_z
+    norm = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(norm) or norm < 1e-6:
+        return None
+    w, x, y, z = w / norm, x / norm, y / norm, z / norm
+    hover = ap.params["MPC_THR_HOVER"]
+    thrust = hover if msg.type_mask & 64 or not math.isfinite(msg.thrust) else msg.thrust
+    specific = min(max(thrust, 0.0), 1.0) / max(hover, 1e-3) * GRAVITY_MPS2
+    # the body's down axis in NED is the rotation matrix's third column; thrust points up
+    # it, gravity down
+    a_n = -specific * 2.0 * (x * z + w * y)
+    a_e = -specific * 2.0 * (y * z - w * x)
+    a_d = -specific * (1.0 - 2.0 * (x * x + y * y)) + GRAVITY_MPS2
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)) % (2 * math.pi)
+    return Setpoint(yaw_rad=yaw, ax_mps2=a_e, ay_mps2=a_n, az_mps2=-a_d)

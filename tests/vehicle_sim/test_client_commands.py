@@ -225,3 +225,60 @@ def test_px4_takes_a_mavlink_joystick_in_posctl_and_loses_it_to_its_failsafe() -
     ap.params.set("COM_RC_IN_MODE", 3)
     stick(500)
     assert ap.set_mode(Mode.ALTCTL, sim.t_s) == 0
+
+
+def _attitude(yaw_deg: float, pitch_deg: float) -> list[float]:
+    """The quaternion (w, x, y, z; NED to body FRD) of a heading and a pitch, level roll."""
+    cy, sy = math.cos(math.radians(yaw_deg) / 2), math.sin(math.radians(yaw_deg) / 2)
+    cp, sp = math.cos(math.radians(pitch_deg) / 2), math.sin(math.radians(pitch_deg) / 2)
+    return [cp * cy, -sp * sy, sp * cy, cp * sy]
+
+
+def test_px4_offboard_flies_attitude_and_thrust_targets() -> None:
+    # MavlinkReceiver::handle_message_set_attitude_target: in OFFBOARD a SET_ATTITUDE_TARGET
+    # stream (attitude quaternion NED -> body, thrust 0..1) controls attitude and thrust and
+    # keeps offboard alive like a position stream (COM_OF_LOSS_T); MPC_THR_HOVER is the
+    # thrust that holds a hover. A point mass flies the acceleration they mean.
+    sim, face = flying(PX4)
+    ap, gcs = sim.ap, Gcs()
+    hover = ap.params["MPC_THR_HOVER"]
+
+    def target(yaw_deg: float, pitch_deg: float, thrust: float, mask: int = 0) -> None:
+        msg = mavlink.MAVLink_set_attitude_target_message(
+            0, 1, 1, mask, _attitude(yaw_deg, pitch_deg), 0, 0, 0, thrust
+        )
+        send(face, gcs, msg, sim.t_s)
+
+    target(90.0, 0.0, hover)
+    assert ap.set_mode(Mode.OFFBOARD, sim.t_s) == 0
+    z0 = ap.state.z_m
+    sim.run(5.0, every=lambda t: target(90.0, 0.0, hover))  # level at hover thrust
+    assert ap.mode is Mode.OFFBOARD
+    assert ap.state.z_m == pytest.approx(z0, abs=0.3)
+    assert math.hypot(ap.state.vx_mps, ap.state.vy_mps) < 0.2
+    assert math.degrees(ap.state.yaw_rad) == pytest.approx(90.0, abs=3.0)  # facing east
+    # nose down 10 degrees facing east, thrust raised to keep the height: g tan(10 deg)
+    # east, about 1.73 m/s2
+    tilt = math.radians(10.0)
+    sim.run(3.0, every=lambda t: target(90.0, -10.0, hover / math.cos(tilt)))
+    assert ap.state.vx_mps == pytest.approx(3.0 * 9.80665 * math.tan(tilt), abs=0.5)
+    assert abs(ap.state.vy_mps) < 0.3
+    assert abs(ap.state.vz_mps) < 0.3
+    # level with 20 % more than hover thrust: climbs at 0.2 g
+    sim.run(1.0, every=lambda t: target(90.0, 0.0, hover * 1.2))
+    assert ap.state.vz_mps == pytest.approx(0.2 * 9.80665, abs=0.4)
+    # body rates alone (attitude ignored, bit 7) are refused and keep nothing alive
+    refused = face.stats.rejected_setpoints
+    sim.run(3.0, every=lambda t: target(90.0, 0.0, hover, mask=128))
+    assert face.stats.rejected_setpoints > refused
+    assert ap.mode is Mode.HOLD  # offboard lost after COM_OF_LOSS_T
+
+
+def test_ardupilot_flavour_does_not_take_attitude_targets() -> None:
+    sim, face = flying(ARDUPILOT)
+    ap, gcs = sim.ap, Gcs()
+    here = (ap.state.x_m, ap.state.y_m, ap.state.z_m)
+    msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 0, _attitude(0, -20), 0, 0, 0, 1.0)
+    sim.run(3.0, every=lambda t: send(face, gcs, msg, t))
+    assert face.stats.unhandled > 0
+    assert (ap.state.x_m, ap.state.y_m, ap.state.z_m) == pytest.approx(here, abs=0.5)

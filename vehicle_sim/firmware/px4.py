@@ -365,4 +365,5 @@ PX4 = Px4Flavour(
     condition_yaw=False,
     holds_after_mission=True,
     climbs_before_first_waypoint=True,
+    attitude_targets=True,  # MavlinkReceiver::handle_message_set_attitude_target
 )
