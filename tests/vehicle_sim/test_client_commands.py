@@ -186,6 +186,8 @@ def test_do_orbit_on_the_ground_is_refused_and_ardupilot_copter_does_not_know_it
     ap = make_sim(PX4).ap
     assert ap.command(Command(34, 30.0, 5.0), 0.0) == 1  # TEMPORARILY_REJECTED: not flying
     assert ap.mode is not Mode.ORBIT
+    # ArduCopter 4.6's GCS_MAVLINK_Copter has no MAV_CMD_DO_ORBIT (its CIRCLE mode takes
+    # no command: support in GUIDED is ArduPilot/ardupilot pull request 32434, not merged)
     sim, _ = flying(ARDUPILOT)
     assert sim.ap.command(Command(34, 30.0, 5.0), sim.t_s) == 3  # UNSUPPORTED, as ArduCopter
 
