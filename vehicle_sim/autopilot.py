@@ -159,7 +159,11 @@ class Autopilot(Guidance):
         handler = _COMMANDS.get(cmd.command)
         if handler is None:
             return UNSUPPORTED
-        return handler(self, cmd, now_s)
+        before = self.mode
+        result = handler(self, cmd, now_s)
+        if self.mode is not before:  # a command's mode (DO_REPOSITION's Hold) is chosen too
+            self.chosen_mode = self.mode
+        return result
 
     def set_mode(self, mode: Mode | None, now_s: float, *, user: bool = True) -> int:
         """Switch flight mode if the firmware would; returns MAV_RESULT."""

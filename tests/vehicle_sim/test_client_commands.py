@@ -227,6 +227,10 @@ def test_px4_takes_a_mavlink_joystick_in_posctl_and_loses_it_to_its_failsafe() -
     ap.params.set("COM_RC_IN_MODE", 3)
     stick(500)
     assert ap.set_mode(Mode.ALTCTL, sim.t_s) == 0
+    # a reposition from ALTCTL is the operator's choice of Hold: the joystick may go
+    assert reposition(sim, face, offset(0.0, 0.0), yaw=math.nan) == [0]
+    sim.run(8.0)
+    assert ap.mode is Mode.HOLD
 
 
 def _attitude(yaw_deg: float, pitch_deg: float) -> list[float]:
