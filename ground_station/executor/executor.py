@@ -451,7 +451,8 @@ class MissionExecutor:
         alone, with one event until its targets are finite again (None: nowhere to hold)."""
         assert self.frame is not None
         try:
-            sp = to_global([within_limits(target, v.limits)], self.frame)[0]
+            limited = within_limits(target, v.limits, self.params.carrot_lead_s)
+            sp = to_global([limited], self.frame)[0]
         except ValueError as exc:
             if v.sysid not in self._not_finite:
                 self._not_finite.add(v.sysid)

@@ -57,10 +57,11 @@ def carrot(position_m: FloatArray, velocity_mps: FloatArray, lead_s: float) -> T
     return Target(0, position_m + velocity_mps * lead_s, velocity_mps)
 
 
-def within_limits(target: Target, limits: SpeedLimits | None) -> Target:
+def within_limits(target: Target, limits: SpeedLimits | None, lead_s: float = 0.0) -> Target:
     """The target with its feed-forward inside the vehicle's own limits: the horizontal
     part scaled down to ``horizontal_mps``, the vertical cut to ``up_mps`` / ``down_mps``
-    (a position controller adds the feed-forward to what it flies, whatever its limits)."""
+    (a position controller adds the feed-forward to what it flies, whatever its limits),
+    and a carrot's position, ``lead_s`` ahead along the velocity, moved with it."""
     v = target.velocity_mps
     if v is None or limits is None:
         return target
@@ -70,7 +71,8 @@ def within_limits(target: Target, limits: SpeedLimits | None) -> Target:
     vu = min(max(vu, -limits.down_mps), limits.up_mps)
     if scale == 1.0 and vu == v[2]:
         return target
-    return Target(target.sysid, target.position_m, np.array([ve * scale, vn * scale, vu]))
+    limited = np.array([ve * scale, vn * scale, vu])
+    return Target(target.sysid, target.position_m + (limited - v) * lead_s, limited)
 
 
 def to_global(targets: Sequence[Target], frame: LocalFrame) -> list[GlobalSetpoint]:

@@ -385,8 +385,12 @@ def test_the_feed_forward_stays_within_the_vehicles_own_limits() -> None:
     fast = within_limits(Target(3, p, np.array([12.0, -16.0, -12.0])), limits)  # ENU
     assert fast.velocity_mps is not None
     assert fast.velocity_mps == pytest.approx([6.0, -8.0, -1.5])  # the direction kept
-    assert fast.position_m is p
+    assert fast.position_m == pytest.approx(p)  # no lead: the position as it was
     assert fast.sysid == 3
+    # a carrot 0.5 s ahead of where the vehicle is moves back along the limited velocity
+    here = np.array([100.0, 200.0, 300.0])
+    lead = within_limits(carrot(here, np.array([12.0, -16.0, -12.0]), 0.5), limits, 0.5)
+    assert lead.position_m == pytest.approx(here + np.array([6.0, -8.0, -1.5]) * 0.5)
     up = within_limits(Target(3, p, np.array([0.0, 0.0, 15.0])), limits)
     assert up.velocity_mps == pytest.approx([0.0, 0.0, 2.5])
     slow = Target(3, p, np.array([3.0, 4.0, -1.0]))
