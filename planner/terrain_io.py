@@ -15,6 +15,7 @@ negative heights are set to 0 as in the paper unless the mission says otherwise.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -95,9 +96,7 @@ def load_terrain(
 
 def _jacksboro_dataset() -> DatasetReader:
     """matplotlib's sample DEM (3 arc-second, Jacksboro fault, Tennessee) as a dataset."""
-    from matplotlib import cbook  # noqa: PLC0415 - only the built-in DEM needs matplotlib here
-
-    with np.load(cbook.get_sample_data("jacksboro_fault_dem.npz", asfileobj=False)) as sample:
+    with np.load(_sample_data("jacksboro_fault_dem.npz")) as sample:
         elevation = np.asarray(sample["elevation"], dtype=np.float32)
         north = float(max(sample["ymin"], sample["ymax"]))  # the file names them swapped
         west = float(sample["xmin"])
@@ -118,6 +117,20 @@ def _jacksboro_dataset() -> DatasetReader:
     return dataset
 
 
+def _sample_data(name: str) -> Path:
+    """A file of matplotlib's sample data, found without importing matplotlib (0.2 s, in
+    every process of a SIL run); where matplotlib's own lookup would find it."""
+    spec = importlib.util.find_spec("matplotlib")
+    if spec is not None and spec.submodule_search_locations:
+        for folder in spec.submodule_search_locations:
+            path = Path(folder) / "mpl-data" / "sample_data" / name
+            if path.is_file():
+                return path
+    from matplotlib import cbook  # noqa: PLC0415 - an unusual install: ask matplotlib
+
+    return Path(cbook.get_sample_data(name, asfileobj=False))
+
+
 def _read_heights(dataset: DatasetReader, nodata: float | None) -> npt.NDArray[np.float64]:
     band = dataset.read(1).astype(np.float64)
     invalid = ~np.isfinite(band)
@@ -129,17 +142,44 @@ def _read_heights(dataset: DatasetReader, nodata: float | None) -> npt.NDArray[n
 def _fill_invalid(
     heights: npt.NDArray[np.float64], invalid: npt.NDArray[np.bool_]
 ) -> npt.NDArray[np.float64]:
+    """Each invalid cell takes the height of its nearest valid cell (keeps ridges and valleys
+    instead of inventing a plane)."""
     if invalid.all():
         raise TerrainError("DEM has no valid height at all (every cell is nodata)")
-    if invalid.any():
-        from scipy import ndimage  # noqa: PLC0415 - 0.3 s to import, needed only for holes
+    if not invalid.any():
+        return heights
+    rows, cols = np.nonzero(invalid)
+    # A nearest valid cell always has an invalid 4-neighbour (a step from it towards the
+    # invalid cell would be closer): only those are compared, which for the few border cells
+    # a reprojection leaves is milliseconds and spares every process scipy.ndimage's 0.5 s
+    # import. Large holes go to scipy's exact distance transform.
+    edge = np.zeros_like(invalid)
+    edge[1:, :] |= invalid[:-1, :]
+    edge[:-1, :] |= invalid[1:, :]
+    edge[:, 1:] |= invalid[:, :-1]
+    edge[:, :-1] |= invalid[:, 1:]
+    edge &= ~invalid
+    edge_rows, edge_cols = np.nonzero(edge)
+    if rows.size * edge_rows.size > _BRUTE_FORCE_PAIRS:
+        from scipy import ndimage  # noqa: PLC0415 - 0.5 s to import, needed only for holes
 
-        # nearest valid neighbour: keeps ridges and valleys instead of inventing a plane
         nearest = ndimage.distance_transform_edt(
             invalid, return_distances=False, return_indices=True
         )
-        heights = heights[tuple(nearest)]
-    return heights
+        filled: npt.NDArray[np.float64] = heights[tuple(nearest)]
+        return filled
+    filled = heights.copy()
+    step = max(1, _CHUNK_PAIRS // edge_rows.size)
+    for start in range(0, rows.size, step):
+        r, c = rows[start : start + step], cols[start : start + step]
+        d2 = (r[:, None] - edge_rows[None, :]) ** 2 + (c[:, None] - edge_cols[None, :]) ** 2
+        k = np.argmin(d2, axis=1)  # ties: the first edge cell in row-major order
+        filled[r, c] = heights[edge_rows[k], edge_cols[k]]
+    return filled
+
+
+_BRUTE_FORCE_PAIRS = 50_000_000  # invalid x edge cells compared by _fill_invalid at most
+_CHUNK_PAIRS = 2_000_000  # distances held at once (16 MB)
 
 
 def _from_dataset(

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from rasterio.crs import CRS
 from rasterio.transform import from_origin
 
-from planner import GeoOrigin, Terrain, TerrainError, load_terrain
+from planner import GeoOrigin, Terrain, TerrainError, load_terrain, terrain_io
 from planner.terrain_io import dem_search_paths
 
 
@@ -93,6 +93,30 @@ def test_nodata_and_negative_heights(tmp_path: Path) -> None:
     assert h[1, 0] in {5.0, 8.0, 1.0}  # nodata filled from a neighbour, not -9999
     kept = load_terrain(str(path), frame="pixel", clamp_negative=False)
     assert kept.heights_m[0, 1] == -3.0
+
+
+@pytest.mark.parametrize("brute_force_pairs", [10**12, 0], ids=["edge-cells", "scipy"])
+def test_a_hole_takes_the_height_of_its_nearest_valid_cell(
+    brute_force_pairs: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from scipy import ndimage  # noqa: PLC0415 - the oracle: its exact distance transform
+
+    monkeypatch.setattr(terrain_io, "_BRUTE_FORCE_PAIRS", brute_force_pairs)
+    monkeypatch.setattr(terrain_io, "_CHUNK_PAIRS", 50)  # many chunks, even on small grids
+    rng = np.random.default_rng(3)
+    for _ in range(150):
+        shape = (int(rng.integers(2, 30)), int(rng.integers(2, 30)))
+        invalid = rng.random(shape) < rng.random()
+        if invalid.all():
+            continue
+        heights = rng.random(shape) * 100.0
+        filled = terrain_io._fill_invalid(heights, invalid)
+        assert np.array_equal(filled[~invalid], heights[~invalid])
+        distance = ndimage.distance_transform_edt(invalid)
+        for r, c in zip(*np.nonzero(invalid), strict=True):
+            # the value of a valid cell at the nearest distance (ties: either)
+            at = np.argwhere(~invalid & (heights == filled[r, c]))
+            assert np.hypot(at[:, 0] - r, at[:, 1] - c).min() == pytest.approx(distance[r, c])
 
 
 def test_all_nodata_is_an_error(tmp_path: Path) -> None:
