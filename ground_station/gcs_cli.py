@@ -172,6 +172,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     )
     # skyrelay sil claims --out for the whole run (skyrelay/run_folder.py) and says so here
     p.add_argument("--out-claimed", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--no-pictures", dest="pictures", action="store_false",
+                   help="write report.json and report.md only, no PNG (no matplotlib: "
+                   "faster, as skyrelay plan --no-pictures)")  # fmt: skip
     return p
 
 
@@ -261,6 +264,7 @@ def config_from_args(args: argparse.Namespace) -> GcsConfig:
             lockstep=args.lockstep,
             signing_key=None if args.signing_key is None else read_key(args.signing_key),
             fleet_sysids=_fleet(args, mission),
+            pictures=args.pictures,
         )
     except ValueError as exc:
         raise BadInputError(str(exc)) from None
@@ -409,9 +413,11 @@ def _finish(summary: RunSummary, config: GcsConfig, prog: str) -> int:
             report = write_report(
                 outcome.result, out, run_kind=config.run_kind, emulator=summary.emulator
             )
-            from planner.plots import write_plots  # noqa: PLC0415 - matplotlib: at the end only
+            pictures: list[Path] = []
+            if config.pictures:
+                from planner.plots import write_plots  # noqa: PLC0415 - matplotlib: at the end
 
-            pictures = write_plots(outcome.result, report, out)
+                pictures = write_plots(outcome.result, report, out)
         except OSError as exc:
             print(f"{prog}: cannot write the results to {out}: {exc.strerror or exc}",
                   file=sys.stderr)  # fmt: skip
@@ -441,7 +447,8 @@ def _summary(report: dict[str, Any], out: Path, pictures: list[Path], run: RunSu
     mean = t["mean_link_length_m"]
     clear = c["min_obstacle_clearance_m"]
     print(f"report:   {out / 'report.json'}  ({out / 'report.md'})")
-    print(f"pictures: {'  '.join(str(p) for p in pictures)}")
+    if pictures:
+        print(f"pictures: {'  '.join(str(p) for p in pictures)}")
     links = " ".join(f"{link['length_m']:.1f}" for link in report["links"])
     print(
         f"{report['mission']} (seed {report['seed']}): {report['uav_count']} UAVs dispatched, "

@@ -3,7 +3,7 @@
     skyrelay sil MISSION [--out DIR] [--speedup max|S] [--realtime] [--flavor px4|ardupilot]
                  [--seed N] [--mqtt URL] [--base-port P] [--control-port C]
                  [--heartbeat-timeout S] [--direct] [--linger S] [--tick-ms MS]
-                 [--start-time UNIX_S]
+                 [--start-time UNIX_S] [--no-pictures]
 
 Starts ``skyrelay sim`` (the mission's ``uav.count`` vehicles, homes at its base
 station, vehicle i sending to 127.0.0.1:P+i-1 like PX4 SITL), the network emulator
@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--linger", type=number("linger", low=0, high=86400), metavar="S",
                    help="keep the complete chain on station S mission seconds, repairing "
                    "losses, before the run ends (skyrelay gcs --linger; default 0)")  # fmt: skip
+    p.add_argument("--no-pictures", dest="pictures", action="store_false",
+                   help="write report.json and report.md only, no PNG (skyrelay gcs "
+                   "--no-pictures)")  # fmt: skip
     p.add_argument("--log-level", default="warning",
                    choices=["debug", "info", "warning", "error"])  # fmt: skip
     return p
@@ -395,6 +398,8 @@ def _run_holding(
         gcs_cmd += ["--linger", f"{args.linger:g}"]
     if args.seed is not None:
         gcs_cmd += ["--seed", str(args.seed)]
+    if not args.pictures:
+        gcs_cmd += ["--no-pictures"]
     gcs_env = None
     if args.mqtt is not None:
         from ground_station.mqtt.settings import MQTT_PASSWORD_ENV, split_password  # noqa: PLC0415

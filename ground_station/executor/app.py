@@ -94,6 +94,7 @@ class GcsConfig:
     lockstep: tuple[str, int] | None = None  # the lockstep clock to join (host, TCP port)
     signing_key: bytes | None = None  # MAVLink 2 signing: every endpoint signs and checks
     fleet_sysids: tuple[int, ...] | None = None  # the explicit fleet (--sysids, [fleet])
+    pictures: bool = True  # the PNGs beside report.json at the end (--no-pictures: none)
 
     def __post_init__(self) -> None:
         if not self.endpoints:

@@ -51,10 +51,10 @@ def cpu_hogs(n: int) -> Iterator[None]:
             hog.wait(10)
 
 
-def start(out: Path) -> tuple[SilRun, int]:
+def start(out: Path, *extra: str) -> tuple[SilRun, int]:
     base = free_port(socket.SOCK_DGRAM, block=6)
     run = SilRun.start(str(SHORT_DEMO), "--out", str(out), "--seed", SEED,
-                       "--base-port", str(base))  # fmt: skip
+                       "--base-port", str(base), *extra)  # fmt: skip
     return run, base
 
 
@@ -70,12 +70,13 @@ def finish(run: SilRun, base: int, out: Path) -> Run:
 @pytest.fixture(scope="module")
 def twins(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Run]:
     """Both at once, and the second started a moment later beside a CPU hog: each run
-    shares the cores with the other, the hog and whatever else the suite runs."""
+    shares the cores with the other, the hog and whatever else the suite runs. The second
+    draws no pictures, which must change nothing else."""
     tmp = tmp_path_factory.mktemp("twins")
     first = start(tmp / "first")
     with cpu_hogs(1):
         time.sleep(3.0)
-        second = start(tmp / "second")
+        second = start(tmp / "second", "--no-pictures")
         return finish(*first, tmp / "first"), finish(*second, tmp / "second")
 
 
@@ -86,7 +87,12 @@ def test_the_same_seed_gives_a_byte_identical_report_also_on_a_loaded_machine(
     assert alone.code == 0, alone.output
     assert loaded.code == 0, loaded.output
     assert (alone.out / "report.json").read_bytes() == (loaded.out / "report.json").read_bytes()
+    assert (alone.out / "report.md").read_bytes() == (loaded.out / "report.md").read_bytes()
     assert "emulator: " in alone.output  # through the network emulator
+    assert {p.name for p in alone.out.glob("*.png")} == {"top_view.png", "convergence.png"}
+    assert list(loaded.out.glob("*.png")) == []  # --no-pictures
+    assert "pictures: " in alone.output
+    assert "pictures: " not in loaded.output
 
 
 def messages(tlog: Path) -> dict[tuple[int, int, str], list[tuple[int, bytes]]]:
