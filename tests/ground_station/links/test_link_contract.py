@@ -58,6 +58,8 @@ def _mavsdk(url: str, config: LinkConfig) -> AbstractAsyncContextManager[LinkCon
 BACKENDS: dict[str, Opener] = {"pymavlink": _pymavlink, "mavsdk": _mavsdk}
 FLAVOURS = {"px4": Flavour.PX4, "ardupilot": Flavour.ARDUPILOT, "generic": Flavour.GENERIC}
 SYSID_PARAM = {"px4": "MAV_SYS_ID", "ardupilot": "SYSID_THISMAV", "generic": "SYSID_THISMAV"}
+# the auto-disarm of a vehicle armed on the ground and not taking off, and its "never"
+PREFLIGHT_DISARM = {"px4": ("COM_DISARM_PRFLT", -1.0), "ardupilot": ("DISARM_DELAY", 0.0)}
 FLIES_AS = {"px4": "px4", "ardupilot": "ardupilot", "generic": "ardupilot"}
 
 
@@ -284,6 +286,10 @@ def test_fly_over_a_lossy_delayed_radio(
                 async with conn.link(1) as link:
                     await _ask_telemetry(link)
                     await link.param_set(SYSID_PARAM[flavor], 1)
+                    # on the wall clock at 5x, a loaded machine can stretch the takeoff's
+                    # retries past the firmware's 10 s preflight auto-disarm (seen:
+                    # "Takeoff: arm motors first"): this test is about the radio
+                    await link.param_set(*PREFLIGHT_DISARM[flavor])
                     await link.start_offboard_control(15.0, timeout_s=40)
                     lat, lon = HOME[0], HOME[1] + 40 / (111_320.0 * math.cos(math.radians(HOME[0])))
                     await link.goto_global(lat, lon, 20.0, frame=AltitudeFrame.RELATIVE_HOME)
