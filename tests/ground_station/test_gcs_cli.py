@@ -149,7 +149,7 @@ def test_without_an_origin_the_first_home_anchors_the_frame(tmp_path: Path) -> N
     out = tmp_path / "out"
     r = subprocess.run(
         [sys.executable, "-m", "skyrelay.cli", "sil", str(mission_path), "--out", str(out),
-         "--speedup", "20"],
+         "--speedup", "20", "--no-pictures"],
         capture_output=True, text=True, timeout=180, cwd=REPO_ROOT, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stdout + r.stderr

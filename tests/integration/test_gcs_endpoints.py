@@ -36,7 +36,7 @@ def test_one_endpoint_many_vehicles_and_sigint_brings_them_home(tmp_path: Path) 
     gcs = subprocess.Popen(
         [sys.executable, "-m", "skyrelay.cli", "gcs", str(SHORT_DEMO),
          "--vehicle", f"udpin://127.0.0.1:{port}", "--out", str(out),
-         "--lockstep", f"127.0.0.1:{clock}"],
+         "--lockstep", f"127.0.0.1:{clock}", "--no-pictures"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO_ROOT,
     )  # fmt: skip
     lines: list[str] = []

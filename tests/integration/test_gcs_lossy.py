@@ -140,7 +140,8 @@ def test_the_demo_completes_over_a_lossy_radio(tmp_path: Path) -> None:
                         for a in ("--vehicle", f"udpin://127.0.0.1:{gcs_base + i}")]  # fmt: skip
             gcs = subprocess.run(
                 [sys.executable, "-m", "skyrelay.cli", "gcs", str(SHORT_DEMO),
-                 *vehicles, "--out", str(out), "--lockstep", f"127.0.0.1:{clock}"],
+                 *vehicles, "--out", str(out), "--lockstep", f"127.0.0.1:{clock}",
+                 "--no-pictures"],
                 capture_output=True, text=True, timeout=240, cwd=REPO_ROOT, check=False,
             )  # fmt: skip
             dropped, carried = relay.dropped, relay.carried

@@ -50,11 +50,11 @@ def free_block(count: int) -> int:
     return port
 
 
-def sil(tmp_path: Path, mission: str, *extra: str) -> tuple[SilRun, int]:
+def sil(tmp_path: Path, mission: str, *extra: str, pictures: bool = False) -> tuple[SilRun, int]:
     base = free_block(6)
     run = SilRun.start(
         str(MISSIONS / mission), "--out", str(tmp_path / "out"), "--base-port", str(base),
-        *(() if "--realtime" in extra else MODE), *extra,
+        *(() if "--realtime" in extra else MODE), *extra, pictures=pictures,
     )  # fmt: skip
     return run, base
 
@@ -199,7 +199,7 @@ def test_a_vehicle_that_goes_silent_is_lost_and_the_run_ends_clearly(tmp_path: P
 @pytest.mark.slow
 @pytest.mark.parametrize("flavor", ["px4", "ardupilot"])
 def test_paper_scenario_1_meets_the_offline_bands(tmp_path: Path, flavor: str) -> None:
-    run, base = sil(tmp_path, "paper_scenario1.toml", "--flavor", flavor)
+    run, base = sil(tmp_path, "paper_scenario1.toml", "--flavor", flavor, pictures=True)
     try:
         code = run.wait(RUN_S)
     finally:

@@ -3,9 +3,10 @@ ground station, so that a seed gives one run whatever else the machine does; a m
 dies ends the run with 3 and a line naming it.
 
 The twin runs fly the shortened demo through the emulator (its seeded loss model, line of sight)
-with the same seed at the same time, beside a CPU-bound process at normal priority, so
+with the same seed at the same time, beside a CPU-bound process at the lowest priority, so
 that each gets whatever share of the two cores the others leave it (the issue's own check,
-one run alone and one beside two such processes, is in the closing note).
+one run alone and one beside two such processes at normal priority, is in the closing
+note).
 """
 
 from __future__ import annotations
@@ -42,7 +43,11 @@ class Run:
 
 @contextlib.contextmanager
 def cpu_hogs(n: int) -> Iterator[None]:
-    hogs = [subprocess.Popen([sys.executable, "-c", "while 1: pass"]) for _ in range(n)]
+    """``n`` busy loops at the lowest priority: they take every cycle that the runs and the
+    rest of the suite leave idle (all of a core when the test runs alone), so that the twins'
+    timings differ, and none that the suite's other tests would use (CI time)."""
+    hog = "import os\nos.nice(19)\nwhile 1: pass"
+    hogs = [subprocess.Popen([sys.executable, "-c", hog]) for _ in range(n)]
     try:
         yield
     finally:
@@ -51,10 +56,10 @@ def cpu_hogs(n: int) -> Iterator[None]:
             hog.wait(10)
 
 
-def start(out: Path, *extra: str) -> tuple[SilRun, int]:
+def start(out: Path, *, pictures: bool = False) -> tuple[SilRun, int]:
     base = free_port(socket.SOCK_DGRAM, block=6)
     run = SilRun.start(str(SHORT_DEMO), "--out", str(out), "--seed", SEED,
-                       "--base-port", str(base), *extra)  # fmt: skip
+                       "--base-port", str(base), pictures=pictures)  # fmt: skip
     return run, base
 
 
@@ -73,10 +78,10 @@ def twins(tmp_path_factory: pytest.TempPathFactory) -> tuple[Run, Run]:
     shares the cores with the other, the hog and whatever else the suite runs. The second
     draws no pictures, which must change nothing else."""
     tmp = tmp_path_factory.mktemp("twins")
-    first = start(tmp / "first")
+    first = start(tmp / "first", pictures=True)
     with cpu_hogs(1):
         time.sleep(3.0)
-        second = start(tmp / "second", "--no-pictures")
+        second = start(tmp / "second")  # --no-pictures
         return finish(*first, tmp / "first"), finish(*second, tmp / "second")
 
 

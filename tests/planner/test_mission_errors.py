@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 from planner import MissionError, load_mission, parse_mission_text
+from skyrelay import cli
 
 GOOD = """
 [mission]
@@ -173,28 +172,25 @@ def test_load_mission_names_file_key_and_reason(
     ("case", "text", "key", "reason"), MALFORMED, ids=[m[0] for m in MALFORMED]
 )
 def test_cli_exits_2_with_one_line(
-    tmp_path: Path, case: str, text: str | None, key: str, reason: str
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    *,
+    case: str,
+    text: str | None,
+    key: str,
+    reason: str,
 ) -> None:
+    # the console script's own function, in this process (a process per file would cost
+    # the suite 50 s of imports; tests/test_cli_errors.py runs `plan` on a bad file as a
+    # process, as every verb)
     path = _write(tmp_path, case, text)
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "skyrelay.cli",
-            "plan",
-            str(path),
-            "--out",
-            str(tmp_path / "o"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert "Traceback" not in proc.stderr
+    code = cli.main(["plan", str(path), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    assert lines[0].startswith("skyrelay plan: "), lines[0]
     assert str(path) in lines[0]
     assert key in lines[0]
     assert reason.lower() in lines[0].lower()

@@ -106,10 +106,10 @@ class Fleet:
 def gcs_command(mission: Path, out: Path, *urls: str, extra: tuple[str, ...] = (),
                 speedup: float = SPEEDUP, clock: int | None = None) -> list[str]:  # fmt: skip
     """The ground station's command: at ``speedup`` on the wall clock, or joining the
-    lockstep clock on port ``clock``."""
+    lockstep clock on port ``clock``; no PNGs (these tests read the report and the tlog)."""
     pace = ["--speedup", f"{speedup:g}"] if clock is None else ["--lockstep", f"127.0.0.1:{clock}"]
     cmd = [sys.executable, "-m", "skyrelay.cli", "gcs", str(mission), "--out", str(out),
-           *pace, "--no-progress", "--discovery-timeout", "30"]  # fmt: skip
+           *pace, "--no-progress", "--discovery-timeout", "30", "--no-pictures"]  # fmt: skip
     for url in urls:
         cmd += ["--vehicle", url]
     if "--real" in extra and "--sysids" not in extra:  # --real flies a named fleet only

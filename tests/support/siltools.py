@@ -41,8 +41,11 @@ class SilRun:
     _new: queue.Queue[str | None] = field(default_factory=queue.Queue)
 
     @classmethod
-    def start(cls, *args: str, cwd: Path = REPO_ROOT) -> SilRun:
+    def start(cls, *args: str, cwd: Path = REPO_ROOT, pictures: bool = False) -> SilRun:
+        """``skyrelay sil ARGS``; without the PNGs (1.5-2 s of CPU a run) unless asked."""
         cmd = [sys.executable, "-m", "skyrelay.cli", "sil", *args]
+        if not pictures:
+            cmd.append("--no-pictures")
         proc = subprocess.Popen(
             cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             stdin=subprocess.DEVNULL, start_new_session=True,
