@@ -131,19 +131,23 @@ class Autopilot(Guidance):
         target = self.sysid if target is None else target
         self.flavour.manual_control(self, sysid, target, throttle, now_s)
 
-    def has_stick(self, now_s: float) -> bool:
-        """Whether a pilot's stick input is current (the firmware says for how long one
-        lasts)."""
+    def current_stick(self, now_s: float) -> float | None:
+        """The ground station's throttle stick while its input lasts (the firmware says for
+        how long one does), else None."""
         if self.throttle_stick is None:
-            return False
-        return now_s - self.throttle_stick[1] <= self.flavour.stick_lasts_s(self.params)
+            return None
+        throttle, since_s = self.throttle_stick
+        return throttle if now_s - since_s <= self.flavour.stick_lasts_s(self.params) else None
+
+    def has_stick(self, now_s: float) -> bool:
+        """Whether a pilot's stick input is current."""
+        return self.current_stick(now_s) is not None
 
     def pilot_throttle(self, now_s: float) -> float:
         """Where the throttle stick is: the ground station's while its input lasts, else
         at its bottom (no RC, as SITL without a transmitter)."""
-        if self.throttle_stick is None or not self.has_stick(now_s):
-            return 0.0
-        return self.throttle_stick[0]
+        stick = self.current_stick(now_s)
+        return 0.0 if stick is None else stick
 
     def position_target(self, sp: Setpoint, now_s: float) -> bool:
         """SET_POSITION_TARGET_*: True if the vehicle took it."""

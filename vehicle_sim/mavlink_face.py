@@ -474,19 +474,22 @@ class MavlinkFace:
         if not self.ap.flavour.attitude_targets:
             self.stats.unhandled += 1
             return []
-        sp = setpoint_from_attitude(self.ap, msg)
-        if sp is None or not self.ap.position_target(sp, now_s):
-            self.stats.rejected_setpoints += 1
+        self._take(setpoint_from_attitude(self.ap, msg), now_s)
         return []
 
     def _setpoint(self, sp: Setpoint | None, msg, now_s: float, *, local: bool) -> list[bytes]:
+        if self._take(sp, now_s):  # the POSITION_TARGET_* echo says what it took
+            self.target_mask, self.target_frame, self.target_local = (
+                msg.type_mask, msg.coordinate_frame, local,
+            )  # fmt: skip
+        return []
+
+    def _take(self, sp: Setpoint | None, now_s: float) -> bool:
+        """Hand ``sp`` to the autopilot; a setpoint it cannot read or refuses is counted."""
         if sp is None or not self.ap.position_target(sp, now_s):
             self.stats.rejected_setpoints += 1
-            return []
-        self.target_mask, self.target_frame, self.target_local = (
-            msg.type_mask, msg.coordinate_frame, local,
-        )  # fmt: skip
-        return []
+            return False
+        return True
 
     # -- parameters ---------------------------------------------------------------------
 
