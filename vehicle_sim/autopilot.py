@@ -325,7 +325,7 @@ class Autopilot(Guidance):
             chosen_mode=self.chosen_mode,
             last_setpoint_s=self.setpoint_s,
             last_gcs_s=self.last_gcs_s,
-            last_stick_s=math.nan if self.throttle_stick is None else self.throttle_stick[1],
+            has_stick=self.has_stick(now_s),
             battery_fraction=self.battery_fraction(),
             battery_remaining_mah=self.battery_remaining_mah(),
             battery_voltage_v=self.battery_voltage(),

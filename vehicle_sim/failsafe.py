@@ -51,7 +51,7 @@ class FailsafeInputs:
     chosen_mode: Mode | None = None  # the last a user selected (PX4's user_intended_mode)
     last_setpoint_s: float = math.nan  # NaN: never
     last_gcs_s: float = math.nan  # NaN: no (qualifying) GCS seen yet
-    last_stick_s: float = math.nan  # NaN: no pilot's stick input (MANUAL_CONTROL) yet
+    has_stick: bool = False  # a pilot's stick input (MANUAL_CONTROL) is current
     battery_fraction: float = 1.0
     battery_remaining_mah: float = math.inf
     battery_voltage_v: float = math.inf

@@ -170,8 +170,7 @@ class Px4Flavour(Flavour):
         in_stick_mode = i.mode in _STICK_MODES or (
             i.mode is Mode.HOLD and i.chosen_mode in _STICK_MODES
         )
-        stick_fresh = i.now_s - i.last_stick_s <= p["COM_RC_LOSS_T"]  # False when NaN
-        if i.armed and in_stick_mode and not stick_fresh:
+        if i.armed and in_stick_mode and not i.has_stick:
             out["manual_control"] = (
                 _DLL.get(int(p["NAV_RCL_ACT"]), Action.HOLD),
                 "Failsafe activated: manual control lost",
@@ -228,10 +227,11 @@ class Px4Flavour(Flavour):
         # the stick the altitude holds while the failsafe takes over
         if ap.mode not in _STICK_MODES:
             return None
-        if not ap.has_stick(now_s):
+        throttle = ap.current_stick(now_s)
+        if throttle is None:
             return 0.0
         p = ap.params
-        stick = 2.0 * ap.pilot_throttle(now_s) - 1.0
+        stick = 2.0 * throttle - 1.0
         dead = min(max(p["MPC_HOLD_DZ"], 0.0), 0.99)
         if abs(stick) <= dead:
             return 0.0
